@@ -1,0 +1,4 @@
+//! The `wristemg` command-line program.
+fn main() {
+    println!("wristemg (work in progress)");
+}

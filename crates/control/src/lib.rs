@@ -1,0 +1,1 @@
+//! wristemg-control (work in progress).

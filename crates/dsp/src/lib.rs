@@ -1,0 +1,1 @@
+//! wristemg-dsp (work in progress).

@@ -1,0 +1,1 @@
+//! wristemg-features (work in progress).

@@ -1,0 +1,1 @@
+//! wristemg-io (work in progress).

@@ -1,0 +1,1 @@
+//! wristemg-learn (work in progress).

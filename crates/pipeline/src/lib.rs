@@ -1,0 +1,1 @@
+//! wristemg-pipeline (work in progress).

@@ -1,0 +1,1 @@
+//! wristemg-sim (work in progress).

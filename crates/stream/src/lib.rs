@@ -1,0 +1,1 @@
+//! wristemg-stream (work in progress).
