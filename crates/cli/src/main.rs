@@ -1,4 +1,60 @@
-//! The `wristemg` command-line program.
+//! The `wristemg` command-line program: forearm surface EMG to wrist-exoskeleton commands.
+//!
+//! Each subcommand lives in its own module under `cmd/`; this file only parses the arguments,
+//! dispatches, and turns errors into a message and an exit code.
+//!
+//! Exit codes: 0 success (also when stdout is closed early, e.g. piped into `head`),
+//! 1 an error (the message names the file, line or field), 2 a usage error (from clap).
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Forearm surface EMG (Myo Armband) to commands for a wrist exoskeleton.
+///
+/// Reads the real recording formats (the acquisition logger's CSV, the Myo data set's raw
+/// int16 .dat, MATLAB 5.0 MAT-files, generic CSV, wristemg's own .wemg), simulates the
+/// paper's protocol, and runs the paper's processing chain (Pitzalis et al.).
+#[derive(Parser, Debug)]
+#[command(name = "wristemg", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Show what a recording file or a data-set folder holds: format, subjects, hands,
+    /// sessions, tasks, durations, rates, channels, labels and quirks.
+    Inspect(cmd::inspect::Args),
+    /// Simulate the paper's protocol (both hands, five gestures, step-force grip) into a
+    /// folder of .wemg recordings.
+    Simulate(cmd::simulate::Args),
+    /// The main job on an embedded default, no data needed: simulate the paper's cohort and
+    /// inspect it.
+    Demo(cmd::demo::Args),
+}
+
 fn main() {
-    println!("wristemg (work in progress)");
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(a) => cmd::inspect::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+    };
+    if let Err(err) = result {
+        if is_broken_pipe(&err) {
+            std::process::exit(0);
+        }
+        eprintln!("wristemg: error: {err:#}");
+        std::process::exit(1);
+    }
+}
+
+/// True when the error chain ends in a closed stdout (`wristemg inspect ... | head`).
+fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|e| {
+        e.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -1,0 +1,44 @@
+//! Option groups shared by several subcommands.
+
+use anyhow::{Context, Result};
+use std::path::Path;
+use wristemg_core::Dataset;
+use wristemg_io::{Format, ReadOptions};
+
+/// How to read recordings: shared by `inspect`, `study`, `train`, `predict` and `run`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ReadArgs {
+    /// Input format; recognised from the file or folder when not given.
+    /// One of: pilot-csv, myo-dat, mat, generic-csv, wemg.
+    #[arg(long, value_name = "FORMAT")]
+    pub format: Option<String>,
+    /// Drop the logger's sample-and-hold repeated rows (rows whose 8 EMG values equal the
+    /// previous row's). They are kept by default and reported by `inspect`.
+    #[arg(long)]
+    pub drop_repeated: bool,
+    /// Column mapping for generic CSV files, e.g. `time=t,emg=ch*,force=F,label=gesture,rate=200`
+    /// (time in seconds, rate in Hz).
+    #[arg(long, value_name = "MAP")]
+    pub columns: Option<String>,
+}
+
+impl ReadArgs {
+    /// The reader options these flags describe.
+    pub fn options(&self) -> Result<ReadOptions> {
+        let mut o = ReadOptions::default();
+        if let Some(f) = &self.format {
+            o.format = Some(f.parse::<Format>().with_context(|| format!("--format {f}"))?);
+        }
+        o.drop_repeated = self.drop_repeated;
+        if let Some(c) = &self.columns {
+            o.columns = Some(c.parse().with_context(|| format!("--columns {c}"))?);
+        }
+        Ok(o)
+    }
+
+    /// Reads a file or a folder.
+    pub fn read(&self, path: &Path) -> Result<Dataset> {
+        let opts = self.options()?;
+        wristemg_io::read_path(path, &opts).with_context(|| format!("reading {}", path.display()))
+    }
+}

@@ -1,0 +1,33 @@
+//! `wristemg inspect`: what a file or a data-set folder holds.
+
+use super::common::ReadArgs;
+use anyhow::Result;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Arguments of `wristemg inspect`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A recording file or a data-set folder (searched recursively).
+    pub path: PathBuf,
+    /// Print the stable JSON summary (schema in wristemg-io's `inspect` module docs) instead
+    /// of the table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub read: ReadArgs,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    let ds = args.read.read(&args.path)?;
+    let summary = wristemg_io::inspect::summarize(&ds);
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut out, &summary)?;
+        writeln!(out)?;
+    } else {
+        write!(out, "{summary}")?;
+    }
+    Ok(())
+}

@@ -1,0 +1,6 @@
+//! One module per subcommand. Shared option groups live in `common`.
+
+pub mod common;
+pub mod demo;
+pub mod inspect;
+pub mod simulate;
