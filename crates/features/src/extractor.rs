@@ -1,0 +1,354 @@
+//! The sliding-window extractor and its batch helper.
+
+use crate::{ChannelFeature, FeatureError, FeatureSpec, MAX_AR_ORDER, Variance};
+use wristemg_core::Signals;
+
+/// A causal sliding window of `N` samples over `K` channels, with its features on demand.
+///
+/// Storage is a per-channel "double ring": every sample is written twice, at `pos` and
+/// `pos + N`, so the current window is always one contiguous slice (oldest first) and the
+/// features are computed by the same code that [`window_features`] runs on a plain slice.
+/// All memory is taken in [`FeatureExtractor::new`]; `push` and `features` allocate nothing.
+///
+/// ```
+/// use wristemg_features::{ChannelFeature, FeatureExtractor, FeatureSpec};
+/// let spec = FeatureSpec {
+///     window: 3,
+///     ar_order: 1,
+///     per_channel: vec![ChannelFeature::Mav, ChannelFeature::Wl],
+///     ..FeatureSpec::paper()
+/// };
+/// let mut fx = FeatureExtractor::new(spec, 2).unwrap();
+/// assert!(!fx.push(&[1.0, -1.0]));
+/// assert!(!fx.push(&[2.0, -1.0]));
+/// assert!(fx.push(&[4.0, -1.0]));
+/// let mut out = [0.0; 8];
+/// fx.features(&mut out);
+/// // ch1 MAV, WL; ch2 MAV, WL; S_MEAN, S_STD, S_MAX, S_MIN of the frame [4, -1]
+/// assert_eq!(out, [7.0 / 3.0, 3.0, 1.0, 0.0, 1.5, 2.5, 4.0, -1.0]);
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureExtractor {
+    spec: FeatureSpec,
+    k: usize,
+    /// Channel `c` owns `buf[c * 2N .. (c + 1) * 2N]`.
+    buf: Vec<f64>,
+    /// Where the next sample goes (0..N).
+    pos: usize,
+    /// Samples pushed so far, saturating at N.
+    filled: usize,
+    /// The latest frame (for the spatial features).
+    last: Vec<f64>,
+}
+
+impl FeatureExtractor {
+    /// An extractor for frames of `k` channels. Errors: an invalid spec, `k == 0`.
+    pub fn new(spec: FeatureSpec, k: usize) -> Result<Self, FeatureError> {
+        spec.check()?;
+        if k == 0 {
+            return Err(FeatureError::InvalidSpec {
+                name: "channels",
+                value: "0".into(),
+                expected: "at least one channel".into(),
+            });
+        }
+        let n = spec.window;
+        Ok(Self {
+            spec,
+            k,
+            buf: vec![0.0; 2 * n * k],
+            pos: 0,
+            filled: 0,
+            last: vec![0.0; k],
+        })
+    }
+
+    /// The specification.
+    pub fn spec(&self) -> &FeatureSpec {
+        &self.spec
+    }
+
+    /// The channel count `K`.
+    pub fn channels(&self) -> usize {
+        self.k
+    }
+
+    /// Length of the feature vector ([`FeatureSpec::len`] for `K`).
+    pub fn len(&self) -> usize {
+        self.spec.len(self.k)
+    }
+
+    /// True if the feature vector is empty (never, for a valid spec).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// True once `N` samples have been pushed.
+    pub fn is_ready(&self) -> bool {
+        self.filled == self.spec.window
+    }
+
+    /// Forgets every sample (as after construction).
+    pub fn reset(&mut self) {
+        self.buf.iter_mut().for_each(|v| *v = 0.0);
+        self.last.iter_mut().for_each(|v| *v = 0.0);
+        self.pos = 0;
+        self.filled = 0;
+    }
+
+    /// Adds one frame (`K` values, channels in the extractor's order). Returns true once the
+    /// window is full, i.e. when [`FeatureExtractor::features`] describes `N` real samples.
+    ///
+    /// # Panics
+    /// If `frame.len() < K` (a `debug_assert` checks `== K`).
+    #[inline]
+    pub fn push(&mut self, frame: &[f64]) -> bool {
+        debug_assert_eq!(frame.len(), self.k);
+        let n = self.spec.window;
+        for (c, &x) in frame[..self.k].iter().enumerate() {
+            let base = c * 2 * n;
+            self.buf[base + self.pos] = x;
+            self.buf[base + self.pos + n] = x;
+        }
+        self.last.copy_from_slice(&frame[..self.k]);
+        self.pos += 1;
+        if self.pos == n {
+            self.pos = 0;
+        }
+        if self.filled < n {
+            self.filled += 1;
+        }
+        self.is_ready()
+    }
+
+    /// The current window of channel `c`, oldest sample first (missing samples are 0 until
+    /// the window is full).
+    ///
+    /// # Panics
+    /// If `c >= K`.
+    pub fn window(&self, c: usize) -> &[f64] {
+        let n = self.spec.window;
+        let start = c * 2 * n + self.pos;
+        &self.buf[start..start + n]
+    }
+
+    /// Writes the feature vector of the window ending at the latest sample into `out`
+    /// (column order in the crate docs). Before the window is full the missing samples count
+    /// as zeros; check [`FeatureExtractor::push`]'s result or [`FeatureExtractor::is_ready`].
+    ///
+    /// # Panics
+    /// If `out.len() != self.len()`.
+    pub fn features(&self, out: &mut [f64]) {
+        assert_eq!(out.len(), self.len(), "features: output buffer length");
+        let m = self.spec.per_channel_len();
+        for c in 0..self.k {
+            channel_features(&self.spec, self.window(c), &mut out[c * m..(c + 1) * m]);
+        }
+        if self.spec.spatial {
+            spatial_features(&self.last, &mut out[self.k * m..]);
+        }
+    }
+
+    /// Batch helper continuing the stream: pushes every frame of `input` and returns one row
+    /// per frame at which the window is full. Splitting a recording into chunks and
+    /// concatenating the results gives the same rows as one call.
+    pub fn process_signals(&mut self, input: &Signals) -> Result<FeatureMatrix, FeatureError> {
+        if input.channels != self.k {
+            return Err(FeatureError::ChannelMismatch {
+                what: "FeatureExtractor::process_signals",
+                expected: self.k,
+                got: input.channels,
+            });
+        }
+        let cols = self.len();
+        let first_sample = self.spec.window.saturating_sub(self.filled + 1);
+        let rows_expected = input.len().saturating_sub(first_sample);
+        let mut data = vec![0.0; rows_expected * cols];
+        let mut r = 0;
+        for frame in input.rows() {
+            if self.push(frame) {
+                self.features(&mut data[r * cols..(r + 1) * cols]);
+                r += 1;
+            }
+        }
+        data.truncate(r * cols);
+        Ok(FeatureMatrix {
+            cols,
+            first_sample,
+            data,
+        })
+    }
+}
+
+/// Feature rows of one recording: row `i` is the window ending at input sample
+/// `first_sample + i`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FeatureMatrix {
+    /// Values per row.
+    pub cols: usize,
+    /// The input sample the first row is stamped at (`N - 1` for a fresh extractor).
+    pub first_sample: usize,
+    /// Row-major values.
+    pub data: Vec<f64>,
+}
+
+impl FeatureMatrix {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.data.len().checked_div(self.cols).unwrap_or(0)
+    }
+
+    /// True when there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// Row `i`.
+    ///
+    /// # Panics
+    /// If `i >= len()`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.cols..(i + 1) * self.cols]
+    }
+
+    /// Iterates over the rows.
+    pub fn rows(&self) -> std::slice::ChunksExact<'_, f64> {
+        self.data.chunks_exact(self.cols.max(1))
+    }
+}
+
+/// Features of every sample from index `N - 1` of one recording (fresh extractor, through
+/// the same per-sample path as streaming). A recording shorter than `N` gives no rows.
+///
+/// ```
+/// use wristemg_core::Signals;
+/// use wristemg_features::{batch_features, FeatureSpec};
+/// let x = Signals::new(1, (0..30).map(|i| (i as f64 * 0.3).sin()).collect()).unwrap();
+/// let m = batch_features(&FeatureSpec::paper(), &x).unwrap();
+/// assert_eq!((m.len(), m.cols, m.first_sample), (11, 15, 19));
+/// ```
+pub fn batch_features(spec: &FeatureSpec, input: &Signals) -> Result<FeatureMatrix, FeatureError> {
+    FeatureExtractor::new(spec.clone(), input.channels)?.process_signals(input)
+}
+
+/// Features of explicit windows, one slice per channel (all of length `spec.window`), and the
+/// spatial features taken from the windows' last samples. The streaming extractor calls the
+/// same per-channel code. Allocates a small vector for the spatial frame: not for the hot
+/// path (use [`FeatureExtractor`] there).
+///
+/// # Panics
+/// If a window's length is not `spec.window`, or `out` has the wrong length.
+pub fn window_features(spec: &FeatureSpec, windows: &[&[f64]], out: &mut [f64]) {
+    assert_eq!(
+        out.len(),
+        spec.len(windows.len()),
+        "window_features: output length"
+    );
+    let m = spec.per_channel_len();
+    for (c, w) in windows.iter().enumerate() {
+        assert_eq!(w.len(), spec.window, "window_features: window length");
+        channel_features(spec, w, &mut out[c * m..(c + 1) * m]);
+    }
+    if spec.spatial {
+        let last: Vec<f64> = windows.iter().map(|w| w[w.len() - 1]).collect();
+        spatial_features(&last, &mut out[windows.len() * m..]);
+    }
+}
+
+/// Sum of squared deviations from `m` (two-pass: the mean is subtracted first, for accuracy).
+fn sum_sq_dev(x: &[f64], m: f64) -> f64 {
+    x.iter().map(|v| (v - m) * (v - m)).sum::<f64>()
+}
+
+fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
+    let n = x.len() as f64;
+    // One pass for the plain statistics, a second (after the mean) for the deviations; the
+    // AR estimate takes its own passes. Cheap enough to do from scratch at every sample.
+    let (mut sum, mut sum_abs, mut sum_sq, mut wl) = (0.0, 0.0, 0.0, 0.0);
+    let (mut max, mut min) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut prev = x[0];
+    for &v in x {
+        sum += v;
+        sum_abs += v.abs();
+        sum_sq += v * v;
+        max = max.max(v);
+        min = min.min(v);
+        wl += (v - prev).abs();
+        prev = v;
+    }
+    let m = sum / n;
+    let denom = match spec.variance {
+        Variance::Population => n,
+        Variance::Sample => n - 1.0,
+    };
+    let var = sum_sq_dev(x, m) / denom;
+    let mut o = 0;
+    for f in &spec.per_channel {
+        match f {
+            ChannelFeature::Mav => out[o] = sum_abs / n,
+            ChannelFeature::Rms => out[o] = (sum_sq / n).sqrt(),
+            ChannelFeature::Var => out[o] = var,
+            ChannelFeature::Std => out[o] = var.sqrt(),
+            ChannelFeature::Max => out[o] = max,
+            ChannelFeature::Min => out[o] = min,
+            ChannelFeature::Wl => out[o] = wl,
+            ChannelFeature::Ar => {
+                yule_walker(x, m, &mut out[o..o + spec.ar_order]);
+                o += spec.ar_order;
+                continue;
+            }
+        }
+        o += 1;
+    }
+}
+
+/// Yule-Walker AR coefficients (mean removed, biased autocorrelation, Levinson-Durbin),
+/// `out.len()` = the order. Conventions in the crate docs.
+fn yule_walker(x: &[f64], m: f64, out: &mut [f64]) {
+    let p = out.len();
+    debug_assert!(p <= MAX_AR_ORDER && p < x.len());
+    let n = x.len();
+    let mut r = [0.0; MAX_AR_ORDER + 1];
+    for (k, rk) in r.iter_mut().enumerate().take(p + 1) {
+        let s: f64 = x[..n - k]
+            .iter()
+            .zip(&x[k..])
+            .map(|(a, b)| (a - m) * (b - m))
+            .sum();
+        *rk = s / n as f64;
+    }
+    out.iter_mut().for_each(|v| *v = 0.0);
+    if r[0] <= 0.0 || !r[0].is_finite() {
+        return; // constant (or broken) window: no dynamics to model
+    }
+    let mut a = [0.0; MAX_AR_ORDER + 1]; // a[1..=order]
+    let mut prev = [0.0; MAX_AR_ORDER + 1];
+    let mut err = r[0];
+    for order in 1..=p {
+        let mut acc = r[order];
+        for j in 1..order {
+            acc -= a[j] * r[order - j];
+        }
+        let kappa = acc / err;
+        prev[..order].copy_from_slice(&a[..order]);
+        a[order] = kappa;
+        for j in 1..order {
+            a[j] = prev[j] - kappa * prev[order - j];
+        }
+        err *= 1.0 - kappa * kappa;
+        if err <= 0.0 {
+            // Perfectly predictable at this order: keep what is solved, zero the rest.
+            out[..order].copy_from_slice(&a[1..=order]);
+            return;
+        }
+    }
+    out.copy_from_slice(&a[1..=p]);
+}
+
+fn spatial_features(frame: &[f64], out: &mut [f64]) {
+    let m = frame.iter().sum::<f64>() / frame.len() as f64;
+    out[0] = m;
+    out[1] = (sum_sq_dev(frame, m) / frame.len() as f64).sqrt();
+    out[2] = frame.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    out[3] = frame.iter().copied().fold(f64::INFINITY, f64::min);
+}
