@@ -1,0 +1,525 @@
+//! K-nearest-neighbour classification (Euclidean, uniform vote).
+
+use crate::{LearnError, Matrix};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How neighbours are searched. Every algorithm returns exactly the same neighbours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum KnnAlgorithm {
+    /// Pick at fit time: a kd-tree up to [`KDTREE_MAX_DIMS`] dimensions, brute force above.
+    #[default]
+    Auto,
+    /// Scan every training instance, abandoning a distance as soon as its partial sum
+    /// exceeds the current k-th best.
+    Brute,
+    /// A kd-tree (median splits on the widest dimension, buckets of [`KDTREE_LEAF`]).
+    KdTree,
+}
+
+/// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree.
+///
+/// Measured (release, 2-core container, n_train 5000-20000, uniform and clustered data):
+/// see the crate's `knn_speed` test and the report in the crate docs. Above this the tree
+/// prunes too little to beat the early-exit scan.
+pub const KDTREE_MAX_DIMS: usize = 12;
+
+/// Training instances per kd-tree leaf.
+pub const KDTREE_LEAF: usize = 16;
+
+/// KNN hyperparameters.
+///
+/// ```
+/// use wristemg_learn::{KnnParams, KnnAlgorithm};
+/// let p = KnnParams::default();
+/// assert_eq!((p.k, p.algorithm), (10, KnnAlgorithm::Auto));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KnnParams {
+    /// Number of neighbours (the paper's 10).
+    pub k: usize,
+    /// Search algorithm.
+    pub algorithm: KnnAlgorithm,
+}
+
+impl Default for KnnParams {
+    fn default() -> Self {
+        Self {
+            k: 10,
+            algorithm: KnnAlgorithm::Auto,
+        }
+    }
+}
+
+/// One prediction: the winning class and its share of the k votes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct KnnPrediction {
+    /// The class code.
+    pub class: u8,
+    /// Votes for `class` divided by k, in `(0, 1]`.
+    pub share: f64,
+}
+
+/// Per-caller scratch for allocation-free prediction, made by [`Knn::scratch`].
+///
+/// Size: `k` (distance, index) pairs (16 bytes each), one `u32` vote counter per class
+/// (`max class code + 1`) and `dims` `f64` cell offsets for the kd-tree: for k = 10,
+/// 6 classes and 30 dimensions, 424 bytes plus three `Vec` headers.
+#[derive(Debug, Clone)]
+pub struct KnnScratch {
+    best: Vec<(f64, u32)>,
+    votes: Vec<u32>,
+    offsets: Vec<f64>,
+}
+
+impl KnnScratch {
+    /// The k nearest neighbours found by the last search, nearest first, as
+    /// (squared distance, training index).
+    pub fn neighbours(&self) -> &[(f64, u32)] {
+        &self.best
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+enum Node {
+    Split {
+        dim: u32,
+        value: f64,
+        left: u32,
+        right: u32,
+    },
+    /// Points `start..end` of the tree's permuted copy.
+    Leaf { start: u32, end: u32 },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct KdTree {
+    nodes: Vec<Node>,
+    /// Training rows in leaf order (row-major, `dims` wide), for cache locality.
+    points: Vec<f64>,
+    /// Original training index of each permuted row.
+    index: Vec<u32>,
+}
+
+/// A fitted KNN classifier: Euclidean distance, k neighbours, one vote each.
+///
+/// # Tie rules
+/// - Distance ties: neighbours are ordered by (squared distance, training index), so among
+///   equidistant instances the one with the smaller training index is taken first. The
+///   order is total and every search algorithm uses the same float summation order, so the
+///   kd-tree and the scan return identical neighbours, duplicates included.
+/// - Vote ties: the class with the most votes wins; among equal counts the smallest class
+///   code (scikit-learn's `mode`).
+///
+/// Not for: very high dimensions with the kd-tree (use [`KnnAlgorithm::Brute`], which
+/// `Auto` does above [`KDTREE_MAX_DIMS`]), distance weighting, or features on different
+/// scales (standardise first).
+///
+/// ```
+/// use wristemg_learn::{Knn, KnnParams, Matrix};
+/// let x = Matrix::from_rows(&[[0.0], [0.1], [0.2], [5.0], [5.1]]).unwrap();
+/// let knn = Knn::fit(&x, &[0, 0, 0, 1, 1], KnnParams { k: 3, ..KnnParams::default() }).unwrap();
+/// let mut s = knn.scratch();
+/// let p = knn.predict_into(&[4.9], &mut s);
+/// assert_eq!(p.class, 1);
+/// assert!((p.share - 2.0 / 3.0).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Knn {
+    k: usize,
+    dims: usize,
+    n_classes: usize,
+    train: Matrix,
+    labels: Vec<u8>,
+    tree: Option<KdTree>,
+}
+
+/// Squared Euclidean distance, summed in dimension order (the one summation order every
+/// search path uses, so equal points give bit-identical distances).
+#[inline]
+fn dist2(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        let d = x - y;
+        s += d * d;
+    }
+    s
+}
+
+/// Squared distance, or `None` as soon as the partial sum exceeds `limit`. Partial sums
+/// of non-negative terms only grow (rounding is monotone), so a rejected point's full
+/// distance is above `limit` too.
+#[inline]
+fn dist2_bounded(a: &[f64], b: &[f64], limit: f64) -> Option<f64> {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        let d = x - y;
+        s += d * d;
+        if s > limit {
+            return None;
+        }
+    }
+    Some(s)
+}
+
+/// Inserts `(d, i)` into the ascending list `best` if it beats the last entry.
+#[inline]
+fn offer(best: &mut [(f64, u32)], d: f64, i: u32) {
+    let k = best.len();
+    let last = best[k - 1];
+    if d < last.0 || (d == last.0 && i < last.1) {
+        let mut p = k - 1;
+        while p > 0 {
+            let q = best[p - 1];
+            if d < q.0 || (d == q.0 && i < q.1) {
+                best[p] = q;
+                p -= 1;
+            } else {
+                break;
+            }
+        }
+        best[p] = (d, i);
+    }
+}
+
+impl KdTree {
+    fn build(x: &Matrix) -> Self {
+        let d = x.cols;
+        let mut idx: Vec<u32> = (0..x.rows as u32).collect();
+        let mut nodes = Vec::new();
+        Self::build_node(x, &mut idx, 0, &mut nodes);
+        let mut points = Vec::with_capacity(x.data.len());
+        for &i in &idx {
+            points.extend_from_slice(&x.data[i as usize * d..(i as usize + 1) * d]);
+        }
+        Self {
+            nodes,
+            points,
+            index: idx,
+        }
+    }
+
+    /// Builds the subtree over `idx` (positions `offset..offset+idx.len()`), returns its id.
+    fn build_node(x: &Matrix, idx: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
+        let id = nodes.len() as u32;
+        let n = idx.len();
+        let leaf = Node::Leaf {
+            start: offset as u32,
+            end: (offset + n) as u32,
+        };
+        if n <= KDTREE_LEAF {
+            nodes.push(leaf);
+            return id;
+        }
+        // Split the widest dimension at its median.
+        let d = x.cols;
+        let mut best_dim = 0;
+        let mut best_spread = -1.0;
+        for j in 0..d {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for &i in idx.iter() {
+                let v = x.data[i as usize * d + j];
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+            if hi - lo > best_spread {
+                best_spread = hi - lo;
+                best_dim = j;
+            }
+        }
+        if best_spread <= 0.0 {
+            // All points identical: nothing to split.
+            nodes.push(leaf);
+            return id;
+        }
+        let mid = n / 2;
+        let key = |i: &u32| x.data[*i as usize * d + best_dim];
+        idx.select_nth_unstable_by(mid, |a, b| key(a).total_cmp(&key(b)));
+        let value = key(&idx[mid]);
+        nodes.push(Node::Split {
+            dim: best_dim as u32,
+            value,
+            left: 0,
+            right: 0,
+        });
+        // Left holds values <= value, right values >= value (select_nth's guarantee).
+        let (l, r) = idx.split_at_mut(mid);
+        let left = Self::build_node(x, l, offset, nodes);
+        let right = Self::build_node(x, r, offset + mid, nodes);
+        if let Node::Split {
+            left: lref,
+            right: rref,
+            ..
+        } = &mut nodes[id as usize]
+        {
+            *lref = left;
+            *rref = right;
+        }
+        id
+    }
+
+    fn depth(&self, node: u32) -> usize {
+        match self.nodes[node as usize] {
+            Node::Leaf { .. } => 1,
+            Node::Split { left, right, .. } => 1 + self.depth(left).max(self.depth(right)),
+        }
+    }
+
+    fn search(&self, node: u32, q: &[f64], off: &mut [f64], best: &mut [(f64, u32)]) {
+        let d = q.len();
+        match self.nodes[node as usize] {
+            Node::Leaf { start, end } => {
+                for p in start as usize..end as usize {
+                    let limit = best[best.len() - 1].0;
+                    if let Some(dd) = dist2_bounded(q, &self.points[p * d..(p + 1) * d], limit) {
+                        offer(best, dd, self.index[p]);
+                    }
+                }
+            }
+            Node::Split {
+                dim,
+                value,
+                left,
+                right,
+            } => {
+                let j = dim as usize;
+                let qj = q[j];
+                let (near, far, gap) = if qj <= value {
+                    (left, right, value - qj)
+                } else {
+                    (right, left, qj - value)
+                };
+                self.search(near, q, off, best);
+                let old = off[j];
+                off[j] = old.max(gap);
+                // Lower bound on the distance to any point of the far cell, summed in
+                // dimension order like dist2, so it never exceeds a true distance.
+                let mut bound = 0.0;
+                for o in off.iter() {
+                    bound += o * o;
+                }
+                if bound <= best[best.len() - 1].0 {
+                    self.search(far, q, off, best);
+                }
+                off[j] = old;
+            }
+        }
+    }
+}
+
+impl Knn {
+    /// Fits (stores) the training set. `y` holds one class code per row.
+    ///
+    /// Errors: `k == 0`, `k > rows`, a label count that differs from the row count, or a
+    /// non-finite feature.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Knn, KnnParams, Matrix};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0]]).unwrap();
+    /// assert!(Knn::fit(&x, &[0, 1], KnnParams::default()).is_err()); // k = 10 > 2
+    /// ```
+    pub fn fit(x: &Matrix, y: &[u8], params: KnnParams) -> Result<Self, LearnError> {
+        if params.k == 0 {
+            return Err(LearnError::InvalidParam {
+                name: "k",
+                value: "0".into(),
+                expected: "at least 1",
+            });
+        }
+        if x.rows < params.k {
+            return Err(LearnError::TooFew {
+                what: "knn (k neighbours)",
+                needed: params.k,
+                got: x.rows,
+            });
+        }
+        if x.cols == 0 {
+            return Err(LearnError::Shape {
+                what: "knn features",
+                expected: 1,
+                got: 0,
+            });
+        }
+        if x.rows > u32::MAX as usize {
+            return Err(LearnError::InvalidParam {
+                name: "training rows",
+                value: x.rows.to_string(),
+                expected: "at most u32::MAX",
+            });
+        }
+        if y.len() != x.rows {
+            return Err(LearnError::Shape {
+                what: "knn labels",
+                expected: x.rows,
+                got: y.len(),
+            });
+        }
+        x.check_finite("knn training features")?;
+        let n_classes = y.iter().copied().max().map_or(0, |m| m as usize + 1);
+        let use_tree = match params.algorithm {
+            KnnAlgorithm::Brute => false,
+            KnnAlgorithm::KdTree => true,
+            KnnAlgorithm::Auto => x.cols <= KDTREE_MAX_DIMS && x.rows > 4 * KDTREE_LEAF,
+        };
+        Ok(Self {
+            k: params.k,
+            dims: x.cols,
+            n_classes,
+            train: x.clone(),
+            labels: y.to_vec(),
+            tree: use_tree.then(|| KdTree::build(x)),
+        })
+    }
+
+    /// Number of neighbours.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Feature dimension.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// Number of training instances.
+    pub fn n_train(&self) -> usize {
+        self.train.rows
+    }
+
+    /// True when a kd-tree is used, false for the scan.
+    pub fn uses_kdtree(&self) -> bool {
+        self.tree.is_some()
+    }
+
+    /// Depth of the kd-tree (0 without one); the recursion depth of a search.
+    pub fn tree_depth(&self) -> usize {
+        self.tree.as_ref().map_or(0, |t| t.depth(0))
+    }
+
+    /// A scratch buffer for [`Knn::predict_into`] (one per thread).
+    pub fn scratch(&self) -> KnnScratch {
+        KnnScratch {
+            best: vec![(f64::INFINITY, u32::MAX); self.k],
+            votes: vec![0; self.n_classes.max(1)],
+            offsets: vec![0.0; self.dims],
+        }
+    }
+
+    /// Finds the k nearest neighbours of `x` into `scratch`; no allocation.
+    pub fn neighbours_into<'s>(&self, x: &[f64], scratch: &'s mut KnnScratch) -> &'s [(f64, u32)] {
+        debug_assert_eq!(x.len(), self.dims);
+        debug_assert_eq!(scratch.best.len(), self.k);
+        scratch.best.fill((f64::INFINITY, u32::MAX));
+        match &self.tree {
+            Some(t) => {
+                scratch.offsets.fill(0.0);
+                t.search(0, x, &mut scratch.offsets, &mut scratch.best);
+            }
+            None => {
+                let d = self.dims;
+                for (i, r) in self.train.data.chunks_exact(d.max(1)).enumerate() {
+                    let limit = scratch.best[self.k - 1].0;
+                    if let Some(dd) = dist2_bounded(x, r, limit) {
+                        offer(&mut scratch.best, dd, i as u32);
+                    }
+                }
+            }
+        }
+        &scratch.best
+    }
+
+    /// The oracle: every distance computed, fully sorted by (distance, index), first k.
+    /// Allocates; for tests and checks, not the real-time path.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Knn, KnnParams, Matrix};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0], [1.0], [3.0]]).unwrap();
+    /// let knn = Knn::fit(&x, &[0, 1, 1, 0], KnnParams { k: 2, ..KnnParams::default() }).unwrap();
+    /// assert_eq!(knn.neighbours_exhaustive(&[1.0]), vec![(0.0, 1), (0.0, 2)]);
+    /// ```
+    pub fn neighbours_exhaustive(&self, x: &[f64]) -> Vec<(f64, u32)> {
+        let mut all: Vec<(f64, u32)> = self
+            .train
+            .iter_rows()
+            .enumerate()
+            .map(|(i, r)| (dist2(x, r), i as u32))
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        all.truncate(self.k);
+        all
+    }
+
+    /// Majority vote over neighbour indices (ties -> smallest class code).
+    fn vote(&self, neighbours: &[(f64, u32)], votes: &mut [u32]) -> KnnPrediction {
+        votes.fill(0);
+        for &(_, i) in neighbours {
+            votes[self.labels[i as usize] as usize] += 1;
+        }
+        let mut class = 0;
+        for (c, &v) in votes.iter().enumerate() {
+            if v > votes[class] {
+                class = c;
+            }
+        }
+        KnnPrediction {
+            class: class as u8,
+            share: votes[class] as f64 / self.k as f64,
+        }
+    }
+
+    /// Predicts one instance; no allocation (the real-time path).
+    ///
+    /// `x` must have `dims()` values and `scratch` must come from this model's
+    /// [`Knn::scratch`] (checked by `debug_assert!`).
+    pub fn predict_into(&self, x: &[f64], scratch: &mut KnnScratch) -> KnnPrediction {
+        self.neighbours_into(x, scratch);
+        let KnnScratch { best, votes, .. } = scratch;
+        self.vote(best, votes)
+    }
+
+    /// The oracle's prediction: [`Knn::neighbours_exhaustive`] then the same vote.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Knn, KnnParams, Matrix};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0], [2.0], [3.0]]).unwrap();
+    /// let knn = Knn::fit(&x, &[3, 1, 1, 3], KnnParams { k: 4, ..KnnParams::default() }).unwrap();
+    /// assert_eq!(knn.predict_exhaustive(&[0.0]).class, 1); // 2-2 tie -> smaller code
+    /// ```
+    pub fn predict_exhaustive(&self, x: &[f64]) -> KnnPrediction {
+        let nb = self.neighbours_exhaustive(x);
+        let mut votes = vec![0; self.n_classes.max(1)];
+        self.vote(&nb, &mut votes)
+    }
+
+    /// Predicts every row of `x`, in parallel (rayon), one scratch per worker.
+    ///
+    /// # Panics
+    /// If `x.cols != dims()`.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Knn, KnnParams, Matrix};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0], [10.0], [11.0]]).unwrap();
+    /// let knn = Knn::fit(&x, &[0, 0, 1, 1], KnnParams { k: 1, ..KnnParams::default() }).unwrap();
+    /// let p = knn.predict_batch(&Matrix::from_rows(&[[0.5], [10.5]]).unwrap());
+    /// assert_eq!(p.iter().map(|p| p.class).collect::<Vec<_>>(), vec![0, 1]);
+    /// ```
+    pub fn predict_batch(&self, x: &Matrix) -> Vec<KnnPrediction> {
+        assert_eq!(x.cols, self.dims, "knn: column count differs from fit");
+        let mut out = vec![
+            KnnPrediction {
+                class: 0,
+                share: 0.0
+            };
+            x.rows
+        ];
+        out.par_chunks_mut(256).enumerate().for_each_init(
+            || self.scratch(),
+            |s, (c, chunk)| {
+                for (j, o) in chunk.iter_mut().enumerate() {
+                    *o = self.predict_into(x.row(c * 256 + j), s);
+                }
+            },
+        );
+        out
+    }
+}

@@ -1,0 +1,279 @@
+//! Principal component analysis by eigen-decomposition of the covariance matrix.
+
+use crate::{LearnError, Matrix};
+use nalgebra::{DMatrix, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+/// A fitted PCA projection keeping the leading components.
+///
+/// Fitting: centre the columns, form the sample covariance `XᵀX / (n - 1)` (scikit-learn's
+/// normalisation), eigen-decompose it with `nalgebra::SymmetricEigen`, sort the eigenpairs by
+/// decreasing eigenvalue and keep the fewest leading components whose cumulative explained
+/// variance ratio is `>= variance` (scikit-learn uses a strict `>`; the two differ only
+/// when a cumulative ratio equals the threshold exactly). Rounding can make tiny eigenvalues
+/// negative; they are clamped to 0.
+///
+/// Sign convention: each component is flipped so that its largest-magnitude loading is
+/// positive (the first such loading on ties), which makes the projection deterministic. The
+/// sign does not change Euclidean distances, so KNN is unaffected.
+///
+/// Transform: `(x - mean) · components`. Not for: data with more columns than rows in
+/// the thousands (the covariance is `d x d` and dense), or whitening (components are not
+/// rescaled).
+///
+/// ```
+/// use wristemg_learn::{Matrix, Pca};
+/// // Points on the line y = 2x: one component explains everything.
+/// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 2.0], [2.0, 4.0], [3.0, 6.0]]).unwrap();
+/// let p = Pca::fit(&x, 0.95).unwrap();
+/// assert_eq!(p.n_components(), 1);
+/// assert!((p.explained_variance_ratio()[0] - 1.0).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pca {
+    mean: Vec<f64>,
+    /// `dims x n_components`, row-major: column `k` is component `k`.
+    components: Matrix,
+    explained_variance: Vec<f64>,
+    explained_variance_ratio: Vec<f64>,
+    all_ratios: Vec<f64>,
+}
+
+impl Pca {
+    /// Fits on `x` (normally standardised) and keeps components up to the `variance`
+    /// cumulative ratio, `0 < variance <= 1`. Needs at least two rows.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0]]).unwrap();
+    /// assert!(Pca::fit(&x, 0.0).is_err());
+    /// assert!(Pca::fit(&Matrix::zeros(1, 2), 0.95).is_err());
+    /// ```
+    pub fn fit(x: &Matrix, variance: f64) -> Result<Self, LearnError> {
+        if !(variance > 0.0 && variance <= 1.0) {
+            return Err(LearnError::InvalidParam {
+                name: "variance",
+                value: variance.to_string(),
+                expected: "a ratio in (0, 1]",
+            });
+        }
+        if x.rows < 2 {
+            return Err(LearnError::TooFew {
+                what: "pca",
+                needed: 2,
+                got: x.rows,
+            });
+        }
+        if x.cols == 0 {
+            return Err(LearnError::Shape {
+                what: "pca columns",
+                expected: 1,
+                got: 0,
+            });
+        }
+        x.check_finite("pca input")?;
+        let d = x.cols;
+        let n = x.rows as f64;
+        let mut mean = vec![0.0; d];
+        for r in x.iter_rows() {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n);
+        let mut cov = vec![0.0; d * d];
+        let mut c = vec![0.0; d];
+        for r in x.iter_rows() {
+            for ((ci, v), m) in c.iter_mut().zip(r).zip(&mean) {
+                *ci = v - m;
+            }
+            // Upper triangle only; mirrored below.
+            for i in 0..d {
+                let ci = c[i];
+                let row = &mut cov[i * d..(i + 1) * d];
+                for j in i..d {
+                    row[j] += ci * c[j];
+                }
+            }
+        }
+        for i in 0..d {
+            for j in i..d {
+                let v = cov[i * d + j] / (n - 1.0);
+                cov[i * d + j] = v;
+                cov[j * d + i] = v;
+            }
+        }
+        let eig = SymmetricEigen::new(DMatrix::from_row_slice(d, d, &cov));
+        let mut order: Vec<usize> = (0..d).collect();
+        // Descending eigenvalue; index order on exact ties keeps it deterministic.
+        order.sort_by(|&a, &b| {
+            eig.eigenvalues[b]
+                .total_cmp(&eig.eigenvalues[a])
+                .then(a.cmp(&b))
+        });
+        let values: Vec<f64> = order.iter().map(|&k| eig.eigenvalues[k].max(0.0)).collect();
+        let total: f64 = values.iter().sum();
+        let all_ratios: Vec<f64> = if total > 0.0 {
+            values.iter().map(|v| v / total).collect()
+        } else {
+            // All columns constant: nothing to explain; keep one (zero) component.
+            let mut r = vec![0.0; d];
+            r[0] = 1.0;
+            r
+        };
+        let mut keep = d;
+        let mut cum = 0.0;
+        for (k, r) in all_ratios.iter().enumerate() {
+            cum += r;
+            if cum >= variance {
+                keep = k + 1;
+                break;
+            }
+        }
+        let mut components = Matrix::zeros(d, keep);
+        for (k, &src) in order.iter().take(keep).enumerate() {
+            let v = eig.eigenvectors.column(src);
+            let mut big = 0usize;
+            for i in 1..d {
+                if v[i].abs() > v[big].abs() {
+                    big = i;
+                }
+            }
+            let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
+            for i in 0..d {
+                components.data[i * keep + k] = sign * v[i];
+            }
+        }
+        Ok(Self {
+            mean,
+            components,
+            explained_variance: values[..keep].to_vec(),
+            explained_variance_ratio: all_ratios[..keep].to_vec(),
+            all_ratios,
+        })
+    }
+
+    /// Number of retained components (the output dimension).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 1.0], [1.0, 0.0], [2.0, 2.0]]).unwrap();
+    /// assert_eq!(Pca::fit(&x, 1.0).unwrap().n_components(), 2);
+    /// ```
+    pub fn n_components(&self) -> usize {
+        self.components.cols
+    }
+
+    /// Input dimension.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 1.0], [1.0, 0.0]]).unwrap();
+    /// assert_eq!(Pca::fit(&x, 0.9).unwrap().dims(), 2);
+    /// ```
+    pub fn dims(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Explained variance ratio of each retained component, descending.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [2.0, 1.0]]).unwrap();
+    /// let r = Pca::fit(&x, 1.0).unwrap().explained_variance_ratio().to_vec();
+    /// assert!((r[0] - 0.8).abs() < 1e-12 && (r[1] - 0.2).abs() < 1e-12);
+    /// ```
+    pub fn explained_variance_ratio(&self) -> &[f64] {
+        &self.explained_variance_ratio
+    }
+
+    /// Explained variance ratio of every component, retained or not, descending.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [2.0, 1.0]]).unwrap();
+    /// assert_eq!(Pca::fit(&x, 0.5).unwrap().all_explained_variance_ratio().len(), 2);
+    /// ```
+    pub fn all_explained_variance_ratio(&self) -> &[f64] {
+        &self.all_ratios
+    }
+
+    /// Eigenvalues (variances along the components, `n - 1` normalisation) retained.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0], [2.0]]).unwrap();
+    /// assert!((Pca::fit(&x, 1.0).unwrap().explained_variance()[0] - 2.0).abs() < 1e-12);
+    /// ```
+    pub fn explained_variance(&self) -> &[f64] {
+        &self.explained_variance
+    }
+
+    /// The fitted column means.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0], [2.0]]).unwrap();
+    /// assert_eq!(Pca::fit(&x, 1.0).unwrap().mean(), &[1.0]);
+    /// ```
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// The components as a `dims x n_components` matrix (column `k` = component `k`).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0]]).unwrap();
+    /// let c = Pca::fit(&x, 0.9).unwrap().components().clone();
+    /// assert!((c.data[0] - 0.5f64.sqrt()).abs() < 1e-12);
+    /// ```
+    pub fn components(&self) -> &Matrix {
+        &self.components
+    }
+
+    /// Projects one row into `out` (`n_components()` values); does not allocate.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0]]).unwrap();
+    /// let p = Pca::fit(&x, 0.9).unwrap();
+    /// let mut out = [0.0];
+    /// p.transform_row_into(&[1.0, 1.0], &mut out);
+    /// assert!((out[0] - 0.5f64.sqrt()).abs() < 1e-12);
+    /// ```
+    pub fn transform_row_into(&self, x: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(x.len(), self.dims());
+        debug_assert_eq!(out.len(), self.n_components());
+        let k = self.n_components();
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for (i, (v, m)) in x.iter().zip(&self.mean).enumerate() {
+            let c = v - m;
+            let comp = &self.components.data[i * k..(i + 1) * k];
+            for (o, w) in out.iter_mut().zip(comp) {
+                *o += c * w;
+            }
+        }
+    }
+
+    /// Projects every row.
+    ///
+    /// # Panics
+    /// If `x.cols != self.dims()`.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0]]).unwrap();
+    /// let z = Pca::fit(&x, 0.9).unwrap().transform(&x);
+    /// assert_eq!((z.rows, z.cols), (2, 1));
+    /// ```
+    pub fn transform(&self, x: &Matrix) -> Matrix {
+        assert_eq!(x.cols, self.dims(), "pca: column count differs from fit");
+        let k = self.n_components();
+        let mut out = Matrix::zeros(x.rows, k);
+        for (r, o) in x.iter_rows().zip(out.data.chunks_exact_mut(k.max(1))) {
+            self.transform_row_into(r, o);
+        }
+        out
+    }
+}

@@ -1,0 +1,145 @@
+//! Per-column standardisation: `(x - mean) / std`.
+
+use crate::{LearnError, Matrix};
+use serde::{Deserialize, Serialize};
+
+/// Column means and population standard deviations, fitted on training data.
+///
+/// The scale of a column is its population standard deviation (divide by `n`, as
+/// scikit-learn's `StandardScaler`). A column whose standard deviation is below
+/// `10 * f64::EPSILON * max(1, |mean|)` (constant up to rounding) gets scale 1, so it is
+/// only centred: dividing by a zero or round-off std would blow noise up to order one.
+///
+/// Not for: robust scaling (outliers move the mean and std) or data with missing values.
+///
+/// ```
+/// use wristemg_learn::{Matrix, Standardiser};
+/// let mut x = Matrix::from_rows(&[[1.0, 5.0], [3.0, 5.0]]).unwrap();
+/// let s = Standardiser::fit(&x).unwrap();
+/// s.transform(&mut x);
+/// assert_eq!(x.data, vec![-1.0, 0.0, 1.0, 0.0]);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standardiser {
+    mean: Vec<f64>,
+    scale: Vec<f64>,
+}
+
+impl Standardiser {
+    /// Fits the column means and scales. Needs at least one row and finite values.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// assert!(Standardiser::fit(&Matrix::zeros(0, 2)).is_err());
+    /// ```
+    pub fn fit(x: &Matrix) -> Result<Self, LearnError> {
+        if x.rows == 0 {
+            return Err(LearnError::TooFew {
+                what: "standardiser",
+                needed: 1,
+                got: 0,
+            });
+        }
+        x.check_finite("standardiser input")?;
+        let n = x.rows as f64;
+        let mut mean = vec![0.0; x.cols];
+        for r in x.iter_rows() {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n);
+        // Two passes (mean, then squared deviations) for accuracy on large offsets.
+        let mut var = vec![0.0; x.cols];
+        for r in x.iter_rows() {
+            for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
+                let d = v - m;
+                *s += d * d;
+            }
+        }
+        let scale = var
+            .iter()
+            .zip(&mean)
+            .map(|(s, m)| {
+                let sd = (s / n).sqrt();
+                if sd <= 10.0 * f64::EPSILON * m.abs().max(1.0) {
+                    1.0
+                } else {
+                    sd
+                }
+            })
+            .collect();
+        Ok(Self { mean, scale })
+    }
+
+    /// Number of columns.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let s = Standardiser::fit(&Matrix::zeros(2, 3)).unwrap();
+    /// assert_eq!(s.dims(), 3);
+    /// ```
+    pub fn dims(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// The fitted column means.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let s = Standardiser::fit(&Matrix::new(2, 1, vec![1.0, 3.0]).unwrap()).unwrap();
+    /// assert_eq!(s.mean(), &[2.0]);
+    /// ```
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// The fitted scales (population std, or 1 for constant columns).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let s = Standardiser::fit(&Matrix::new(2, 1, vec![1.0, 3.0]).unwrap()).unwrap();
+    /// assert_eq!(s.scale(), &[1.0]);
+    /// ```
+    pub fn scale(&self) -> &[f64] {
+        &self.scale
+    }
+
+    /// Standardises one row in place; does not allocate (the real-time path).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let s = Standardiser::fit(&Matrix::new(2, 1, vec![0.0, 4.0]).unwrap()).unwrap();
+    /// let mut r = [4.0];
+    /// s.transform_row(&mut r);
+    /// assert_eq!(r, [1.0]);
+    /// ```
+    pub fn transform_row(&self, row: &mut [f64]) {
+        debug_assert_eq!(row.len(), self.mean.len());
+        for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.scale) {
+            *v = (*v - m) / s;
+        }
+    }
+
+    /// Standardises every row in place.
+    ///
+    /// # Panics
+    /// If `x.cols != self.dims()`.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let mut x = Matrix::new(2, 1, vec![0.0, 4.0]).unwrap();
+    /// Standardiser::fit(&x).unwrap().transform(&mut x);
+    /// assert_eq!(x.data, vec![-1.0, 1.0]);
+    /// ```
+    pub fn transform(&self, x: &mut Matrix) {
+        assert_eq!(
+            x.cols,
+            self.dims(),
+            "standardiser: column count differs from fit"
+        );
+        for r in x.data.chunks_exact_mut(self.dims().max(1)) {
+            self.transform_row(r);
+        }
+    }
+}

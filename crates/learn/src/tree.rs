@@ -1,0 +1,406 @@
+//! CART regression tree with squared-error splits.
+
+use crate::{LearnError, Matrix};
+use serde::{Deserialize, Serialize};
+
+/// Regression-tree hyperparameters (scikit-learn's names and meanings).
+///
+/// ```
+/// use wristemg_learn::TreeParams;
+/// let p = TreeParams::default();
+/// assert_eq!((p.min_samples_leaf, p.min_samples_split, p.max_depth), (10, 2, None));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TreeParams {
+    /// A split is allowed only if both children keep at least this many samples
+    /// (the paper's minimum leaf size of 10).
+    pub min_samples_leaf: usize,
+    /// A node with fewer samples is not split.
+    pub min_samples_split: usize,
+    /// Maximum depth (root = depth 0); `None` = unlimited.
+    pub max_depth: Option<usize>,
+}
+
+impl Default for TreeParams {
+    fn default() -> Self {
+        Self {
+            min_samples_leaf: 10,
+            min_samples_split: 2,
+            max_depth: None,
+        }
+    }
+}
+
+const LEAF: u32 = u32::MAX;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct TreeNode {
+    /// Split feature, or `LEAF`.
+    feature: u32,
+    /// Go left when `x[feature] <= threshold`.
+    threshold: f64,
+    left: u32,
+    right: u32,
+    /// Mean target of the node's training samples (the prediction at a leaf).
+    value: f64,
+    samples: u32,
+}
+
+/// A fitted CART regression tree (squared error).
+///
+/// # Fitting rules
+/// - A node is a leaf when it is at `max_depth`, has fewer than `min_samples_split` or
+///   fewer than `2 * min_samples_leaf` samples, or all its targets are equal.
+/// - Candidate thresholds are midpoints between consecutive distinct sorted values of a
+///   feature in the node (`a/2 + b/2`; if rounding makes it equal to `b`, `a` is used, as
+///   scikit-learn does); a sample goes left when `x <= threshold`. A candidate is valid
+///   only if both children keep `>= min_samples_leaf` samples.
+/// - The best split maximises the impurity decrease, computed as the proxy
+///   `S_l²/n_l + S_r²/n_r` on targets centred at the node mean. Exact ties in that value
+///   go to the lowest feature index, then the lowest threshold. A node splits whenever a
+///   valid candidate exists, even with zero decrease (as scikit-learn with
+///   `min_impurity_decrease = 0`).
+/// - Prediction: the mean target of the leaf reached.
+///
+/// Fitting presorts every feature once and then partitions the sorted index lists stably
+/// at each split, so a level costs `O(n · features)`.
+///
+/// Not for: extrapolation (predictions are piecewise constant, bounded by the training
+/// targets), smooth outputs (the paper low-passes them at 1 Hz), or missing values.
+///
+/// ```
+/// use wristemg_learn::{Matrix, RegressionTree, TreeParams};
+/// let x = Matrix::from_rows(&[[0.0], [1.0], [2.0], [3.0]]).unwrap();
+/// let y = [1.0, 1.0, 5.0, 5.0];
+/// let p = TreeParams { min_samples_leaf: 1, ..TreeParams::default() };
+/// let t = RegressionTree::fit(&x, &y, p).unwrap();
+/// assert_eq!(t.predict_one(&[0.4]), 1.0);
+/// assert_eq!(t.predict_one(&[2.6]), 5.0);
+/// assert_eq!(t.n_leaves(), 2);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegressionTree {
+    dims: usize,
+    nodes: Vec<TreeNode>,
+}
+
+struct Split {
+    feature: usize,
+    threshold: f64,
+    /// Number of samples going left.
+    n_left: usize,
+    proxy: f64,
+}
+
+impl RegressionTree {
+    /// Fits on rows `x` and targets `y`.
+    ///
+    /// Errors: no rows or columns, a target count different from the row count, non-finite values,
+    /// `min_samples_leaf == 0` or `min_samples_split < 2`.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, RegressionTree, TreeParams};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0]]).unwrap();
+    /// assert!(RegressionTree::fit(&x, &[1.0], TreeParams::default()).is_err());
+    /// ```
+    pub fn fit(x: &Matrix, y: &[f64], params: TreeParams) -> Result<Self, LearnError> {
+        if params.min_samples_leaf == 0 {
+            return Err(LearnError::InvalidParam {
+                name: "min_samples_leaf",
+                value: "0".into(),
+                expected: "at least 1",
+            });
+        }
+        if params.min_samples_split < 2 {
+            return Err(LearnError::InvalidParam {
+                name: "min_samples_split",
+                value: params.min_samples_split.to_string(),
+                expected: "at least 2",
+            });
+        }
+        if x.rows == 0 {
+            return Err(LearnError::TooFew {
+                what: "regression tree",
+                needed: 1,
+                got: 0,
+            });
+        }
+        if x.cols == 0 {
+            return Err(LearnError::Shape {
+                what: "regression tree features",
+                expected: 1,
+                got: 0,
+            });
+        }
+        if x.rows >= u32::MAX as usize {
+            return Err(LearnError::InvalidParam {
+                name: "training rows",
+                value: x.rows.to_string(),
+                expected: "fewer than u32::MAX",
+            });
+        }
+        if y.len() != x.rows {
+            return Err(LearnError::Shape {
+                what: "regression tree targets",
+                expected: x.rows,
+                got: y.len(),
+            });
+        }
+        x.check_finite("regression tree features")?;
+        if let Some(p) = y.iter().position(|v| !v.is_finite()) {
+            return Err(LearnError::NonFinite {
+                what: "regression tree targets",
+                row: p,
+                col: 0,
+            });
+        }
+        Ok(Builder::new(x, y, params).run())
+    }
+
+    /// Feature dimension.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// Number of leaves.
+    pub fn n_leaves(&self) -> usize {
+        self.nodes.iter().filter(|n| n.feature == LEAF).count()
+    }
+
+    /// Depth (a single leaf has depth 0).
+    pub fn depth(&self) -> usize {
+        fn go(t: &RegressionTree, i: usize) -> usize {
+            let n = &t.nodes[i];
+            if n.feature == LEAF {
+                0
+            } else {
+                1 + go(t, n.left as usize).max(go(t, n.right as usize))
+            }
+        }
+        go(self, 0)
+    }
+
+    /// The number of training samples in the leaf `x` falls into.
+    pub fn leaf_samples(&self, x: &[f64]) -> usize {
+        self.nodes[self.leaf_of(x)].samples as usize
+    }
+
+    fn leaf_of(&self, x: &[f64]) -> usize {
+        debug_assert_eq!(x.len(), self.dims);
+        let mut i = 0;
+        loop {
+            let n = &self.nodes[i];
+            if n.feature == LEAF {
+                return i;
+            }
+            i = if x[n.feature as usize] <= n.threshold {
+                n.left as usize
+            } else {
+                n.right as usize
+            };
+        }
+    }
+
+    /// Predicts one instance; no allocation, no scratch (the real-time path).
+    pub fn predict_one(&self, x: &[f64]) -> f64 {
+        self.nodes[self.leaf_of(x)].value
+    }
+
+    /// Predicts every row.
+    ///
+    /// # Panics
+    /// If `x.cols != dims()`.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, RegressionTree, TreeParams};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0]]).unwrap();
+    /// let t = RegressionTree::fit(&x, &[2.0, 4.0], TreeParams::default()).unwrap();
+    /// assert_eq!(t.predict(&x), vec![3.0, 3.0]); // too few samples to split
+    /// ```
+    pub fn predict(&self, x: &Matrix) -> Vec<f64> {
+        assert_eq!(x.cols, self.dims, "tree: column count differs from fit");
+        x.iter_rows().map(|r| self.predict_one(r)).collect()
+    }
+}
+
+/// Fitting state: column-major features and one sorted index list per feature.
+struct Builder<'a> {
+    n: usize,
+    d: usize,
+    cols: Vec<f64>,
+    y: &'a [f64],
+    params: TreeParams,
+    /// `sorted[j * n .. (j + 1) * n]`: sample indices; within each node's range, ordered
+    /// by feature `j` (ties by sample index).
+    sorted: Vec<u32>,
+    goes_left: Vec<bool>,
+    tmp: Vec<u32>,
+    nodes: Vec<TreeNode>,
+}
+
+impl<'a> Builder<'a> {
+    fn new(x: &Matrix, y: &'a [f64], params: TreeParams) -> Self {
+        let (n, d) = (x.rows, x.cols);
+        let mut cols = vec![0.0; n * d];
+        for (i, r) in x.iter_rows().enumerate() {
+            for (j, v) in r.iter().enumerate() {
+                cols[j * n + i] = *v;
+            }
+        }
+        let mut sorted = Vec::with_capacity(n * d);
+        for j in 0..d {
+            let c = &cols[j * n..(j + 1) * n];
+            let mut idx: Vec<u32> = (0..n as u32).collect();
+            idx.sort_by(|&a, &b| c[a as usize].total_cmp(&c[b as usize]).then(a.cmp(&b)));
+            sorted.extend_from_slice(&idx);
+        }
+        Self {
+            n,
+            d,
+            cols,
+            y,
+            params,
+            sorted,
+            goes_left: vec![false; n],
+            tmp: vec![0; n],
+            nodes: Vec::new(),
+        }
+    }
+
+    fn run(mut self) -> RegressionTree {
+        // (node id, start, end, depth); children are filled when popped.
+        let mut stack = vec![(0u32, 0usize, self.n, 0usize)];
+        self.nodes.push(self.leaf_node(0, self.n));
+        while let Some((id, start, end, depth)) = stack.pop() {
+            let Some(split) = self.best_split(start, end, depth) else {
+                continue;
+            };
+            self.partition(start, end, &split);
+            let mid = start + split.n_left;
+            let left = self.nodes.len() as u32;
+            self.nodes.push(self.leaf_node(start, mid));
+            let right = self.nodes.len() as u32;
+            self.nodes.push(self.leaf_node(mid, end));
+            let node = &mut self.nodes[id as usize];
+            node.feature = split.feature as u32;
+            node.threshold = split.threshold;
+            node.left = left;
+            node.right = right;
+            stack.push((right, mid, end, depth + 1));
+            stack.push((left, start, mid, depth + 1));
+        }
+        RegressionTree {
+            dims: self.d,
+            nodes: self.nodes,
+        }
+    }
+
+    /// The samples of a node (in feature 0's order; `fit` guarantees a feature exists).
+    fn members(&self, start: usize, end: usize) -> impl Iterator<Item = usize> + '_ {
+        self.sorted[start..end].iter().map(|&i| i as usize)
+    }
+
+    fn leaf_node(&self, start: usize, end: usize) -> TreeNode {
+        let sum: f64 = self.members(start, end).map(|i| self.y[i]).sum();
+        TreeNode {
+            feature: LEAF,
+            threshold: 0.0,
+            left: 0,
+            right: 0,
+            value: sum / (end - start) as f64,
+            samples: (end - start) as u32,
+        }
+    }
+
+    fn best_split(&self, start: usize, end: usize, depth: usize) -> Option<Split> {
+        let n_node = end - start;
+        let p = &self.params;
+        if p.max_depth.is_some_and(|m| depth >= m)
+            || n_node < p.min_samples_split
+            || n_node < 2 * p.min_samples_leaf
+        {
+            return None;
+        }
+        let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+        for i in self.members(start, end) {
+            let v = self.y[i];
+            lo = lo.min(v);
+            hi = hi.max(v);
+            sum += v;
+        }
+        if lo == hi {
+            return None;
+        }
+        let mean = sum / n_node as f64;
+        // Centred node total (near zero, but not exactly, after rounding).
+        let total: f64 = self.members(start, end).map(|i| self.y[i] - mean).sum();
+        let leaf = p.min_samples_leaf;
+        let mut best: Option<Split> = None;
+        for j in 0..self.d {
+            let col = &self.cols[j * self.n..(j + 1) * self.n];
+            let idx = &self.sorted[j * self.n + start..j * self.n + end];
+            let mut sl = 0.0;
+            for pos in 0..n_node - 1 {
+                let s = idx[pos] as usize;
+                sl += self.y[s] - mean;
+                let nl = pos + 1;
+                if nl < leaf {
+                    continue;
+                }
+                let nr = n_node - nl;
+                if nr < leaf {
+                    break;
+                }
+                let a = col[s];
+                let b = col[idx[pos + 1] as usize];
+                if b <= a {
+                    continue;
+                }
+                let sr = total - sl;
+                let proxy = sl * sl / nl as f64 + sr * sr / nr as f64;
+                if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
+                    let mut t = a / 2.0 + b / 2.0;
+                    if t >= b || !t.is_finite() {
+                        t = a;
+                    }
+                    best = Some(Split {
+                        feature: j,
+                        threshold: t,
+                        n_left: nl,
+                        proxy,
+                    });
+                }
+            }
+        }
+        best
+    }
+
+    /// Stable partition of every feature's list in `start..end` into left | right.
+    fn partition(&mut self, start: usize, end: usize, split: &Split) {
+        let n = self.n;
+        let col = &self.cols[split.feature * n..(split.feature + 1) * n];
+        for &s in &self.sorted[start..end] {
+            self.goes_left[s as usize] = col[s as usize] <= split.threshold;
+        }
+        for j in 0..self.d {
+            let range = &mut self.sorted[j * n + start..j * n + end];
+            let (mut l, mut r) = (0, 0);
+            let tmp = &mut self.tmp[..end - start];
+            for &s in range.iter() {
+                if self.goes_left[s as usize] {
+                    tmp[l] = s;
+                    l += 1;
+                } else {
+                    r += 1;
+                    tmp[end - start - r] = s;
+                }
+            }
+            debug_assert_eq!(l, split.n_left);
+            range[..l].copy_from_slice(&tmp[..l]);
+            // Rights were written from the back; restore their order.
+            for (dst, src) in range[l..].iter_mut().zip(tmp[l..].iter().rev()) {
+                *dst = *src;
+            }
+        }
+    }
+}

@@ -1,0 +1,182 @@
+//! KNN: the fast searches against the exhaustive oracle, tie rules, batch = single.
+// Index loops mirror the matrix formulas being checked.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use common::*;
+use proptest::prelude::*;
+use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix};
+
+fn check_same(knn: &Knn, queries: &Matrix) {
+    let mut s = knn.scratch();
+    for q in queries.iter_rows() {
+        let fast = knn.neighbours_into(q, &mut s).to_vec();
+        let oracle = knn.neighbours_exhaustive(q);
+        assert_eq!(fast, oracle, "query {q:?}");
+        assert_eq!(knn.predict_into(q, &mut s), knn.predict_exhaustive(q));
+    }
+}
+
+fn both(x: &Matrix, y: &[u8], k: usize) -> [Knn; 2] {
+    [KnnAlgorithm::Brute, KnnAlgorithm::KdTree]
+        .map(|algorithm| Knn::fit(x, y, KnnParams { k, algorithm }).unwrap())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    /// Small integer grids: many exact duplicates and distance ties.
+    #[test]
+    fn fast_equals_oracle_on_grids(
+        d in 1usize..6,
+        n in 20usize..400,
+        k in 1usize..16,
+        levels in 2i32..5,
+        seed in any::<u64>(),
+    ) {
+        let mut r = rng(seed);
+        use rand::RngExt;
+        let x = Matrix::new(n, d, (0..n * d).map(|_| r.random_range(0..levels) as f64).collect()).unwrap();
+        let y: Vec<u8> = (0..n).map(|_| r.random_range(0..4u8)).collect();
+        let q = Matrix::new(30, d, (0..30 * d).map(|_| r.random_range(-1..levels + 1) as f64 * 0.5).collect()).unwrap();
+        for knn in both(&x, &y, k.min(n)) {
+            check_same(&knn, &q);
+            check_same(&knn, &x);
+        }
+    }
+
+    /// Continuous clustered data, with some rows duplicated.
+    #[test]
+    fn fast_equals_oracle_on_clusters(
+        d in 1usize..16,
+        n in 50usize..600,
+        seed in any::<u64>(),
+    ) {
+        let mut r = rng(seed);
+        let (mut x, y) = clusters(&mut r, n, d, 6, 0.7);
+        for i in (0..n).step_by(7) {
+            let src = x.row((i * 31) % n).to_vec();
+            x.row_mut(i).copy_from_slice(&src);
+        }
+        let (q, _) = clusters(&mut r, 40, d, 6, 1.5);
+        for knn in both(&x, &y, 10) {
+            check_same(&knn, &q);
+        }
+    }
+}
+
+#[test]
+fn distance_ties_take_the_smaller_index() {
+    // Four training points at distance 1 from the query; k = 2 takes indices 0 and 1
+    // whatever their classes.
+    let x =
+        Matrix::from_rows(&[[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [9.0, 9.0]]).unwrap();
+    let y = [5, 3, 1, 1, 1];
+    for knn in both(&x, &y, 2) {
+        let mut s = knn.scratch();
+        let nb: Vec<u32> = knn
+            .neighbours_into(&[0.0, 0.0], &mut s)
+            .iter()
+            .map(|p| p.1)
+            .collect();
+        assert_eq!(nb, vec![0, 1]);
+        // 1-1 vote between codes 5 and 3 -> the smaller code.
+        let p = knn.predict_into(&[0.0, 0.0], &mut s);
+        assert_eq!((p.class, p.share), (3, 0.5));
+    }
+}
+
+#[test]
+fn vote_tie_goes_to_smallest_code_and_share_is_votes_over_k() {
+    let x = Matrix::from_rows(&[[0.0], [0.1], [0.2], [0.3], [0.4], [0.5], [10.0]]).unwrap();
+    let y = [4, 2, 4, 2, 0, 0, 1];
+    for knn in both(&x, &y, 6) {
+        let mut s = knn.scratch();
+        let p = knn.predict_into(&[0.25], &mut s);
+        // Votes: 4 -> 2, 2 -> 2, 0 -> 2: smallest code wins.
+        assert_eq!((p.class, p.share), (0, 2.0 / 6.0));
+    }
+    let knn = Knn::fit(
+        &x,
+        &y,
+        KnnParams {
+            k: 3,
+            ..KnnParams::default()
+        },
+    )
+    .unwrap();
+    let p = knn.predict_exhaustive(&[0.0]);
+    assert_eq!((p.class, p.share), (4, 2.0 / 3.0));
+}
+
+#[test]
+fn batch_equals_single_and_serde_round_trips() {
+    let mut r = rng(seed());
+    let (x, y) = clusters(&mut r, 3000, 4, 6, 1.0);
+    let (q, _) = clusters(&mut r, 1000, 4, 6, 1.0);
+    let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+    assert!(knn.uses_kdtree());
+    let batch = knn.predict_batch(&q);
+    let mut s = knn.scratch();
+    for (i, b) in batch.iter().enumerate() {
+        assert_eq!(*b, knn.predict_into(q.row(i), &mut s));
+    }
+    let back: Knn = serde_json::from_str(&serde_json::to_string(&knn).unwrap()).unwrap();
+    assert_eq!(back.predict_batch(&q), batch);
+}
+
+#[test]
+fn auto_picks_by_dimension() {
+    let mut r = rng(7);
+    let (x, y) = clusters(&mut r, 500, wristemg_learn::KDTREE_MAX_DIMS, 3, 1.0);
+    assert!(
+        Knn::fit(&x, &y, KnnParams::default())
+            .unwrap()
+            .uses_kdtree()
+    );
+    let (x, y) = clusters(&mut r, 500, wristemg_learn::KDTREE_MAX_DIMS + 1, 3, 1.0);
+    assert!(
+        !Knn::fit(&x, &y, KnnParams::default())
+            .unwrap()
+            .uses_kdtree()
+    );
+}
+
+#[test]
+fn fit_rejects_bad_input() {
+    let x = Matrix::from_rows(&[[0.0], [1.0], [2.0]]).unwrap();
+    assert!(
+        Knn::fit(
+            &x,
+            &[0, 1],
+            KnnParams {
+                k: 1,
+                ..KnnParams::default()
+            }
+        )
+        .is_err()
+    );
+    assert!(
+        Knn::fit(
+            &x,
+            &[0, 1, 1],
+            KnnParams {
+                k: 0,
+                ..KnnParams::default()
+            }
+        )
+        .is_err()
+    );
+    let nan = Matrix::from_rows(&[[0.0], [f64::NAN]]).unwrap();
+    assert!(
+        Knn::fit(
+            &nan,
+            &[0, 1],
+            KnnParams {
+                k: 1,
+                ..KnnParams::default()
+            }
+        )
+        .is_err()
+    );
+}

@@ -1,0 +1,223 @@
+//! PCA against closed forms and hand-computed cases.
+// Index loops mirror the matrix formulas being checked.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use common::*;
+use nalgebra::{DMatrix, SymmetricEigen};
+use wristemg_learn::{Matrix, Pca, Standardiser};
+
+/// Axis points (±a, 0, 0), (0, ±b, 0), (0, 0, ±c), rotated by `rot` (rows = new axes).
+fn axis_points(a: f64, b: f64, c: f64, rot: &[[f64; 3]; 3]) -> Matrix {
+    let base = [
+        [a, 0.0, 0.0],
+        [-a, 0.0, 0.0],
+        [0.0, b, 0.0],
+        [0.0, -b, 0.0],
+        [0.0, 0.0, c],
+        [0.0, 0.0, -c],
+    ];
+    let rows: Vec<[f64; 3]> = base
+        .iter()
+        .map(|p| {
+            let mut q = [0.0; 3];
+            for (i, qi) in q.iter_mut().enumerate() {
+                // x' = sum_k p_k * axis_k (axis_k = rot[k]) + an offset.
+                *qi = (0..3).map(|k| p[k] * rot[k][i]).sum::<f64>() + 10.0 * (i as f64 + 1.0);
+            }
+            q
+        })
+        .collect();
+    Matrix::from_rows(&rows).unwrap()
+}
+
+fn rotation() -> [[f64; 3]; 3] {
+    // Orthonormal rows: a rotation about z by 30 degrees, then about x by 45 degrees.
+    let (c3, s3) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+    let (c4, s4) = (45f64.to_radians().cos(), 45f64.to_radians().sin());
+    let rz = [[c3, -s3, 0.0], [s3, c3, 0.0], [0.0, 0.0, 1.0]];
+    let rx = [[1.0, 0.0, 0.0], [0.0, c4, -s4], [0.0, s4, c4]];
+    let mut r = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            r[i][j] = (0..3).map(|k| rx[i][k] * rz[k][j]).sum();
+        }
+    }
+    r
+}
+
+#[test]
+fn hand_computed_variances_and_retained_counts() {
+    // Variances along the axes (n - 1 = 5): 2a²/5 = 6, 2b²/5 = 3, 2c²/5 = 1 -> ratios
+    // 0.6, 0.3, 0.1. Cumulative 0.6, 0.9, 1.0.
+    let rot = rotation();
+    let x = axis_points(15f64.sqrt(), 7.5f64.sqrt(), 2.5f64.sqrt(), &rot);
+    let p = Pca::fit(&x, 0.95).unwrap();
+    assert_eq!(p.n_components(), 3);
+    let want = [6.0, 3.0, 1.0];
+    for (k, w) in want.iter().enumerate() {
+        assert!(
+            isclose(p.explained_variance()[k], *w, 1e-12, 1e-12),
+            "{:?}",
+            p.explained_variance()
+        );
+        assert!(isclose(
+            p.explained_variance_ratio()[k],
+            w / 10.0,
+            1e-12,
+            1e-12
+        ));
+        // Component k is the rotated axis k, up to sign.
+        let dot: f64 = (0..3)
+            .map(|i| p.components().data[i * 3 + k] * rot[k][i])
+            .sum();
+        assert!(
+            isclose(dot.abs(), 1.0, 1e-10, 0.0),
+            "component {k}: |dot| = {}",
+            dot.abs()
+        );
+    }
+    assert_eq!(Pca::fit(&x, 0.85).unwrap().n_components(), 2);
+    assert_eq!(Pca::fit(&x, 0.5).unwrap().n_components(), 1);
+    assert_eq!(Pca::fit(&x, 1.0).unwrap().n_components(), 3);
+    assert!(isclose(p.mean()[0], 10.0, 1e-12, 1e-12));
+}
+
+#[test]
+fn two_d_matches_closed_form_eigenvalues() {
+    let mut r = rng(seed());
+    for _ in 0..20 {
+        let n = 50;
+        let mut rows = Vec::new();
+        for _ in 0..n {
+            let u = normal(&mut r);
+            let v = normal(&mut r);
+            rows.push([2.0 * u + 0.3, 0.7 * u + 0.5 * v - 1.0]);
+        }
+        let x = Matrix::from_rows(&rows).unwrap();
+        let mx = rows.iter().map(|p| p[0]).sum::<f64>() / n as f64;
+        let my = rows.iter().map(|p| p[1]).sum::<f64>() / n as f64;
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for p in &rows {
+            a += (p[0] - mx) * (p[0] - mx);
+            b += (p[0] - mx) * (p[1] - my);
+            c += (p[1] - my) * (p[1] - my);
+        }
+        let (a, b, c) = (a / (n - 1) as f64, b / (n - 1) as f64, c / (n - 1) as f64);
+        let disc = (((a - c) / 2.0).powi(2) + b * b).sqrt();
+        let (l1, l2) = ((a + c) / 2.0 + disc, (a + c) / 2.0 - disc);
+        let p = Pca::fit(&x, 1.0).unwrap();
+        assert!(isclose(p.explained_variance()[0], l1, 1e-10, 1e-12));
+        assert!(isclose(p.explained_variance()[1], l2, 1e-10, 1e-12));
+        // The first component solves (C - l1 I) v = 0.
+        let (v0, v1) = (p.components().data[0], p.components().data[2]);
+        assert!((a - l1) * v0 + b * v1 < 1e-9 && ((a - l1) * v0 + b * v1) > -1e-9);
+        // Largest loading positive.
+        assert!(if v0.abs() >= v1.abs() {
+            v0 > 0.0
+        } else {
+            v1 > 0.0
+        });
+    }
+}
+
+#[test]
+fn matches_direct_eigen_decomposition_and_reconstructs() {
+    let mut r = rng(seed() + 1);
+    let (n, d) = (200, 6);
+    let mut x = Matrix::zeros(n, d);
+    for i in 0..n {
+        let f = [normal(&mut r), normal(&mut r), normal(&mut r)];
+        for j in 0..d {
+            x.data[i * d + j] = f[j % 3] * (j as f64 + 1.0) + 0.1 * normal(&mut r);
+        }
+    }
+    Standardiser::fit(&x).unwrap().transform(&mut x);
+    // Direct: nalgebra on the centred data matrix, Xᵀ X / (n - 1).
+    let xm = DMatrix::from_row_slice(n, d, &x.data);
+    let mean = xm.row_mean();
+    let xc = DMatrix::from_fn(n, d, |i, j| xm[(i, j)] - mean[j]);
+    let cov = xc.transpose() * &xc / (n as f64 - 1.0);
+    let mut direct: Vec<f64> = SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .copied()
+        .collect();
+    direct.sort_by(|a, b| b.total_cmp(a));
+    let p = Pca::fit(&x, 1.0).unwrap();
+    assert_eq!(p.n_components(), d);
+    for k in 0..d {
+        assert!(isclose(
+            p.explained_variance()[k],
+            direct[k].max(0.0),
+            1e-9,
+            1e-12
+        ));
+    }
+    // Orthonormal components.
+    let c = p.components();
+    for a in 0..d {
+        for b in 0..d {
+            let dot: f64 = (0..d).map(|i| c.data[i * d + a] * c.data[i * d + b]).sum();
+            assert!(isclose(dot, if a == b { 1.0 } else { 0.0 }, 0.0, 1e-10));
+        }
+    }
+    // Full reconstruction: x = mean + z Cᵀ.
+    let z = p.transform(&x);
+    for i in 0..n {
+        for j in 0..d {
+            let rec: f64 = p.mean()[j]
+                + (0..d)
+                    .map(|k| z.data[i * d + k] * c.data[j * d + k])
+                    .sum::<f64>();
+            assert!(isclose(rec, x.data[i * d + j], 1e-9, 1e-9));
+        }
+    }
+    // Projections are uncorrelated with variance = eigenvalue.
+    let zm = DMatrix::from_row_slice(n, d, &z.data);
+    let zc = zm.transpose() * &zm / (n as f64 - 1.0);
+    for a in 0..d {
+        for b in 0..d {
+            let want = if a == b {
+                p.explained_variance()[a]
+            } else {
+                0.0
+            };
+            assert!(isclose(zc[(a, b)], want, 1e-8, 1e-9));
+        }
+    }
+    // Three latent factors: 95 % is reached with 3 components.
+    assert_eq!(Pca::fit(&x, 0.95).unwrap().n_components(), 3);
+    // Row path = batch path.
+    let p3 = Pca::fit(&x, 0.95).unwrap();
+    let zb = p3.transform(&x);
+    let mut out = vec![0.0; 3];
+    p3.transform_row_into(x.row(7), &mut out);
+    assert_eq!(out, zb.row(7));
+}
+
+#[test]
+fn serde_round_trip_and_errors() {
+    let x = axis_points(1.0, 2.0, 3.0, &rotation());
+    let p = Pca::fit(&x, 0.9).unwrap();
+    let back: Pca = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+    assert_eq!(back, p);
+    let bad = Matrix::new(2, 1, vec![1.0, f64::INFINITY]).unwrap();
+    assert!(Pca::fit(&bad, 0.9).is_err());
+    assert!(Pca::fit(&x, 1.5).is_err());
+}
+
+#[test]
+fn standardiser_population_std_and_constant_column() {
+    let mut x = Matrix::from_rows(&[[1.0, 7.0, 0.0], [2.0, 7.0, 4.0], [3.0, 7.0, 8.0]]).unwrap();
+    let s = Standardiser::fit(&x).unwrap();
+    assert!(isclose(s.scale()[0], (2.0f64 / 3.0).sqrt(), 1e-15, 0.0));
+    assert_eq!(s.scale()[1], 1.0);
+    s.transform(&mut x);
+    assert_eq!(x.column(1), vec![0.0, 0.0, 0.0]);
+    let col2 = x.column(2);
+    let var: f64 = col2.iter().map(|v| v * v).sum::<f64>() / 3.0;
+    assert!(isclose(var, 1.0, 1e-12, 0.0));
+    let back: Standardiser = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+    assert_eq!(back, s);
+}
