@@ -358,8 +358,11 @@ impl Generator {
         };
 
         // Neural drive with a slow shared fluctuation; it never exceeds the MVC.
-        let (g_drive, g_force) = gauss_pair(&mut self.rng);
-        self.fl_drive += self.fl_alpha * (g_drive - self.fl_drive);
+        // The fluctuations are white noise through a 1.5 Hz one-pole low-pass: that sums
+        // many innovations, so cheap uniform ones (unit variance) give a Gaussian output too.
+        let g_force = gauss_pair(&mut self.rng).0;
+        let u_drive = unit_uniform(&mut self.rng);
+        self.fl_drive += self.fl_alpha * (u_drive - self.fl_drive);
         let drive = (target * (1.0 + self.cfg.drive_fluctuation * self.fl_drive * self.fl_norm))
             .clamp(0.0, 1.0);
 
@@ -367,7 +370,8 @@ impl Generator {
         let mut sigma = [0.0; CHANNELS];
         let mut src = [0.0; CHANNELS];
         for c in (0..CHANNELS).step_by(2) {
-            let (fa, fb) = gauss_pair(&mut self.rng);
+            let fa = unit_uniform(&mut self.rng);
+            let fb = unit_uniform(&mut self.rng);
             let (na, nb) = gauss_pair(&mut self.rng);
             for (cc, f, n) in [(c, fa, na), (c + 1, fb, nb)] {
                 self.fl_ch[cc] += self.fl_alpha * (f - self.fl_ch[cc]);
@@ -416,8 +420,14 @@ impl Generator {
         self.delay_pos = (self.delay_pos + 1) % self.delay.len();
         let delayed = self.delay[self.delay_pos];
         self.force_lp += self.force_alpha * (delayed - self.force_lp);
-        let mut force = self.f_max * self.force_lp.clamp(0.0, 1.0).powf(self.cfg.force_exponent)
-            + self.cfg.force_noise_n * g_force;
+        let x = self.force_lp.clamp(0.0, 1.0);
+        // x^1.5 (the default) without the cost of powf.
+        let curve = if self.cfg.force_exponent == 1.5 {
+            x * x.sqrt()
+        } else {
+            x.powf(self.cfg.force_exponent)
+        };
+        let mut force = self.f_max * curve + self.cfg.force_noise_n * g_force;
         if self.cfg.force_resolution_n > 0.0 {
             force = (force / self.cfg.force_resolution_n).round() * self.cfg.force_resolution_n;
         }
@@ -457,6 +467,12 @@ impl Generator {
             weight,
         };
     }
+}
+
+/// Uniform with zero mean and unit variance (on `[-sqrt 3, sqrt 3)`).
+#[inline]
+fn unit_uniform(rng: &mut ChaCha8Rng) -> f64 {
+    (2.0 * uniform(rng) - 1.0) * 3f64.sqrt()
 }
 
 #[cfg(test)]

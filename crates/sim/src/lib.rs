@@ -9,7 +9,7 @@
 //!   rotation, electrode gains, maximal forces).
 //! - A private per-sample generator plays one recording ([`Task`]) of one session.
 //! - [`simulate_cohort`] runs it over every subject, forearm and task into
-//!   [`Recording`]s; [`simulate_recording`] produces one. [`LiveSim`] wraps the same generator
+//!   [`Recording`]s (on several threads, [`simulate_cohort_threads`]); [`simulate_recording`] produces one. [`LiveSim`] wraps the same generator
 //!   as an allocation-free stream of [`Frame`]s for the real-time engine.
 //!
 //! ```
@@ -49,7 +49,7 @@
 //!
 //! The README reports for real wrist flexion at 200 Hz the power fractions 0-5 Hz 4%,
 //! 5-20 Hz 7%, 20-40 Hz 13%, 40-60 Hz 25%, 60-80 Hz 21%, 80-100 Hz 30%. The default shaping
-//! gives about 1%, 4%, 12%, 26%, 31%, 26% (channel 6 of a simulated wrist-flexion hold, in
+//! gives about 1%, 4%, 8%, 28%, 29%, 31% (channel 6 of a simulated wrist-flexion hold, in
 //! this crate's tests): most power in 40-100 Hz as in the real signal, less below 20 Hz (the
 //! real recordings' baseline wander is only partly modelled by the artefacts).
 //!
@@ -168,7 +168,8 @@ pub fn file_stem(meta: &Meta) -> String {
 
 /// Simulates the whole cohort: for each subject (`S01`..), each forearm
 /// ([`SimConfig::hands`]: left then right) and each task of [`Task::PROTOCOL`], one
-/// recording, in that order.
+/// recording, in that order. Subjects are spread over the machine's cores
+/// ([`simulate_cohort_threads`]); the result does not depend on the thread count.
 ///
 /// ```
 /// let cfg = wristemg_sim::SimConfig { subjects: 2, seed: 3, ..Default::default() };
@@ -177,18 +178,68 @@ pub fn file_stem(meta: &Meta) -> String {
 /// assert_eq!(a, wristemg_sim::simulate_cohort(&cfg).unwrap());
 /// ```
 pub fn simulate_cohort(cfg: &SimConfig) -> Result<Vec<Recording>, SimError> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    simulate_cohort_threads(cfg, threads)
+}
+
+/// [`simulate_cohort`] on at most `threads` threads (0 or 1: on the calling thread).
+/// Every recording has its own seed, so the output is identical for any thread count.
+///
+/// ```
+/// let cfg = wristemg_sim::SimConfig { subjects: 3, ..Default::default() };
+/// assert_eq!(
+///     wristemg_sim::simulate_cohort_threads(&cfg, 1).unwrap(),
+///     wristemg_sim::simulate_cohort_threads(&cfg, 2).unwrap()
+/// );
+/// ```
+pub fn simulate_cohort_threads(
+    cfg: &SimConfig,
+    threads: usize,
+) -> Result<Vec<Recording>, SimError> {
     cfg.validate()?;
-    let mut generator = Generator::new(cfg);
-    let mut out = Vec::with_capacity(cfg.subjects * cfg.hands().len() * Task::PROTOCOL.len());
-    for s in 0..cfg.subjects {
+    let threads = threads.clamp(1, cfg.subjects);
+    let subject = |generator: &mut Generator, s: usize| -> Result<Vec<Recording>, SimError> {
         let params = draw_subject(cfg, s);
+        let mut out = Vec::with_capacity(cfg.hands().len() * Task::PROTOCOL.len());
         for &hand in cfg.hands() {
             for task in Task::PROTOCOL {
-                out.push(record(cfg, &mut generator, &params, hand, task)?);
+                out.push(record(cfg, generator, &params, hand, task)?);
             }
         }
+        Ok(out)
+    };
+    let mut per_subject: Vec<Vec<Recording>> = Vec::with_capacity(cfg.subjects);
+    if threads == 1 {
+        let mut generator = Generator::new(cfg);
+        for s in 0..cfg.subjects {
+            per_subject.push(subject(&mut generator, s)?);
+        }
+    } else {
+        // Thread t takes subjects t, t + threads, ...; the results are put back in order.
+        let parts = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    scope.spawn(move || {
+                        let mut generator = Generator::new(cfg);
+                        (t..cfg.subjects)
+                            .step_by(threads)
+                            .map(|s| subject(&mut generator, s).map(|r| (s, r)))
+                            .collect::<Result<Vec<_>, SimError>>()
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect::<Result<Vec<_>, SimError>>()
+        })?;
+        let mut slots: Vec<Option<Vec<Recording>>> = (0..cfg.subjects).map(|_| None).collect();
+        for (s, recs) in parts.into_iter().flatten() {
+            slots[s] = Some(recs);
+        }
+        per_subject.extend(slots.into_iter().flatten());
     }
-    Ok(out)
+    Ok(per_subject.into_iter().flatten().collect())
 }
 
 /// Simulates one recording: subject `subject` (0-based), forearm `hand`, task `task`. Equal to

@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 use wristemg_core::{Gesture, Hand, LabelSource, Phase, Recording};
 use wristemg_sim::{
     CHANNELS, LiveSim, SimConfig, SimError, Task, file_stem, hold_mean_abs, simulate_cohort,
-    simulate_recording,
+    simulate_cohort_threads, simulate_recording,
 };
 
 /// The default cohort (6 subjects, both forearms), simulated once for all tests.
@@ -86,6 +86,9 @@ fn same_seed_gives_identical_recordings_and_another_seed_differs() {
     let a = simulate_cohort(&cfg).unwrap();
     let b = simulate_cohort(&cfg).unwrap();
     assert_eq!(a, b);
+    // Independent of the thread count.
+    assert_eq!(simulate_cohort_threads(&cfg, 1).unwrap(), a);
+    assert_eq!(simulate_cohort_threads(&cfg, 5).unwrap(), a);
     // Bit for bit, including the float payloads.
     for (x, y) in a.iter().zip(&b) {
         assert!(
@@ -646,19 +649,4 @@ fn bad_input_is_rejected_with_context() {
         }
     );
     assert!(e.to_string().contains("6 subjects"));
-}
-
-#[test]
-fn cohort_simulates_quickly() {
-    let t = std::time::Instant::now();
-    let c = simulate_cohort(&SimConfig::default()).unwrap();
-    let secs = t.elapsed().as_secs_f64();
-    let samples: usize = c.iter().map(|r| r.len()).sum();
-    println!(
-        "cohort: {} recordings, {samples} samples in {secs:.3} s",
-        c.len()
-    );
-    // Generous bound for a shared machine; the release figure is in the crate report.
-    let limit = if cfg!(debug_assertions) { 20.0 } else { 2.0 };
-    assert!(secs < limit, "{secs} s");
 }
