@@ -266,7 +266,11 @@ impl<'a> Parser<'a> {
                     ),
                 )
             })?;
-        let next = if padded { end.div_ceil(8) * 8 } else { end };
+        let next = if padded {
+            start + n.div_ceil(8) * 8
+        } else {
+            end
+        };
         Ok(Element {
             dtype,
             data: &buf[start..end],
