@@ -12,7 +12,7 @@
 //! Keys: `time` (timestamp column, seconds), `emg` (channel columns, in the order given; a
 //! pattern expands in header order), `force` (force columns), `force_unit` (their unit;
 //! default `unknown`), `label` (gesture names or codes, parsed by `Gesture::from_str`; empty =
-//! unlabelled), `phase` (rest/hold/relax/step<N>), `rate` (nominal rate in Hz).
+//! unlabelled), `phase` (`rest`/`hold`/`relax`/`step<N>`), `rate` (nominal rate in Hz).
 //!
 //! Without a mapping (or for keys it leaves out) the defaults are: time = a column named
 //! `time` or `time_s`; emg = every column whose name starts with `emg` or `ch`; force = every
@@ -20,6 +20,10 @@
 //! ignoring case). The rate defaults to 1 / the median timestamp interval, or 200 Hz (the Myo
 //! rate) with a quirk when there is no time column. Other columns are ignored (reported as a
 //! quirk). Lines starting with `#` are comments, so `.wemg` files also read as generic CSV.
+//!
+//! Metadata: the subject is the name of the folder holding the file, the task is the file
+//! stem; hand and session are unknown. Labels, when a label or phase column exists, have
+//! `LabelSource::Stored`.
 
 use crate::text::{csv_reader, next_record, parse_num};
 use crate::{IoError, ReadOptions};

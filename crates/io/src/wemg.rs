@@ -110,7 +110,7 @@ pub fn write(path: &Path, rec: &Recording) -> Result<(), IoError> {
     std::fs::write(path, bytes).map_err(|e| IoError::io(path, e))
 }
 
-/// The bytes [`write`] writes.
+/// The bytes [`write()`] writes.
 pub fn to_bytes(rec: &Recording) -> Result<Vec<u8>, String> {
     rec.validate()
         .map_err(|e| format!("cannot write an inconsistent recording: {e}"))?;
@@ -274,7 +274,7 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
     let cap = n.min(bytes.len() / 2 + 1);
     let mut time = Vec::with_capacity(cap);
     let mut emg = Vec::with_capacity(cap.saturating_mul(h.channels).min(bytes.len()));
-    let mut force = vec![Vec::with_capacity(cap); nf];
+    let mut force = vec![Vec::new(); nf];
     let mut imu = Vec::new();
     let mut gest = Vec::with_capacity(cap);
     let mut phase = Vec::with_capacity(cap);
