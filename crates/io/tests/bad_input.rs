@@ -54,6 +54,24 @@ fn a_good_small_pilot_file_reads() {
     let q = r.quirks.iter().find(|q| q.kind == "repeated_rows").unwrap();
     assert!(q.detail.contains("5 of 10"), "{}", q.detail);
     assert!(!r.quirks.iter().any(|q| q.kind == "no_final_empty_row"));
+    // fifths by sample index: boundaries 2, 4, 6, 8
+    let g = r.labels.gesture.as_ref().unwrap();
+    assert_eq!(g[1], Some(wristemg_core::Gesture::Neutral));
+    assert_eq!(g[2], Some(wristemg_core::Gesture::WristFlexion));
+    assert_eq!(g[6], Some(wristemg_core::Gesture::WristExtension));
+    assert_eq!(g[8], Some(wristemg_core::Gesture::Neutral));
+    // the irregular name listed in the data README, outside a P<n> folder
+    let p = put(
+        dir.path(),
+        "extra/dm_log_2022-11-07_00%3A00%3A44.dat_p6_dynamic.csv",
+        pilot_file(&rows(5), true).as_bytes(),
+    );
+    let r = read_recording(&p, &ReadOptions::default()).unwrap();
+    assert_eq!(
+        (r.meta.subject.as_str(), r.meta.task.as_str()),
+        ("P6", "dynamic")
+    );
+    assert_eq!(r.meta.extra["start_time"], "2022-11-07T00:00:44");
 }
 
 #[test]

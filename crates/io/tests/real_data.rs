@@ -166,6 +166,16 @@ fn myo_dataset_616_recordings() {
     let maxclip = s.recordings.iter().map(|r| r.clipped).fold(0.0, f64::max);
     eprintln!("myo max clipping {maxclip:.4}");
     assert!(maxclip > 0.0 && maxclip < 0.2);
+    // many recordings: the table has one line per subject
+    let text = s.to_string();
+    eprintln!("{text}");
+    assert!(
+        text.lines()
+            .filter(|l| l.starts_with("Male") || l.starts_with("Female"))
+            .count()
+            >= 22
+    );
+    assert!(text.contains("total: 616 recordings"));
 }
 
 #[test]
