@@ -19,10 +19,14 @@ pub enum KnnAlgorithm {
 
 /// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree.
 ///
-/// Measured (release, 2-core container, n_train 5000-20000, uniform and clustered data):
-/// see the crate's `knn_speed` test and the report in the crate docs. Above this the tree
-/// prunes too little to beat the early-exit scan.
-pub const KDTREE_MAX_DIMS: usize = 12;
+/// Measured with `tests/knn_speed.rs` (release, k = 10, 6 Gaussian clusters, 1500 queries,
+/// a shared 2-core machine under load, so absolute times are inflated): per query, at
+/// n = 6000 the tree took 16 / 121 / 241 / 322 / 423 / 787 us against the scan's
+/// 253 / 242 / 328 / 516 / 570 / 807 us for 3 / 8 / 12 / 15 / 20 / 30 dimensions; at
+/// n = 20000, 15 / 331 / 895 / 1213 / 2057 / 3382 against 778 / 725 / 1336 / 1505 /
+/// 2161 / 2727. The tree's lead shrinks to nothing near 20 dimensions and reverses at 30,
+/// so the cut is placed where it still clearly wins.
+pub const KDTREE_MAX_DIMS: usize = 16;
 
 /// Training instances per kd-tree leaf.
 pub const KDTREE_LEAF: usize = 16;
@@ -146,15 +150,19 @@ fn dist2(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
-/// Squared distance, or `None` as soon as the partial sum exceeds `limit`. Partial sums
-/// of non-negative terms only grow (rounding is monotone), so a rejected point's full
+/// Squared distance, or `None` once the partial sum exceeds `limit` (checked every 8
+/// dimensions, so short vectors pay no per-term branch). The additions are the same, in the
+/// same order, as in [`dist2`], so a returned value is bit-identical to it. Partial sums of
+/// non-negative terms only grow (rounding is monotone), so a rejected point's full
 /// distance is above `limit` too.
 #[inline]
 fn dist2_bounded(a: &[f64], b: &[f64], limit: f64) -> Option<f64> {
     let mut s = 0.0;
-    for (x, y) in a.iter().zip(b) {
-        let d = x - y;
-        s += d * d;
+    for (ca, cb) in a.chunks(8).zip(b.chunks(8)) {
+        for (x, y) in ca.iter().zip(cb) {
+            let d = x - y;
+            s += d * d;
+        }
         if s > limit {
             return None;
         }

@@ -70,8 +70,11 @@ pub const MIQ_REDUNDANCY_FLOOR: f64 = 1e-12;
 /// The rule reproduces NumPy: edges are `numpy.quantile(x, linspace(0, 1, bins + 1))`
 /// (linear interpolation between order statistics, NumPy's two-sided `lerp`), and the code
 /// of a value is the number of inner edges `<= value` (`numpy.digitize(x, edges[1:-1])`).
-/// Repeated edges (heavy ties) are kept; they only leave some codes empty, which does not
-/// change any mutual information. A value equal to an edge goes to the upper bin.
+/// Repeated edges (heavy ties) are kept; they leave some codes empty, which does not change
+/// any mutual information. A value equal to an edge goes to the upper bin, so a value tied
+/// across several edges shares a bin with the values above it up to the next distinct edge
+/// (NumPy's behaviour; it matters only for data with large runs of equal values, such as
+/// clipped or quantised signals).
 ///
 /// ```
 /// use wristemg_learn::equal_frequency_bins;

@@ -223,46 +223,57 @@ impl RegressionTree {
     }
 }
 
-/// Fitting state: column-major features and one sorted index list per feature.
-struct Builder<'a> {
+/// One presorted entry: the feature value, the target and the sample index, kept together
+/// so that the split scan reads memory sequentially.
+#[derive(Clone, Copy)]
+struct Entry {
+    x: f64,
+    y: f64,
+    idx: u32,
+}
+
+/// Fitting state: one sorted entry list per feature.
+struct Builder {
     n: usize,
     d: usize,
-    cols: Vec<f64>,
-    y: &'a [f64],
     params: TreeParams,
-    /// `sorted[j * n .. (j + 1) * n]`: sample indices; within each node's range, ordered
+    /// `sorted[j * n .. (j + 1) * n]`: within each node's range, the node's samples ordered
     /// by feature `j` (ties by sample index).
-    sorted: Vec<u32>,
+    sorted: Vec<Entry>,
     goes_left: Vec<bool>,
-    tmp: Vec<u32>,
+    tmp: Vec<Entry>,
     nodes: Vec<TreeNode>,
 }
 
-impl<'a> Builder<'a> {
-    fn new(x: &Matrix, y: &'a [f64], params: TreeParams) -> Self {
+impl Builder {
+    fn new(x: &Matrix, y: &[f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
-        let mut cols = vec![0.0; n * d];
-        for (i, r) in x.iter_rows().enumerate() {
-            for (j, v) in r.iter().enumerate() {
-                cols[j * n + i] = *v;
-            }
-        }
         let mut sorted = Vec::with_capacity(n * d);
         for j in 0..d {
-            let c = &cols[j * n..(j + 1) * n];
-            let mut idx: Vec<u32> = (0..n as u32).collect();
-            idx.sort_by(|&a, &b| c[a as usize].total_cmp(&c[b as usize]).then(a.cmp(&b)));
-            sorted.extend_from_slice(&idx);
+            let mut col: Vec<Entry> = (0..n)
+                .map(|i| Entry {
+                    x: x.data[i * d + j],
+                    y: y[i],
+                    idx: i as u32,
+                })
+                .collect();
+            col.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.idx.cmp(&b.idx)));
+            sorted.extend_from_slice(&col);
         }
         Self {
             n,
             d,
-            cols,
-            y,
             params,
             sorted,
             goes_left: vec![false; n],
-            tmp: vec![0; n],
+            tmp: vec![
+                Entry {
+                    x: 0.0,
+                    y: 0.0,
+                    idx: 0
+                };
+                n
+            ],
             nodes: Vec::new(),
         }
     }
@@ -295,13 +306,13 @@ impl<'a> Builder<'a> {
         }
     }
 
-    /// The samples of a node (in feature 0's order; `fit` guarantees a feature exists).
-    fn members(&self, start: usize, end: usize) -> impl Iterator<Item = usize> + '_ {
-        self.sorted[start..end].iter().map(|&i| i as usize)
+    /// The targets of a node (in feature 0's order; `fit` guarantees a feature exists).
+    fn targets(&self, start: usize, end: usize) -> impl Iterator<Item = f64> + '_ {
+        self.sorted[start..end].iter().map(|e| e.y)
     }
 
     fn leaf_node(&self, start: usize, end: usize) -> TreeNode {
-        let sum: f64 = self.members(start, end).map(|i| self.y[i]).sum();
+        let sum: f64 = self.targets(start, end).sum();
         TreeNode {
             feature: LEAF,
             threshold: 0.0,
@@ -322,8 +333,7 @@ impl<'a> Builder<'a> {
             return None;
         }
         let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-        for i in self.members(start, end) {
-            let v = self.y[i];
+        for v in self.targets(start, end) {
             lo = lo.min(v);
             hi = hi.max(v);
             sum += v;
@@ -333,29 +343,28 @@ impl<'a> Builder<'a> {
         }
         let mean = sum / n_node as f64;
         // Centred node total (near zero, but not exactly, after rounding).
-        let total: f64 = self.members(start, end).map(|i| self.y[i] - mean).sum();
+        let total: f64 = self.targets(start, end).map(|v| v - mean).sum();
         let leaf = p.min_samples_leaf;
         let mut best: Option<Split> = None;
         for j in 0..self.d {
-            let col = &self.cols[j * self.n..(j + 1) * self.n];
-            let idx = &self.sorted[j * self.n + start..j * self.n + end];
+            let list = &self.sorted[j * self.n + start..j * self.n + end];
+            if list[0].x == list[n_node - 1].x {
+                continue; // constant in this node: no threshold
+            }
             let mut sl = 0.0;
-            for pos in 0..n_node - 1 {
-                let s = idx[pos] as usize;
-                sl += self.y[s] - mean;
-                let nl = pos + 1;
-                if nl < leaf {
-                    continue;
-                }
-                let nr = n_node - nl;
-                if nr < leaf {
-                    break;
-                }
-                let a = col[s];
-                let b = col[idx[pos + 1] as usize];
+            // Samples before position `leaf - 1` can never end a valid left child.
+            for e in &list[..leaf - 1] {
+                sl += e.y - mean;
+            }
+            for pos in leaf - 1..n_node - leaf {
+                let e = list[pos];
+                sl += e.y - mean;
+                let (a, b) = (e.x, list[pos + 1].x);
                 if b <= a {
                     continue;
                 }
+                let nl = pos + 1;
+                let nr = n_node - nl;
                 let sr = total - sl;
                 let proxy = sl * sl / nl as f64 + sr * sr / nr as f64;
                 if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
@@ -378,29 +387,27 @@ impl<'a> Builder<'a> {
     /// Stable partition of every feature's list in `start..end` into left | right.
     fn partition(&mut self, start: usize, end: usize, split: &Split) {
         let n = self.n;
-        let col = &self.cols[split.feature * n..(split.feature + 1) * n];
-        for &s in &self.sorted[start..end] {
-            self.goes_left[s as usize] = col[s as usize] <= split.threshold;
+        let f = split.feature;
+        for e in &self.sorted[f * n + start..f * n + end] {
+            self.goes_left[e.idx as usize] = e.x <= split.threshold;
         }
+        let m = end - start;
+        let n_left = split.n_left;
         for j in 0..self.d {
             let range = &mut self.sorted[j * n + start..j * n + end];
-            let (mut l, mut r) = (0, 0);
-            let tmp = &mut self.tmp[..end - start];
-            for &s in range.iter() {
-                if self.goes_left[s as usize] {
-                    tmp[l] = s;
+            let tmp = &mut self.tmp[..m];
+            let (mut l, mut r) = (0, n_left);
+            for e in range.iter() {
+                if self.goes_left[e.idx as usize] {
+                    tmp[l] = *e;
                     l += 1;
                 } else {
+                    tmp[r] = *e;
                     r += 1;
-                    tmp[end - start - r] = s;
                 }
             }
-            debug_assert_eq!(l, split.n_left);
-            range[..l].copy_from_slice(&tmp[..l]);
-            // Rights were written from the back; restore their order.
-            for (dst, src) in range[l..].iter_mut().zip(tmp[l..].iter().rev()) {
-                *dst = *src;
-            }
+            debug_assert_eq!(l, n_left);
+            range.copy_from_slice(tmp);
         }
     }
 }

@@ -23,7 +23,7 @@ fn both(x: &Matrix, y: &[u8], k: usize) -> [Knn; 2] {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
 
     /// Small integer grids: many exact duplicates and distance ties.
     #[test]

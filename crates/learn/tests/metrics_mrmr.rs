@@ -1,0 +1,138 @@
+//! Metrics and mRMR on hand-computed examples.
+
+use wristemg_learn::*;
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * b.abs().max(1.0)
+}
+
+#[test]
+fn confusion_matrix_by_hand() {
+    let t = [0, 0, 0, 1, 1, 2, 2, 2, 2, 5];
+    let p = [0, 1, 0, 1, 1, 2, 0, 2, 5, 5];
+    let c = ConfusionMatrix::new(&t, &p).unwrap();
+    assert_eq!(c.classes, vec![0, 1, 2, 5]);
+    #[rustfmt::skip]
+    let want = vec![
+        2, 1, 0, 0,
+        0, 2, 0, 0,
+        1, 0, 2, 1,
+        0, 0, 0, 1,
+    ];
+    assert_eq!(c.counts, want);
+    let r: Vec<f64> = c.recall().into_iter().map(|v| v.unwrap()).collect();
+    assert_eq!(r, vec![2.0 / 3.0, 1.0, 0.5, 1.0]);
+    assert!(close(
+        c.balanced_accuracy(),
+        (2.0 / 3.0 + 1.0 + 0.5 + 1.0) / 4.0
+    ));
+    assert!(close(
+        balanced_accuracy(&t, &p).unwrap(),
+        c.balanced_accuracy()
+    ));
+    assert_eq!(accuracy(&t, &p).unwrap(), 0.7);
+    assert_eq!(c.accuracy(), 0.7);
+    assert!(accuracy(&t, &p[..3]).is_err());
+    assert!(accuracy(&[], &[]).is_err());
+}
+
+#[test]
+fn regression_metrics_by_hand() {
+    let t = [1.0, 2.0, 3.0, 4.0];
+    let p = [1.5, 2.0, 2.0, 5.0];
+    // Squared errors 0.25, 0, 1, 1 -> mean 0.5625.
+    assert!(close(rmse(&t, &p).unwrap(), 0.5625f64.sqrt()));
+    // SS_tot = 5, SS_res = 2.25.
+    assert!(close(r2(&t, &p).unwrap(), 1.0 - 2.25 / 5.0));
+    // Threshold 1 + 0.05 * 3 = 1.15 drops the 1.0: errors 0 %, 33.3 %, 25 % -> 25 %.
+    assert!(close(
+        mdape(&t, &p, MdapeThreshold::default()).unwrap(),
+        25.0
+    ));
+    // Absolute threshold 0 keeps all: 50, 0, 33.3, 25 -> median (25 + 33.3) / 2.
+    let m = mdape(&t, &p, MdapeThreshold::Absolute(0.0)).unwrap();
+    assert!(close(m, (25.0 + 100.0 / 3.0) / 2.0));
+    assert!(mdape(&t, &p, MdapeThreshold::Absolute(10.0)).is_err());
+}
+
+#[test]
+fn mutual_information_by_hand() {
+    // Joint of (a, b): (0,0) x2, (0,1) x1, (1,1) x1 over n = 4.
+    // p(a) = 3/4, 1/4; p(b) = 1/2, 1/2.
+    // I = 2/4 ln((2/4)/(3/4 * 1/2)) + 1/4 ln((1/4)/(3/4 * 1/2)) + 1/4 ln((1/4)/(1/4 * 1/2))
+    let a = [0, 0, 0, 1];
+    let b = [0, 0, 1, 1];
+    let want = 0.5 * (4.0f64 / 3.0).ln() + 0.25 * (2.0f64 / 3.0).ln() + 0.25 * 2f64.ln();
+    assert!(close(mutual_information(&a, &b), want));
+    assert!(close(mutual_information(&b, &a), want));
+}
+
+#[test]
+fn equal_frequency_bins_follow_numpy_edges() {
+    // x = 0..8, 4 bins: edges quantile(0.25, 0.5, 0.75) = 1.75, 3.5, 5.25.
+    let x: Vec<f64> = (0..8).map(|v| v as f64).collect();
+    assert_eq!(equal_frequency_bins(&x, 4), vec![0, 0, 1, 1, 2, 2, 3, 3]);
+    // A value equal to an edge goes up: x = 0..5, 2 bins, edge = 2.0 exactly.
+    assert_eq!(
+        equal_frequency_bins(&[0.0, 1.0, 2.0, 3.0, 4.0], 2),
+        vec![0, 0, 1, 1, 1]
+    );
+    // Heavy ties: every inner edge is 1.0, so the tied values and the 2.0 all land in the
+    // top code (NumPy's digitize does the same); the other codes stay empty.
+    let t = [1.0, 1.0, 1.0, 1.0, 1.0, 2.0];
+    assert_eq!(equal_frequency_bins(&t, 4), vec![3; 6]);
+    let t = [1.0, 1.0, 1.0, 2.0, 2.0, 2.0];
+    assert_eq!(equal_frequency_bins(&t, 2), vec![0, 0, 0, 1, 1, 1]);
+}
+
+#[test]
+fn mrmr_tiny_example_by_hand() {
+    // y = [0, 0, 1, 1]. Two bins per channel (edge = the median by linear interpolation).
+    // ch0 = [0, 1, 2, 3] -> codes [0, 0, 1, 1] = y: I = ln 2.
+    // ch1 = [0, 1, 2, 3] copy of ch0: relevance ln 2, redundancy with ch0 ln 2.
+    // ch2 = [0, 1, 0, 1]: codes [0, 1, 0, 1], independent of y: relevance 0, redundancy 0.
+    // First pick: ch0 (tie with ch1, lower index). Then MID: ch1 = ln2 - ln2 = 0,
+    // ch2 = 0 - 0 = 0 -> tie, ch1 wins (lower index); then ch2: 0 - mean(0, 0) = 0.
+    let x = Matrix::from_rows(&[
+        [0.0, 0.0, 0.0],
+        [1.0, 1.0, 1.0],
+        [2.0, 2.0, 0.0],
+        [3.0, 3.0, 1.0],
+    ])
+    .unwrap();
+    let y = [0, 0, 1, 1];
+    let p = MrmrParams {
+        bins: 2,
+        criterion: MrmrCriterion::Mid,
+    };
+    let r = mrmr(&x, MrmrTarget::Classes(&y), &p).unwrap();
+    let ln2 = 2f64.ln();
+    assert!(close(r.relevance[0], ln2) && close(r.relevance[1], ln2));
+    assert!(r.relevance[2].abs() < 1e-15);
+    assert_eq!(r.order, vec![0, 1, 2]);
+    assert!(close(r.scores[0], 1.0));
+    assert!(r.scores[1].abs() < 1e-12 && r.scores[2].abs() < 1e-12);
+
+    // MIQ with a target that ch2 also carries: y2 = [0, 1, 2, 3] (4 classes).
+    // Relevance: ch0 = ch1 = ln 2, ch2 = ln 2. First: ch0. Redundancy with ch0:
+    // ch1 ln 2 -> MIQ 1; ch2 0 -> floor -> huge: ch2 picked second. Then ch1: relevance
+    // ln 2 / mean(ln 2, 0) = 2.
+    let y2 = [0, 1, 2, 3];
+    let p = MrmrParams {
+        bins: 2,
+        criterion: MrmrCriterion::Miq,
+    };
+    let r = mrmr(&x, MrmrTarget::Classes(&y2), &p).unwrap();
+    assert_eq!(r.order, vec![0, 2, 1]);
+    assert!(close(r.criterion_values[0], ln2));
+    assert!(close(r.criterion_values[1], 2.0));
+    assert!(close(r.criterion_values[2], ln2 / MIQ_REDUNDANCY_FLOOR));
+    assert!(close(r.scores.iter().sum::<f64>(), 1.0));
+
+    // A continuous target is discretised like a channel: y = ch0 gives relevance ln 2.
+    let yc = [0.0, 1.0, 2.0, 3.0];
+    let r = mrmr(&x, MrmrTarget::Continuous(&yc), &p).unwrap();
+    assert!(close(r.relevance[0], ln2));
+    assert!(mrmr(&x, MrmrTarget::Classes(&y[..3]), &p).is_err());
+    assert!(mrmr(&x, MrmrTarget::Classes(&y), &MrmrParams { bins: 1, ..p }).is_err());
+}
