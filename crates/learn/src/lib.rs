@@ -19,7 +19,7 @@
 //! - [`Knn`]: k-nearest-neighbour classifier, Euclidean, uniform vote (the paper: 10
 //!   neighbours, section 4); kd-tree or early-exit scan chosen at fit time ([`KnnAlgorithm`]).
 //! - [`RegressionTree`]: CART with squared error and `min_samples_leaf` (the paper: 10).
-//! - [`mrmr`]: mRMR channel ranking (Peng et al. 2005, the paper's reference [15]) on
+//! - [`mrmr`]: mRMR channel ranking (Peng et al. 2005, the paper's reference 15) on
 //!   equal-frequency discretised values, MIQ or MID.
 //! - Metrics: [`accuracy`], [`balanced_accuracy`], [`ConfusionMatrix`], [`rmse`], [`mdape`],
 //!   [`r2`].
