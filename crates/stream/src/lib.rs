@@ -1,1 +1,315 @@
-//! wristemg-stream (work in progress).
+//! The real-time engine: sources -> models -> controller -> sinks, one sample at a time.
+//!
+//! **Contract.** Allocation happens only at construction ([`Engine::new`], the queues, the
+//! [`LatencyStats`] histogram, the models' own buffers) and once at the start of
+//! [`Engine::run`]; [`Engine::process_sample`] and the run loop allocate nothing per sample
+//! (tested with a counting global allocator in `tests/alloc.rs`). Nothing in the engine thread
+//! blocks: it pops samples from a bounded lock-free SPSC queue ([`rtrb`]), pushes records into
+//! one such queue per sink, and counts a drop when a sink's queue is full; when its input queue
+//! is empty it sleeps for a bounded [`EngineConfig::idle_sleep`] (100 µs by default) and runs the
+//! watchdog. All I/O (reading, parsing, pacing, formatting, writing) happens in the source and
+//! sink threads, which may block. Worst-case cost per sample is O(channels) for the checks plus
+//! the models' own cost plus O(M) for the controller's vote over M predictions plus one push per
+//! sink; with the mock model of [`testing`] that is well under a microsecond
+//! (`benches/engine.rs`).
+//!
+//! Principal types: [`Sample`] (fixed size, `Copy`), [`SampleModel`] and [`Estimate`] (what a
+//! fitted model does per sample), [`Engine`] and [`EngineConfig`], [`OutputRecord`],
+//! [`LatencyStats`]; the sources in [`source`] ([`source::ReplaySource`],
+//! [`source::ReaderSource`], [`source::UdpSource`], [`source::FnSource`]) and the sinks in
+//! [`sink`] ([`sink::JsonLinesSink`], [`sink::CsvSink`], [`sink::UdpSink`]). The binary frame of
+//! byte streams and UDP datagrams is in [`frame`] and `PROTOCOL.md`.
+//!
+//! Data flow:
+//! ```text
+//! source thread --SourceMsg--> [SPSC] --> Engine::run (engine thread)
+//!   check finiteness, clipping, channel count -> GR model, FE model -> Controller::step
+//!   --SinkMsg(OutputRecord)--> [SPSC per sink] --> sink thread (JSON lines, CSV, UDP)
+//! ```
+//! [`run_threads`] wires one source and any number of sinks to an engine and runs it on the
+//! calling thread.
+//!
+//! # Conventions
+//! - Times: `t_s` is the sample's own timestamp in seconds (from the source). The controller
+//!   runs on that clock; between samples the engine extrapolates it with the wall clock
+//!   (last `t_s` + time since that sample arrived) for the watchdog.
+//! - EMG values are raw device units (Myo counts, -128..127); channels are numbered from 0.
+//!   A sample is "clipped" when any `|x| >= clip_level` (127 by default).
+//! - Force: `force_meas` is whatever the source measured (e.g. newtons); `force_est` is the
+//!   model's estimate normalised to MVC.
+//! - Latency: nanoseconds from entering to leaving [`Engine::process_sample`], measured with
+//!   [`std::time::Instant`].
+//!
+//! ```
+//! use wristemg_control::{Controller, ControllerConfig};
+//! use wristemg_stream::{Engine, EngineConfig, Sample, testing::MockModel};
+//! let ctl = Controller::new(ControllerConfig::default()).unwrap();
+//! let gr = MockModel::new(3, 20);
+//! let mut engine = Engine::new(EngineConfig::default(), ctl, Some(Box::new(gr)), None).unwrap();
+//! let rec = engine.process_sample(&Sample::new(0.0, 0, &[1.0, 2.0, 3.0], None).unwrap());
+//! assert_eq!(rec.command.torque_nm, 0.0); // disabled until enabled
+//! ```
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+mod engine;
+pub mod frame;
+mod latency;
+pub mod sink;
+pub mod source;
+pub mod testing;
+
+pub use engine::{Engine, EngineConfig, RunOptions, RunReport, StopReason, run_threads};
+pub use latency::{LatencyStats, LatencySummary};
+
+use serde::Serialize;
+use wristemg_control::{Command, ControlError, FaultReason};
+use wristemg_core::Gesture;
+
+/// The most EMG channels a [`Sample`] holds (the Myo Armband has 8).
+pub const MAX_CHANNELS: usize = 8;
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StreamError {
+    /// More channels than a [`Sample`] holds, or none.
+    #[error("{what}: {channels} channels, a sample holds 1..={max}", max = MAX_CHANNELS)]
+    Channels {
+        /// Where.
+        what: String,
+        /// The count given.
+        channels: usize,
+    },
+    /// A malformed binary frame.
+    #[error("bad frame: {message}")]
+    Frame {
+        /// What is wrong.
+        message: String,
+    },
+    /// A malformed CSV line.
+    #[error("{origin} line {line}: {message}")]
+    Csv {
+        /// The stream (e.g. `stdin`).
+        origin: String,
+        /// 1-based line number.
+        line: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// Inconsistent engine set-up.
+    #[error("engine set-up: {0}")]
+    Setup(String),
+    /// An I/O error in a source or sink thread.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The controller refused (e.g. enable with a latched fault).
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// A source or sink thread panicked.
+    #[error("{0} thread panicked")]
+    Panicked(&'static str),
+}
+
+impl StreamError {
+    pub(crate) fn io(what: impl Into<String>, source: std::io::Error) -> Self {
+        StreamError::Io {
+            what: what.into(),
+            source,
+        }
+    }
+}
+
+/// One multichannel EMG sample: fixed size, `Copy`, no heap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Timestamp, s (the source's clock).
+    pub t_s: f64,
+    /// Sequence number from the source (gaps show lost samples).
+    pub seq: u64,
+    /// The EMG values; only the first `channels` are meaningful.
+    pub emg: [f64; MAX_CHANNELS],
+    /// Number of channels in `emg`.
+    pub channels: u8,
+    /// A measured force, if the source has one (its own unit).
+    pub force: Option<f64>,
+}
+
+impl Sample {
+    /// Builds a sample from a slice of 1..=8 channel values.
+    pub fn new(t_s: f64, seq: u64, emg: &[f64], force: Option<f64>) -> Result<Self, StreamError> {
+        if emg.is_empty() || emg.len() > MAX_CHANNELS {
+            return Err(StreamError::Channels {
+                what: "sample".into(),
+                channels: emg.len(),
+            });
+        }
+        let mut e = [0.0; MAX_CHANNELS];
+        e[..emg.len()].copy_from_slice(emg);
+        Ok(Self {
+            t_s,
+            seq,
+            emg: e,
+            channels: emg.len() as u8,
+            force,
+        })
+    }
+
+    /// The meaningful EMG values.
+    pub fn emg(&self) -> &[f64] {
+        &self.emg[..(self.channels as usize).min(MAX_CHANNELS)]
+    }
+}
+
+/// What a source sends to the engine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SourceMsg {
+    /// A sample.
+    Sample(Sample),
+    /// The source ended normally (replay finished, end frame, EOF).
+    End,
+    /// The source failed or lost its device: the controller faults with
+    /// [`FaultReason::Disconnected`].
+    Disconnected,
+}
+
+/// A model's per-sample output.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Estimate {
+    /// The predicted gesture (GR models); `None` if the model has no prediction.
+    pub gesture: Option<Gesture>,
+    /// The model's confidence in `gesture`, `[0, 1]` (e.g. KNN neighbour share).
+    pub vote_share: f64,
+    /// The force estimate normalised to MVC (FE models).
+    pub force: Option<f64>,
+    /// False until the model's analysis window has filled; outputs are ignored until then.
+    pub ready: bool,
+}
+
+/// A fitted model run one sample at a time.
+///
+/// Implementations allocate their buffers at construction: `process` is called on the engine
+/// thread for every sample and must not allocate, block or panic.
+pub trait SampleModel: Send {
+    /// The number of raw EMG channels the model expects per sample; a sample with another count
+    /// is not given to the model and faults the controller.
+    fn channels(&self) -> usize;
+    /// Consumes one sample (`emg.len() == self.channels()`) and writes the current estimate.
+    fn process(&mut self, emg: &[f64], out: &mut Estimate);
+}
+
+/// Why an [`OutputRecord`] was emitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Event {
+    /// A processed sample.
+    Sample,
+    /// The watchdog fired between samples (no sample within `watchdog_ms`).
+    Watchdog,
+    /// The source ended; the controller was disabled (zero torque).
+    End,
+    /// The source disconnected; the controller faulted.
+    Disconnected,
+}
+
+/// One line of output: what the engine made of a sample (or of its absence).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutputRecord {
+    /// Why this record exists.
+    pub event: Event,
+    /// The sample's sequence number (the last sample's for other events).
+    pub seq: u64,
+    /// The sample's timestamp, s (the extrapolated clock for other events).
+    pub t_s: f64,
+    /// The GR model's raw prediction for this sample.
+    pub gesture: Option<Gesture>,
+    /// The GR model's confidence.
+    pub vote_share: f64,
+    /// The force estimate (normalised to MVC) given to the controller.
+    pub force_est: Option<f64>,
+    /// The source's measured force, passed through.
+    pub force_meas: Option<f64>,
+    /// The controller's command and state.
+    pub command: Command,
+    /// Processing time, ns (0 for non-sample events).
+    pub latency_ns: u64,
+}
+
+impl OutputRecord {
+    /// The flat, serialisable view used by the JSON and CSV sinks (field docs there).
+    pub fn line(&self) -> OutputLine {
+        OutputLine {
+            event: self.event,
+            seq: self.seq,
+            t_s: self.t_s,
+            gesture: self.gesture.map(Gesture::name),
+            vote_share: self.vote_share,
+            force_est: self.force_est,
+            force_meas: self.force_meas,
+            cmd_gesture: self.command.gesture.map(Gesture::name),
+            cmd_vote_share: self.command.vote_share,
+            dof: self.command.dof.map(|d| d.name()),
+            direction: self.command.direction.map(|d| d.name()),
+            torque_nm: self.command.torque_nm,
+            state: self.command.state.name(),
+            fault: self.command.state.fault().map(FaultReason::name),
+            latency_ns: self.latency_ns,
+        }
+    }
+}
+
+/// The output format of every sink, one object per line (JSON) or row (CSV), fields in this
+/// order. `null` (JSON) or an empty cell (CSV) means "none"; non-finite numbers print as
+/// `null` in JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct OutputLine {
+    /// `sample`, `watchdog`, `end` or `disconnected`.
+    pub event: Event,
+    /// Sample sequence number.
+    pub seq: u64,
+    /// Sample timestamp, s.
+    pub t_s: f64,
+    /// Raw GR prediction (snake-case gesture name).
+    pub gesture: Option<&'static str>,
+    /// GR model confidence, `[0, 1]`.
+    pub vote_share: f64,
+    /// Force estimate, fraction of MVC.
+    pub force_est: Option<f64>,
+    /// Measured force, source unit.
+    pub force_meas: Option<f64>,
+    /// Post-processed gesture (vote, rejection, hysteresis) the command acts on.
+    pub cmd_gesture: Option<&'static str>,
+    /// Share of the vote window of the voted gesture, `[0, 1]`.
+    pub cmd_vote_share: f64,
+    /// `flexion_extension`, `radial_ulnar` or `grasp`.
+    pub dof: Option<&'static str>,
+    /// `positive` or `negative`.
+    pub direction: Option<&'static str>,
+    /// Signed torque command, N·m.
+    pub torque_nm: f64,
+    /// `disabled`, `active` or `fault`.
+    pub state: &'static str,
+    /// Fault reason: `non_finite`, `saturated`, `channel_mismatch`, `stalled`, `disconnected`.
+    pub fault: Option<&'static str>,
+    /// Processing latency, ns.
+    pub latency_ns: u64,
+}
+
+/// The CSV header matching [`OutputLine`].
+pub const CSV_HEADER: &str = "event,seq,t_s,gesture,vote_share,force_est,force_meas,cmd_gesture,\
+cmd_vote_share,dof,direction,torque_nm,state,fault,latency_ns";
+
+/// What the engine sends to a sink.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SinkMsg {
+    /// A record to write.
+    Record(OutputRecord),
+    /// No more records: flush and stop.
+    End,
+}

@@ -1,0 +1,116 @@
+//! Proves that `Engine::process_sample` allocates nothing per sample after warm-up, and that
+//! the engine thread's run loop allocates a fixed amount independent of the sample count.
+//!
+//! The counting allocator counts per thread (a `const` thread-local needs no allocation to
+//! access), so the source and sink threads may allocate freely meanwhile.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::AtomicBool;
+use wristemg_control::{Controller, ControllerConfig};
+use wristemg_stream::source::ReplaySource;
+use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
+use wristemg_stream::{Engine, EngineConfig, RunOptions, run_threads};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; the only addition is a
+// thread-local counter increment, which neither allocates nor unwinds.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as our caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+fn engine(channels: usize) -> Engine {
+    let ctl = Controller::new(ControllerConfig::default()).unwrap();
+    let mut e = Engine::new(
+        EngineConfig::default(),
+        ctl,
+        Some(Box::new(MockModel::new(channels, 40))),
+        Some(Box::new(MockModel::new(channels, 40))),
+    )
+    .unwrap();
+    e.enable().unwrap();
+    e
+}
+
+#[test]
+fn process_sample_allocates_nothing_per_sample() {
+    let samples = synthetic(20_000, 3, 200.0, 300);
+    let mut e = engine(3);
+    for s in &samples[..500] {
+        e.process_sample(s);
+    }
+    let before = allocs();
+    let mut active = 0;
+    for s in &samples[500..] {
+        let r = e.process_sample(s);
+        active += (r.command.torque_nm != 0.0) as u32;
+    }
+    let during = allocs() - before;
+    assert_eq!(during, 0, "{during} allocations in 19 500 samples");
+    assert!(
+        active > 1000,
+        "the controller did command torque ({active} samples)"
+    );
+    // The counter works: a Vec allocates.
+    let b = allocs();
+    let v = std::hint::black_box(vec![1u8; 10]);
+    drop(v);
+    assert_eq!(allocs() - b, 1);
+}
+
+#[test]
+fn run_loop_allocations_do_not_grow_with_samples() {
+    let count = |n: usize| {
+        let mut e = engine(3);
+        let src = ReplaySource::new(synthetic(n, 3, 200.0, 300), None);
+        let sink = CollectSink::default();
+        let stop = AtomicBool::new(false);
+        let opts = RunOptions {
+            input_capacity: 256,
+            output_capacity: 256,
+            enable: false,
+        };
+        let before = allocs();
+        let rep = run_threads(&mut e, Box::new(src), vec![Box::new(sink)], opts, &stop).unwrap();
+        let a = allocs() - before;
+        assert_eq!(rep.samples, n as u64);
+        a
+    };
+    let small = count(2_000);
+    let large = count(20_000);
+    assert_eq!(
+        small, large,
+        "engine-thread allocations: {small} vs {large}"
+    );
+}
