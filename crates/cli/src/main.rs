@@ -33,6 +33,9 @@ enum Command {
     /// The main job on an embedded default, no data needed: simulate the paper's cohort and
     /// inspect it.
     Demo(cmd::demo::Args),
+    /// The paper's channel study: accuracy (GR) or RMSE and MdAPE (FE) against the number of
+    /// mRMR-ranked channels, per subject, under one or more cross-validation schemes.
+    Study(cmd::study::Args),
 }
 
 fn main() {
@@ -41,6 +44,7 @@ fn main() {
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Study(a) => cmd::study::run(a),
     };
     if let Err(err) = result {
         if is_broken_pipe(&err) {

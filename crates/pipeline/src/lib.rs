@@ -1,1 +1,45 @@
-//! wristemg-pipeline (work in progress).
+//! The paper's offline chain end to end, and the one per-sample chain that training,
+//! prediction and the real-time engine share.
+//!
+//! Data flow (Pitzalis et al., sections 3-4):
+//!
+//! ```text
+//! Dataset -> prepare (keep every 2nd sample to 100 Hz, |x|, 5 Hz Butterworth) -> StudyData
+//!   -> per fold: normalisation constants (95th percentile of MVC or training envelopes)
+//!   -> mRMR channel ranking -> FeatureStage (window features) -> Fitted (standardise, PCA 95 %,
+//!      KNN k = 10 | regression tree min leaf 10) -> metrics (accuracy | RMSE, MdAPE after a
+//!      1 Hz low-pass)
+//! Model (a Fitted plus settings) -> OnlineChain::push(raw frame) -> Estimate
+//! ```
+//!
+//! Principal types: [`ChainConfig`] (every setting; [`ChainConfig::reference`] is the
+//! reference implementation's), [`StudyData`], [`run_study`] / [`StudyResult`], [`Model`]
+//! (the model file), [`OnlineChain`] (per-sample, allocation-free).
+//!
+//! # Conventions
+//! - Channels are 0-based in code and 1-based in [`StudyResult`] rankings and labels.
+//! - The chain runs at 100 Hz; positions of instances are sample indices at that rate.
+//! - An instance is stamped at its window's last sample (a causal window).
+//! - GR classes are the Myo data set's codes ([`wristemg_core::Gesture::code`]).
+//! - FE targets and outputs are in units of the training force's 95th percentile above its
+//!   minimum (0 = no force, 1 = the 95th percentile).
+#![deny(missing_docs)]
+
+pub mod chain;
+pub mod config;
+pub mod data;
+mod error;
+pub mod model;
+pub mod prepare;
+pub mod study;
+pub mod train;
+
+pub use chain::{Estimate, FeatureStage, OnlineChain};
+pub use config::{
+    ChainConfig, FeatureConfig, FilterMode, ModelConfig, NormSource, PreprocessConfig,
+};
+pub use data::{Selection, StudyData};
+pub use error::PipelineError;
+pub use model::{Fitted, Model, ModelHead, Task, TrainingSummary};
+pub use study::{ChannelSet, Metric, SchemeSpec, StudyOptions, StudyResult, run_study};
+pub use train::{PredictionRow, predict_recording, train};

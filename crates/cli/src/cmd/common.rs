@@ -27,7 +27,10 @@ impl ReadArgs {
     pub fn options(&self) -> Result<ReadOptions> {
         let mut o = ReadOptions::default();
         if let Some(f) = &self.format {
-            o.format = Some(f.parse::<Format>().with_context(|| format!("--format {f}"))?);
+            o.format = Some(
+                f.parse::<Format>()
+                    .with_context(|| format!("--format {f}"))?,
+            );
         }
         o.drop_repeated = self.drop_repeated;
         if let Some(c) = &self.columns {

@@ -1,6 +1,8 @@
 //! One module per subcommand. Shared option groups live in `common`.
 
+pub mod chain_args;
 pub mod common;
 pub mod demo;
 pub mod inspect;
 pub mod simulate;
+pub mod study;

@@ -1,0 +1,303 @@
+//! Which recordings and samples enter a study or a training run, and their normalisation.
+
+use crate::config::{ChainConfig, NormSource};
+use crate::error::PipelineError;
+use crate::model::Task;
+use crate::prepare::{Prepared, prepare};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use wristemg_core::{Dataset, Gesture};
+use wristemg_dsp::percentile_in_place;
+use wristemg_learn::InstanceInfo;
+
+/// What to take from a data set.
+#[derive(Debug, Clone, Default)]
+pub struct Selection {
+    /// GR or FE.
+    pub task: Option<Task>,
+    /// Keep every gesture class (the Myo data set's hand open too); by default only the
+    /// paper's five gestures and rest.
+    pub all_gestures: bool,
+    /// Keep every S-th instance (features are still computed on the full stream). `None`:
+    /// 2 for 200 Hz Myo data-set recordings (as the reference), 1 otherwise.
+    pub instance_stride: Option<usize>,
+    /// Only these subjects.
+    pub subjects: Option<Vec<String>>,
+    /// Only these tasks (union of train and test tasks for the `tasks` scheme).
+    pub tasks: Option<Vec<String>>,
+}
+
+/// One instance: a window's last sample in one prepared recording.
+#[derive(Debug, Clone)]
+pub struct Instance {
+    /// Index into [`Prepared`] list of the [`StudyData`].
+    pub prep: usize,
+    /// Sample index at the chain's rate.
+    pub pos: usize,
+    /// Class code (GR).
+    pub class: u8,
+    /// Normalised force (FE): minus the recording's minimum, divided by the 95th percentile
+    /// of that.
+    pub force: f64,
+}
+
+/// Prepared recordings and their instances.
+#[derive(Debug, Clone)]
+pub struct StudyData {
+    /// Recordings that provide instances, prepared.
+    pub preps: Vec<Prepared>,
+    /// Calibration-only recordings (MVC), prepared, by subject.
+    pub mvc: BTreeMap<String, Vec<Prepared>>,
+    /// Every instance, ordered by recording then position.
+    pub instances: Vec<Instance>,
+    /// Their descriptors for the CV schemes.
+    pub info: Vec<InstanceInfo>,
+    /// Channels of the recordings.
+    pub channels: usize,
+    /// Nominal rate of the recordings, Hz.
+    pub rate_hz: f64,
+    /// The instance stride used.
+    pub stride: usize,
+}
+
+fn is_mvc(task: &str) -> bool {
+    task.to_ascii_lowercase().starts_with("mvc")
+}
+
+/// Normalises a force series: minus its minimum, divided by the 95th percentile of that
+/// (the paper's "subtracting the minimum value and dividing by the 95% percentile").
+pub fn normalise_force(f: &[f64], what: &str) -> Result<Vec<f64>, PipelineError> {
+    let min = f.iter().copied().fold(f64::INFINITY, f64::min);
+    let shifted: Vec<f64> = f.iter().map(|v| v - min).collect();
+    let mut tmp = shifted.clone();
+    let p95 = percentile_in_place(&mut tmp, 95.0).map_err(|e| PipelineError::dsp(what, e))?;
+    if !(p95 > 0.0 && p95.is_finite()) {
+        return Err(PipelineError::Data(format!(
+            "{what}: the force's 95th percentile above its minimum is {p95}: no force was exerted"
+        )));
+    }
+    Ok(shifted.into_iter().map(|v| v / p95).collect())
+}
+
+impl StudyData {
+    /// Prepares the selected recordings of a data set.
+    pub fn build(ds: &Dataset, cfg: &ChainConfig, sel: &Selection) -> Result<Self, PipelineError> {
+        let task = sel.task.unwrap_or(Task::Gr);
+        if ds.recordings.is_empty() {
+            return Err(PipelineError::Data("the data set has no recordings".into()));
+        }
+        let channels = ds.recordings[0].channels();
+        if let Some(r) = ds.recordings.iter().find(|r| r.channels() != channels) {
+            return Err(PipelineError::Data(format!(
+                "{} has {} channels, {} has {channels}",
+                r.meta.source.display(),
+                r.channels(),
+                ds.recordings[0].meta.source.display()
+            )));
+        }
+        let keep_subject = |s: &str| {
+            sel.subjects
+                .as_ref()
+                .is_none_or(|l| l.iter().any(|x| x == s))
+        };
+        let mut use_idx = Vec::new();
+        let mut mvc_idx = Vec::new();
+        for (i, r) in ds.recordings.iter().enumerate() {
+            if !keep_subject(&r.meta.subject) {
+                continue;
+            }
+            let mvc = is_mvc(&r.meta.task);
+            if mvc && task == Task::Gr && cfg.preprocess.norm_source != NormSource::Train {
+                mvc_idx.push(i);
+                continue;
+            }
+            if mvc && task == Task::Fe && r.primary_force().is_none() {
+                mvc_idx.push(i);
+                continue;
+            }
+            if let Some(t) = &sel.tasks
+                && !t.iter().any(|x| x == &r.meta.task)
+            {
+                continue;
+            }
+            match task {
+                Task::Gr if r.labels.gesture.is_none() => continue,
+                Task::Fe if r.primary_force().is_none() => continue,
+                _ => {}
+            }
+            use_idx.push(i);
+        }
+        if use_idx.is_empty() {
+            return Err(PipelineError::Data(match task {
+                Task::Gr => "no recording with gesture labels was selected".into(),
+                Task::Fe => {
+                    "no recording with a force channel was selected (FE needs force)".into()
+                }
+            }));
+        }
+        let pre = &cfg.preprocess;
+        let preps: Vec<Prepared> = use_idx
+            .par_iter()
+            .map(|&i| prepare(i, &ds.recordings[i], pre))
+            .collect::<Result<_, _>>()?;
+        let mut mvc: BTreeMap<String, Vec<Prepared>> = BTreeMap::new();
+        for &i in &mvc_idx {
+            let p = prepare(i, &ds.recordings[i], pre)?;
+            mvc.entry(p.subject.to_string()).or_default().push(p);
+        }
+        let rate_hz = ds.recordings[use_idx[0]].rate_hz;
+        let stride = sel.instance_stride.unwrap_or_else(|| {
+            if ds.recordings[use_idx[0]].meta.format == "myo-dat" {
+                2
+            } else {
+                1
+            }
+        });
+        if stride == 0 {
+            return Err(PipelineError::Setting {
+                name: "instance-stride",
+                value: "0".into(),
+                expected: "1 or more".into(),
+            });
+        }
+        let first = cfg.features.window.saturating_sub(1);
+        let mut instances = Vec::new();
+        let mut info = Vec::new();
+        for (pi, p) in preps.iter().enumerate() {
+            let force = match (task, &p.force) {
+                (Task::Fe, Some(f)) => Some(normalise_force(
+                    f,
+                    &ds.recordings[p.index].meta.source.display().to_string(),
+                )?),
+                _ => None,
+            };
+            for pos in (first..p.len()).step_by(stride) {
+                let class = match task {
+                    Task::Gr => match p.gesture[pos] {
+                        Some(c) if sel.all_gestures || c <= Gesture::HandClose.code() => c,
+                        _ => continue,
+                    },
+                    Task::Fe => p.gesture[pos].unwrap_or(0),
+                };
+                instances.push(Instance {
+                    prep: pi,
+                    pos,
+                    class,
+                    force: force.as_ref().map_or(0.0, |f| f[pos]),
+                });
+                info.push(InstanceInfo {
+                    group: pi,
+                    pos,
+                    subject: p.subject.clone(),
+                    session: p.session.clone(),
+                    cycle: p.cycle,
+                    task: p.task.clone(),
+                });
+            }
+        }
+        if instances.is_empty() {
+            return Err(PipelineError::Data(format!(
+                "no instance: recordings shorter than the {}-sample window, or no usable label",
+                cfg.features.window
+            )));
+        }
+        Ok(Self {
+            preps,
+            mvc,
+            instances,
+            info,
+            channels,
+            rate_hz,
+            stride,
+        })
+    }
+
+    /// The distinct subjects, sorted.
+    pub fn subjects(&self) -> Vec<String> {
+        let mut s: Vec<String> = self.preps.iter().map(|p| p.subject.to_string()).collect();
+        s.sort();
+        s.dedup();
+        s
+    }
+
+    /// Per-channel normalisation constants of one subject.
+    ///
+    /// With MVC recordings (and `Auto` or `Mvc`): the 95th percentile of their concatenated
+    /// envelopes. Otherwise of the envelope samples at the given training instances of the
+    /// subject; when the subject has none (it is the left-out subject of `loso`), at all its
+    /// instances, as a new user's own calibration would be.
+    pub fn scales(
+        &self,
+        cfg: &ChainConfig,
+        subject: &str,
+        train: &[usize],
+    ) -> Result<(Vec<f64>, &'static str), PipelineError> {
+        let c = self.channels;
+        let q = cfg.preprocess.norm_percentile;
+        if cfg.preprocess.norm_source == NormSource::None {
+            return Ok((vec![1.0; c], "none"));
+        }
+        let mvc = self.mvc.get(subject).filter(|m| !m.is_empty());
+        let use_mvc = matches!(
+            cfg.preprocess.norm_source,
+            NormSource::Auto | NormSource::Mvc
+        ) && mvc.is_some();
+        if cfg.preprocess.norm_source == NormSource::Mvc && mvc.is_none() {
+            return Err(PipelineError::Data(format!(
+                "subject {subject} has no MVC recording (task mvc*) to normalise with"
+            )));
+        }
+        let mut cols: Vec<Vec<f64>> = vec![Vec::new(); c];
+        let source;
+        if use_mvc {
+            for p in mvc.into_iter().flatten() {
+                for row in p.envelope.rows() {
+                    for (col, &v) in cols.iter_mut().zip(row) {
+                        col.push(v);
+                    }
+                }
+            }
+            source = "mvc recordings";
+        } else {
+            let mut pick = |i: usize| {
+                let inst = &self.instances[i];
+                let row = self.preps[inst.prep].envelope.row(inst.pos);
+                for (col, &v) in cols.iter_mut().zip(row) {
+                    col.push(v);
+                }
+            };
+            let mut any = false;
+            for &i in train {
+                if &*self.preps[self.instances[i].prep].subject == subject {
+                    pick(i);
+                    any = true;
+                }
+            }
+            if !any {
+                for i in 0..self.instances.len() {
+                    if &*self.preps[self.instances[i].prep].subject == subject {
+                        pick(i);
+                    }
+                }
+                source = "the subject's own data (left out)";
+            } else {
+                source = "training data";
+            }
+        }
+        let mut scales = Vec::with_capacity(c);
+        for (ch, mut col) in cols.into_iter().enumerate() {
+            let s = percentile_in_place(&mut col, q).map_err(|e| {
+                PipelineError::dsp(format!("subject {subject} channel {}", ch + 1), e)
+            })?;
+            if !(s > 0.0 && s.is_finite()) {
+                return Err(PipelineError::Data(format!(
+                    "subject {subject}: channel {} has a {q}th-percentile envelope of {s}: it is \
+                     flat or disconnected, and cannot be normalised",
+                    ch + 1
+                )));
+            }
+            scales.push(s);
+        }
+        Ok((scales, source))
+    }
+}

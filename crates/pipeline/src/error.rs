@@ -1,0 +1,80 @@
+//! The pipeline crate's one error type.
+
+use wristemg_core::CoreError;
+use wristemg_dsp::DspError;
+use wristemg_learn::LearnError;
+
+/// Everything that can go wrong while preparing data, fitting, evaluating or loading a model.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    /// A signal-processing step refused its input or settings.
+    #[error("{context}: {source}")]
+    Dsp {
+        /// The recording or step.
+        context: String,
+        /// The cause.
+        source: DspError,
+    },
+    /// A learning step refused its input or settings.
+    #[error("{context}: {source}")]
+    Learn {
+        /// The subject, fold or step.
+        context: String,
+        /// The cause.
+        source: LearnError,
+    },
+    /// The recording model refused a value.
+    #[error(transparent)]
+    Core(#[from] CoreError),
+    /// Feature extraction refused its settings.
+    #[error("features: {0}")]
+    Features(String),
+    /// The data does not fit the request (no force for FE, no labels for GR, ...).
+    #[error("{0}")]
+    Data(String),
+    /// A setting is out of range.
+    #[error("invalid setting {name} = {value}: expected {expected}")]
+    Setting {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// What is accepted.
+        expected: String,
+    },
+    /// A model file could not be read, written or understood.
+    #[error("model file {path}: {reason}")]
+    ModelFile {
+        /// The file.
+        path: String,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A recording does not match the model (channel count, rate).
+    #[error("recording {path} does not match the model: {reason}")]
+    Mismatch {
+        /// The recording.
+        path: String,
+        /// What differs.
+        reason: String,
+    },
+}
+
+impl PipelineError {
+    /// A dsp error with its context.
+    pub fn dsp(context: impl Into<String>, source: DspError) -> Self {
+        PipelineError::Dsp {
+            context: context.into(),
+            source,
+        }
+    }
+
+    /// A learn error with its context.
+    pub fn learn(context: impl Into<String>, source: LearnError) -> Self {
+        PipelineError::Learn {
+            context: context.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,245 @@
+//! Training one model on a whole selection, and per-sample prediction with it.
+
+use crate::chain::OnlineChain;
+use crate::config::ChainConfig;
+use crate::data::{Selection, StudyData};
+use crate::error::PipelineError;
+use crate::model::{Fitted, MODEL_FORMAT, MODEL_VERSION, Model, Target, Task, TrainingSummary};
+use crate::study::{self, SchemeSpec, StudyOptions};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use wristemg_core::{Dataset, Gesture, Recording};
+use wristemg_dsp::percentile_in_place;
+
+/// Training settings beyond the chain's.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// GR or FE.
+    pub task: Task,
+    /// Channels to use (0-based); `None` = the mRMR top `top`.
+    pub channels: Option<Vec<usize>>,
+    /// How many mRMR channels when `channels` is `None` (default 3, as the paper settles on).
+    pub top: usize,
+    /// Cross-validate the same settings on the same data and store the result in the model.
+    pub cv: Option<SchemeSpec>,
+    /// The data's path, for the summary.
+    pub data_path: String,
+}
+
+/// Pooled normalisation constants for a model: one subject's own, or, over several
+/// subjects, the percentile of all their calibration (or training) envelopes together.
+fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String), PipelineError> {
+    let subjects = data.subjects();
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    if subjects.len() == 1 {
+        let (s, src) = data.scales(cfg, &subjects[0], &all)?;
+        return Ok((s, src.to_string()));
+    }
+    // Several subjects: concatenate what each subject's constants would be computed from.
+    let c = data.channels;
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); c];
+    let mut src = "training data of all subjects";
+    for s in &subjects {
+        match data.mvc.get(s).filter(|m| !m.is_empty()) {
+            Some(m) if cfg.preprocess.norm_source != crate::config::NormSource::Train => {
+                src = "mvc recordings of all subjects";
+                for p in m {
+                    for row in p.envelope.rows() {
+                        for (col, &v) in cols.iter_mut().zip(row) {
+                            col.push(v);
+                        }
+                    }
+                }
+            }
+            _ => {
+                for inst in data
+                    .instances
+                    .iter()
+                    .filter(|i| &*data.preps[i.prep].subject == s.as_str())
+                {
+                    let row = data.preps[inst.prep].envelope.row(inst.pos);
+                    for (col, &v) in cols.iter_mut().zip(row) {
+                        col.push(v);
+                    }
+                }
+            }
+        }
+    }
+    let mut scales = Vec::with_capacity(c);
+    for (ch, mut col) in cols.into_iter().enumerate() {
+        let s = percentile_in_place(&mut col, cfg.preprocess.norm_percentile)
+            .map_err(|e| PipelineError::dsp(format!("channel {}", ch + 1), e))?;
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(PipelineError::Data(format!(
+                "channel {} is flat (95th percentile {s}) and cannot be normalised",
+                ch + 1
+            )));
+        }
+        scales.push(s);
+    }
+    Ok((scales, src.into()))
+}
+
+/// Trains one model on every instance of the selection.
+pub fn train(
+    cfg: &ChainConfig,
+    ds: &Dataset,
+    sel: &Selection,
+    opts: &TrainOptions,
+) -> Result<Model, PipelineError> {
+    let sel = Selection {
+        task: Some(opts.task),
+        ..sel.clone()
+    };
+    let data = StudyData::build(ds, cfg, &sel)?;
+    let (scales, norm_src) = model_scales(cfg, &data)?;
+    let map: BTreeMap<String, Vec<f64>> = data
+        .subjects()
+        .into_iter()
+        .map(|s| (s, scales.clone()))
+        .collect();
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    let (channels, choice) = match &opts.channels {
+        Some(c) => {
+            if let Some(&bad) = c.iter().find(|&&c| c >= data.channels) {
+                return Err(PipelineError::Setting {
+                    name: "channels",
+                    value: (bad + 1).to_string(),
+                    expected: format!("channels 1..{}", data.channels),
+                });
+            }
+            (c.clone(), "given".to_string())
+        }
+        None => {
+            let r = study::rank(cfg, opts.task, &data, &all, &map)?;
+            let k = opts.top.clamp(1, data.channels);
+            (r.order[..k].to_vec(), format!("mrmr top {k}"))
+        }
+    };
+    let x = study::features(cfg, &data, &all, &channels, &map)?;
+    let classes: Vec<u8>;
+    let values: Vec<f64>;
+    let target = match opts.task {
+        Task::Gr => {
+            classes = data.instances.iter().map(|i| i.class).collect();
+            Target::Classes(&classes)
+        }
+        Task::Fe => {
+            values = data.instances.iter().map(|i| i.force).collect();
+            Target::Values(&values)
+        }
+    };
+    let used_scales: Vec<f64> = channels.iter().map(|&c| scales[c]).collect();
+    let fitted = Fitted::fit(cfg, channels.clone(), used_scales, x, target)?;
+    let mut class_counts = BTreeMap::new();
+    if opts.task == Task::Gr {
+        for i in &data.instances {
+            let name = Gesture::from_code(i.class).map_or("unknown", Gesture::name);
+            *class_counts.entry(name.to_string()).or_insert(0) += 1;
+        }
+    }
+    let mut tasks: Vec<String> = data.preps.iter().map(|p| p.task.to_string()).collect();
+    tasks.sort();
+    tasks.dedup();
+    let cv = match &opts.cv {
+        Some(scheme) => {
+            let r = study::run_study(
+                cfg,
+                &data,
+                &StudyOptions {
+                    task: opts.task,
+                    scheme: scheme.clone(),
+                    counts: vec![],
+                    fixed: vec![channels.clone()],
+                    exhaustive: false,
+                },
+            )?;
+            Some(serde_json::json!({
+                "cv": r.cv,
+                "channels": channels.iter().map(|c| c + 1).collect::<Vec<_>>(),
+                "mean": r.fixed.values().next(),
+                "per_subject": r.per_subject.iter().map(|s| serde_json::json!({
+                    "subject": s.subject,
+                    "metric": s.by_set.values().next(),
+                })).collect::<Vec<_>>(),
+            }))
+        }
+        None => None,
+    };
+    Ok(Model {
+        format: MODEL_FORMAT.into(),
+        version: MODEL_VERSION,
+        task: opts.task,
+        config: cfg.clone(),
+        input_channels: data.channels,
+        input_rate_hz: data.rate_hz,
+        training: TrainingSummary {
+            data: opts.data_path.clone(),
+            subjects: data.subjects(),
+            tasks,
+            recordings: data.preps.len(),
+            instances: data.instances.len(),
+            class_counts,
+            pca_components: fitted.pca.n_components(),
+            channel_choice: choice,
+            normalisation: norm_src,
+        },
+        fitted,
+        cv,
+    })
+}
+
+/// One output row of `wristemg predict`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PredictionRow {
+    /// Index of the input sample (at the recording's own rate).
+    pub sample: usize,
+    /// Its time, s.
+    pub t_s: f64,
+    /// GR: the gesture.
+    pub gesture: Option<String>,
+    /// GR: its vote share.
+    pub share: Option<f64>,
+    /// FE: the force estimate after the causal 1 Hz low-pass.
+    pub force: Option<f64>,
+    /// FE: the tree's raw output.
+    pub force_raw: Option<f64>,
+    /// The recording's own gesture label at that sample, if any.
+    pub label: Option<String>,
+}
+
+/// Runs a model over a recording sample by sample, exactly as the real-time engine does.
+pub fn predict_recording(
+    model: &Model,
+    rec: &Recording,
+) -> Result<Vec<PredictionRow>, PipelineError> {
+    model.check_recording(rec)?;
+    let mut chain = OnlineChain::new(model.clone(), rec.rate_hz, rec.channels())?;
+    let mut out = Vec::new();
+    for (i, frame) in rec.emg.rows().enumerate() {
+        if let Some(bad) = frame.iter().position(|v| !v.is_finite()) {
+            return Err(PipelineError::Data(format!(
+                "{}: sample {i} channel {} is not finite",
+                rec.meta.source.display(),
+                bad + 1
+            )));
+        }
+        let e = chain.push(frame);
+        if !e.ready {
+            continue;
+        }
+        let t_s = rec.time_s.as_ref().map_or(i as f64 / rec.rate_hz, |t| t[i]);
+        out.push(PredictionRow {
+            sample: i,
+            t_s,
+            gesture: e.class.map(|c| {
+                Gesture::from_code(c).map_or_else(|| c.to_string(), |g| g.name().to_string())
+            }),
+            share: e.class.map(|_| e.share),
+            force: e.force,
+            force_raw: e.force_raw,
+            label: rec.gesture_at(i).map(|g| g.name().to_string()),
+        });
+    }
+    Ok(out)
+}
