@@ -138,7 +138,7 @@ mod tests {
             let got = h.quantile_ns(q);
             assert!(got >= exact && got <= exact + 10, "q{q}: {got} vs {exact}");
         }
-        assert_eq!(h.max_ns(), 49_993.max(*v.last().unwrap()));
+        assert_eq!(h.max_ns(), *v.last().unwrap());
         let s = h.summary();
         assert_eq!(s.count, 1000);
         assert!((s.max_us - *v.last().unwrap() as f64 / 1000.0).abs() < 1e-12);
