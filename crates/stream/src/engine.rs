@@ -121,7 +121,7 @@ impl Engine {
                 channels,
             });
         }
-        if cfg.clip_consecutive == 0 || !(cfg.clip_level > 0.0) {
+        if cfg.clip_consecutive == 0 || cfg.clip_level.is_nan() || cfg.clip_level <= 0.0 {
             return Err(StreamError::Setup(format!(
                 "clip_level must be > 0 (got {}) and clip_consecutive >= 1 (got {})",
                 cfg.clip_level, cfg.clip_consecutive

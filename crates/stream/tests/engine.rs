@@ -129,8 +129,10 @@ fn slow_sink_counts_drops_instead_of_stalling() {
 
 #[test]
 fn stalled_source_trips_the_watchdog_and_reaches_the_sink() {
-    let mut cfg = ControllerConfig::default();
-    cfg.watchdog_ms = 50.0;
+    let cfg = ControllerConfig {
+        watchdog_ms: 50.0,
+        ..ControllerConfig::default()
+    };
     let mut e = engine_with(cfg, EngineConfig::default());
     let samples = synthetic(100, 3, 200.0, 50);
     let mut it = samples.into_iter();
