@@ -36,6 +36,11 @@ enum Command {
     /// The paper's channel study: accuracy (GR) or RMSE and MdAPE (FE) against the number of
     /// mRMR-ranked channels, per subject, under one or more cross-validation schemes.
     Study(cmd::study::Args),
+    /// Train one model (GR or FE) on a data set and write it, with the whole pipeline, to a
+    /// model file.
+    Train(cmd::train::Args),
+    /// Per-sample predictions of a model on a recording (gesture with vote share, or force).
+    Predict(cmd::predict::Args),
 }
 
 fn main() {
@@ -45,6 +50,8 @@ fn main() {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Study(a) => cmd::study::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Predict(a) => cmd::predict::run(a),
     };
     if let Err(err) = result {
         if is_broken_pipe(&err) {

@@ -42,4 +42,4 @@ pub use data::{Selection, StudyData};
 pub use error::PipelineError;
 pub use model::{Fitted, Model, ModelHead, Task, TrainingSummary};
 pub use study::{ChannelSet, Metric, SchemeSpec, StudyOptions, StudyResult, run_study};
-pub use train::{PredictionRow, predict_recording, train};
+pub use train::{PredictionRow, TrainOptions, predict_recording, train};

@@ -561,6 +561,9 @@ fn metric_of(
     }
 }
 
+/// Class and value predictions (instance, prediction) of one channel subset.
+type SetPreds = (Vec<(usize, u8)>, Vec<(usize, f64)>);
+
 struct UnitResult {
     subject_results: Vec<SubjectResult>,
 }
@@ -600,8 +603,7 @@ fn run_unit(
     let mut class_preds: BTreeMap<ChannelSet, Vec<(usize, u8)>> = BTreeMap::new();
     let mut value_preds: BTreeMap<ChannelSet, Vec<(usize, f64)>> = BTreeMap::new();
     let mut comps: BTreeMap<ChannelSet, Vec<usize>> = BTreeMap::new();
-    let mut subset_scores: BTreeMap<Vec<usize>, (Vec<(usize, u8)>, Vec<(usize, f64)>)> =
-        BTreeMap::new();
+    let mut subset_scores: BTreeMap<Vec<usize>, SetPreds> = BTreeMap::new();
     for fold in &folds {
         let mut scales = BTreeMap::new();
         for s in &subjects {

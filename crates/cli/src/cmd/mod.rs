@@ -4,5 +4,7 @@ pub mod chain_args;
 pub mod common;
 pub mod demo;
 pub mod inspect;
+pub mod predict;
 pub mod simulate;
 pub mod study;
+pub mod train;
