@@ -194,7 +194,7 @@ fn grip_force_fe() {
             .collect();
         let min = f.iter().copied().fold(f64::INFINITY, f64::min);
         let p95 = wristemg_dsp::percentile_in_place(&mut f, 95.0).unwrap();
-        assert!(min >= 0.0 && min < 0.05, "recording {p}: min {min}");
+        assert!((0.0..0.05).contains(&min), "recording {p}: min {min}");
         assert!((p95 - 1.0).abs() < 0.05, "recording {p}: p95 {p95}");
     }
     let run = |cv: &str| {
