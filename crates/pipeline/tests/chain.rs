@@ -1,0 +1,406 @@
+//! The per-sample chain against the offline path: `OnlineChain` over raw frames gives the
+//! features `study::features` computes on prepared envelopes, and the predictions the fitted
+//! steps give in batch; `predict_recording` is that chain; model files round-trip and refuse
+//! what they cannot run.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::OnceLock;
+use wristemg_core::testing::data_path;
+use wristemg_core::{Dataset, Meta, Recording, Signals};
+use wristemg_learn::Matrix;
+use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION};
+use wristemg_pipeline::study::features;
+use wristemg_pipeline::{
+    ChainConfig, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData, Task,
+    TrainOptions, predict_recording, train,
+};
+
+fn read(rel: &str) -> Dataset {
+    let p = data_path(rel);
+    wristemg_io::read_path(&p, &wristemg_io::ReadOptions::default())
+        .unwrap_or_else(|e| panic!("reading {}: {e}", p.display()))
+}
+
+fn only(ds: &Dataset, pred: impl Fn(&Recording) -> bool) -> Dataset {
+    Dataset {
+        recordings: ds.recordings.iter().filter(|r| pred(r)).cloned().collect(),
+        ..ds.clone()
+    }
+}
+
+fn opts(task: Task, channels: Option<Vec<usize>>) -> TrainOptions {
+    TrainOptions {
+        task,
+        channels,
+        top: 3,
+        cv: None,
+        data_path: "test".into(),
+    }
+}
+
+fn pilot_p1() -> &'static Dataset {
+    static DS: OnceLock<Dataset> = OnceLock::new();
+    DS.get_or_init(|| read("wrist-effort-pilot/P1"))
+}
+
+/// A GR model on P1 (MVC-normalised, mRMR top 3), trained once.
+fn p1_model() -> &'static Model {
+    static M: OnceLock<Model> = OnceLock::new();
+    M.get_or_init(|| {
+        let sel = Selection::default();
+        train(
+            &ChainConfig::reference(),
+            pilot_p1(),
+            &sel,
+            &opts(Task::Gr, None),
+        )
+        .unwrap()
+    })
+}
+
+fn p1_recording(task: &str) -> Recording {
+    pilot_p1()
+        .recordings
+        .iter()
+        .find(|r| r.meta.task == task)
+        .unwrap_or_else(|| panic!("P1 has no {task}"))
+        .clone()
+}
+
+/// Runs the chain over every frame; returns (raw sample index, features, estimate) of each
+/// ready output.
+fn run_chain(
+    model: &Model,
+    rec: &Recording,
+) -> Vec<(usize, Vec<f64>, wristemg_pipeline::Estimate)> {
+    let mut chain = OnlineChain::new(model.clone(), rec.rate_hz, rec.channels()).unwrap();
+    let mut out = Vec::new();
+    for (i, frame) in rec.emg.rows().enumerate() {
+        let e = chain.push(frame);
+        if e.ready {
+            assert!(e.kept);
+            out.push((i, chain.features().to_vec(), e));
+        }
+    }
+    out
+}
+
+/// The offline feature rows of every instance of `rec` (one per sample at the chain's rate
+/// from index N-1), with the model's channels and scales.
+fn offline_features(model: &Model, rec: &Recording, task: Task) -> (StudyData, Matrix) {
+    let ds = Dataset {
+        recordings: vec![rec.clone()],
+        ..Dataset::default()
+    };
+    let sel = Selection {
+        task: Some(task),
+        instance_stride: Some(1),
+        all_gestures: true,
+        ..Selection::default()
+    };
+    let cfg = &model.config;
+    let data = StudyData::build(&ds, cfg, &sel).unwrap();
+    // study::features takes per-subject scales over all channels; only the used ones matter.
+    let mut full = vec![f64::NAN; model.input_channels];
+    for (&c, &s) in model.fitted.channels.iter().zip(&model.fitted.scales) {
+        full[c] = s;
+    }
+    let scales: BTreeMap<String, Vec<f64>> = [(rec.meta.subject.clone(), full)].into();
+    let idx: Vec<usize> = (0..data.instances.len()).collect();
+    let m = features(cfg, &data, &idx, &model.fitted.channels, &scales).unwrap();
+    (data, m)
+}
+
+fn assert_features_equal(
+    what: &str,
+    online: &[(usize, Vec<f64>, wristemg_pipeline::Estimate)],
+    offline: &Matrix,
+    factor: usize,
+    data: &StudyData,
+) {
+    assert_eq!(online.len(), offline.rows, "{what}: instance counts");
+    let mut worst = 0.0f64;
+    for (j, (i, f, _)) in online.iter().enumerate() {
+        assert_eq!(
+            i / factor,
+            data.instances[j].pos,
+            "{what}: instance {j} position"
+        );
+        assert_eq!(i % factor, 0, "{what}: kept samples are 0, n, 2n, ...");
+        for (a, b) in f.iter().zip(offline.row(j)) {
+            let d = (a - b).abs() / b.abs().max(1.0);
+            worst = worst.max(d);
+            assert!(d <= 1e-12, "{what}: row {j}: online {a}, offline {b}");
+        }
+    }
+    eprintln!(
+        "{what}: {} rows, worst difference {worst:.1e}",
+        online.len()
+    );
+}
+
+#[test]
+fn online_features_equal_offline_features_pilot() {
+    let model = p1_model();
+    assert_eq!(model.fitted.channels.len(), 3);
+    let rec = p1_recording("dynamic");
+    let online = run_chain(model, &rec);
+    let (data, off) = offline_features(model, &rec, Task::Gr);
+    assert_features_equal("pilot P1 dynamic", &online, &off, 1, &data);
+}
+
+#[test]
+fn online_features_equal_offline_features_myo_200hz() {
+    // 200 Hz input: the chain keeps every 2nd sample, as prepare does.
+    let ds = read("myo-armband-dataset/PreTrainingDataset/Male0");
+    let train_set = only(&ds, |r| r.meta.cycle.is_some_and(|c| c <= 2));
+    let model = train(
+        &ChainConfig::reference(),
+        &train_set,
+        &Selection::default(),
+        &opts(Task::Gr, Some(vec![5, 0, 2])),
+    )
+    .unwrap();
+    assert_eq!(model.input_rate_hz, 200.0);
+    let rec = ds
+        .recordings
+        .iter()
+        .find(|r| r.meta.cycle == Some(3) && r.meta.task == "wrist_flexion")
+        .unwrap()
+        .clone();
+    let online = run_chain(&model, &rec);
+    let (data, off) = offline_features(&model, &rec, Task::Gr);
+    assert_features_equal("Male0 classe_23", &online, &off, 2, &data);
+    // And the on-line classes are the batch classes of the same rows.
+    let mut x = off;
+    model.fitted.standardiser.transform(&mut x);
+    let p = model.fitted.pca.transform(&x);
+    let ModelHead::Gr { knn, .. } = &model.fitted.head else {
+        panic!("GR head")
+    };
+    let batch: Vec<u8> = knn.predict_batch(&p).iter().map(|q| q.class).collect();
+    let live: Vec<u8> = online.iter().map(|o| o.2.class.unwrap()).collect();
+    assert_eq!(batch, live);
+    let correct = live.iter().filter(|&&c| c == 2).count();
+    eprintln!(
+        "Male0 cycle 3 wrist flexion: {correct}/{} classified as flexion",
+        live.len()
+    );
+}
+
+#[test]
+fn predict_recording_is_the_online_chain() {
+    let model = p1_model();
+    let rec = p1_recording("dynamic");
+    let rows = predict_recording(model, &rec).unwrap();
+    let manual = run_chain(model, &rec);
+    assert_eq!(rows.len(), manual.len());
+    assert_eq!(rows.len(), rec.len() - (model.config.features.window - 1));
+    for (r, (i, _, e)) in rows.iter().zip(&manual) {
+        assert_eq!(r.sample, *i);
+        let name = wristemg_core::Gesture::from_code(e.class.unwrap())
+            .unwrap()
+            .name();
+        assert_eq!(r.gesture.as_deref(), Some(name));
+        assert_eq!(r.share, Some(e.share));
+        assert!(e.share > 0.0 && e.share <= 1.0);
+        assert_eq!(r.force, None);
+        assert_eq!(r.t_s, rec.time_s.as_ref().unwrap()[*i]);
+        assert_eq!(r.label.as_deref(), rec.gesture_at(*i).map(|g| g.name()));
+    }
+    // Same offline batch classes as on-line ones (standardise -> PCA -> KNN).
+    let (_, off) = offline_features(model, &rec, Task::Gr);
+    let mut x = off;
+    model.fitted.standardiser.transform(&mut x);
+    let p = model.fitted.pca.transform(&x);
+    let ModelHead::Gr { knn, .. } = &model.fitted.head else {
+        panic!("GR head")
+    };
+    let batch: Vec<u8> = knn.predict_batch(&p).iter().map(|q| q.class).collect();
+    let live: Vec<u8> = manual.iter().map(|m| m.2.class.unwrap()).collect();
+    assert_eq!(batch, live);
+    let agree = rows
+        .iter()
+        .filter(|r| r.label.is_some() && r.label == r.gesture)
+        .count();
+    eprintln!(
+        "P1 dynamic vs its fifths labels: {agree}/{} agree",
+        rows.len()
+    );
+}
+
+#[test]
+fn reset_forgets_history() {
+    let model = p1_model();
+    let rec = p1_recording("flexion");
+    let mut chain = OnlineChain::new(model.clone(), rec.rate_hz, rec.channels()).unwrap();
+    let first: Vec<_> = rec.emg.rows().map(|f| chain.push(f)).collect();
+    chain.reset();
+    let second: Vec<_> = rec.emg.rows().map(|f| chain.push(f)).collect();
+    assert_eq!(first, second);
+}
+
+#[test]
+fn fe_chain_matches_the_tree_and_the_causal_output_filter() {
+    let ds = read("grip-force/recording_force_v5.mat");
+    let cfg = ChainConfig::reference();
+    let model = train(&cfg, &ds, &Selection::default(), &opts(Task::Fe, None)).unwrap();
+    assert_eq!(model.task, Task::Fe);
+    let rec = ds.recordings[0].clone();
+    let online = run_chain(&model, &rec);
+    let (data, off) = offline_features(&model, &rec, Task::Fe);
+    assert_features_equal("grip v5", &online, &off, 2, &data);
+    let mut x = off;
+    model.fitted.standardiser.transform(&mut x);
+    let p = model.fitted.pca.transform(&x);
+    let ModelHead::Fe { tree } = &model.fitted.head else {
+        panic!("FE head")
+    };
+    let batch = tree.predict(&p);
+    let raw: Vec<f64> = online.iter().map(|o| o.2.force_raw.unwrap()).collect();
+    assert_eq!(batch, raw);
+    // The on-line output: a causal 1 Hz order-2 Butterworth at 100 Hz over the raw output.
+    let sos = wristemg_dsp::butterworth_lowpass(2, 1.0, 100.0).unwrap();
+    let mut f = wristemg_dsp::SosFilter::new(sos, 1).unwrap();
+    for (o, &r) in online.iter().zip(&raw) {
+        let want = f.process(r);
+        let got = o.2.force.unwrap();
+        assert!(
+            (got - want).abs() <= 1e-12 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
+    }
+    // In-sample, the tree follows the force it was trained on.
+    let truth: Vec<f64> = data.instances.iter().map(|i| i.force).collect();
+    let r2 = wristemg_learn::r2(&truth, &raw).unwrap();
+    eprintln!("grip v5 in-sample R^2 of the raw tree output: {r2:.3}");
+    assert!(r2 > 0.8);
+    // predict_recording reports the same numbers.
+    let rows = predict_recording(&model, &rec).unwrap();
+    assert_eq!(rows.len(), online.len());
+    for (r, o) in rows.iter().zip(&online) {
+        assert_eq!(
+            (r.force, r.force_raw, r.gesture.as_ref()),
+            (o.2.force, o.2.force_raw, None)
+        );
+    }
+}
+
+#[test]
+fn model_file_round_trip_gives_identical_predictions() {
+    let model = p1_model();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p1.json");
+    model.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.format, MODEL_FORMAT);
+    assert_eq!(back.version, MODEL_VERSION);
+    assert_eq!(back.fitted.channels, model.fitted.channels);
+    assert_eq!(back.fitted.scales, model.fitted.scales);
+    assert_eq!(back.config, model.config);
+    // Saving the loaded model gives the same bytes (floats round-trip exactly).
+    let again = dir.path().join("again.json");
+    back.save(&again).unwrap();
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+    let rec = p1_recording("extension");
+    assert_eq!(
+        predict_recording(model, &rec).unwrap(),
+        predict_recording(&back, &rec).unwrap()
+    );
+}
+
+/// Writes the model's JSON with one edit and loads it.
+fn load_edited(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value)) -> String {
+    let mut v = serde_json::to_value(model).unwrap();
+    edit(&mut v);
+    let p = dir.join("edited.json");
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    let err = Model::load(&p).unwrap_err();
+    assert!(matches!(err, PipelineError::ModelFile { .. }), "{err:?}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("edited.json"),
+        "the error names the file: {msg}"
+    );
+    msg
+}
+
+#[test]
+fn load_refuses_other_versions_formats_and_broken_files() {
+    let model = p1_model();
+    let dir = tempfile::tempdir().unwrap();
+    let msg = load_edited(model, dir.path(), |v| v["version"] = 2.into());
+    assert!(msg.contains("version 2"), "{msg}");
+    let msg = load_edited(model, dir.path(), |v| v["format"] = "other-model".into());
+    assert!(
+        msg.contains("other-model") && msg.contains(MODEL_FORMAT),
+        "{msg}"
+    );
+    let msg = load_edited(model, dir.path(), |v| {
+        v.as_object_mut().unwrap().remove("format");
+    });
+    assert!(msg.contains("format"), "{msg}");
+    // A used channel beyond the declared input.
+    let msg = load_edited(model, dir.path(), |v| v["input_channels"] = 2.into());
+    assert!(msg.contains("input channels"), "{msg}");
+    // Scales and channels out of step.
+    let msg = load_edited(model, dir.path(), |v| {
+        v["fitted"]["scales"].as_array_mut().unwrap().pop();
+    });
+    assert!(msg.contains("normalisation constants"), "{msg}");
+    // Not JSON; a missing file.
+    let p = dir.path().join("garbage.json");
+    std::fs::write(&p, "{\"format\": \"wristemg-model\", ").unwrap();
+    let msg = Model::load(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("garbage.json") && msg.contains("not JSON"),
+        "{msg}"
+    );
+    let msg = Model::load(&dir.path().join("missing.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("missing.json"), "{msg}");
+}
+
+#[test]
+fn recordings_with_another_channel_count_are_refused() {
+    let model = p1_model();
+    let meta = Meta {
+        subject: "X".into(),
+        source: "four-channels.csv".into(),
+        ..Meta::default()
+    };
+    let rec = Recording::new(meta, 100.0, Signals::new(4, vec![1.0; 4 * 100]).unwrap());
+    let err = model.check_recording(&rec).unwrap_err();
+    assert!(matches!(err, PipelineError::Mismatch { .. }), "{err:?}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("four-channels.csv") && msg.contains("4 EMG channels") && msg.contains('8'),
+        "{msg}"
+    );
+    let msg = predict_recording(model, &rec).unwrap_err().to_string();
+    assert!(msg.contains("four-channels.csv"), "{msg}");
+    let msg = OnlineChain::new(model.clone(), 100.0, 4)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("8 channels") && msg.contains("4"), "{msg}");
+    // The right count passes.
+    assert!(model.check_recording(&p1_recording("neutral")).is_ok());
+}
+
+#[test]
+fn non_finite_input_is_an_error_naming_the_sample() {
+    let model = p1_model();
+    let mut rec = p1_recording("neutral");
+    let c = rec.channels();
+    rec.emg.data[37 * c + 2] = f64::NAN;
+    let msg = predict_recording(model, &rec).unwrap_err().to_string();
+    assert!(
+        msg.contains("sample 37") && msg.contains("channel 3"),
+        "{msg}"
+    );
+}
