@@ -1,0 +1,435 @@
+//! The `wristemg` binary end to end: the acceptance checks of the issue (inspect on the three
+//! real data sets, simulate twice into identical files, help texts), bad input (non-zero exit,
+//! the file named, no panic), and a train + predict round trip.
+
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use wristemg_core::testing::data_path;
+
+fn wristemg(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wristemg"))
+        .args(args)
+        .output()
+        .expect("running wristemg")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Runs and asserts success; returns stdout.
+fn ok(args: &[&str]) -> String {
+    let o = wristemg(args);
+    assert!(
+        o.status.success(),
+        "wristemg {args:?} failed ({}):\n{}",
+        o.status,
+        stderr(&o)
+    );
+    stdout(&o)
+}
+
+/// Runs and asserts a clean failure: exit code 1, an error message, no panic. Returns stderr.
+fn fails(args: &[&str]) -> String {
+    let o = wristemg(args);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "wristemg {args:?} should fail with 1:\n{err}"
+    );
+    assert!(
+        !err.contains("panicked"),
+        "wristemg {args:?} panicked:\n{err}"
+    );
+    assert!(err.contains("error"), "no error message:\n{err}");
+    err
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
+
+fn inspect_json(path: &Path) -> Value {
+    let out = ok(&["inspect", s(path), "--json"]);
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("inspect --json output: {e}\n{out}"))
+}
+
+fn recordings(v: &Value) -> &Vec<Value> {
+    v["recordings"].as_array().expect("recordings array")
+}
+
+fn tasks_by_subject(v: &Value) -> BTreeMap<String, BTreeSet<String>> {
+    let mut m: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for r in recordings(v) {
+        m.entry(r["subject"].as_str().unwrap().into())
+            .or_default()
+            .insert(r["task"].as_str().unwrap().into());
+    }
+    m
+}
+
+#[test]
+fn inspect_pilot_json() {
+    let v = inspect_json(&data_path("wrist-effort-pilot"));
+    assert_eq!(v["format"], "pilot-csv");
+    let subjects: Vec<&str> = v["subjects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_str().unwrap())
+        .collect();
+    assert_eq!(subjects, ["P0", "P1", "P2", "P3", "P4", "P5"]);
+    assert_eq!(v["n_recordings"], 36);
+    let want: BTreeSet<String> = [
+        "dynamic",
+        "extension",
+        "flexion",
+        "mvcext",
+        "mvcflex",
+        "neutral",
+    ]
+    .map(String::from)
+    .into();
+    let by = tasks_by_subject(&v);
+    assert_eq!(by.len(), 6);
+    for (subject, tasks) in &by {
+        assert_eq!(tasks, &want, "{subject}");
+    }
+    // The logger's sample-and-hold rows and its uneven rate (README: about 22 %, 90-100 Hz).
+    let total = v["repeated_rows"].as_f64().unwrap();
+    assert!((0.18..0.26).contains(&total), "repeated rows {total}");
+    for r in recordings(&v) {
+        let rep = r["repeated_rows"].as_f64().expect("repeated_rows");
+        let rate = r["effective_rate_hz"].as_f64().expect("effective_rate_hz");
+        assert!((0.15..0.30).contains(&rep), "{}: repeated {rep}", r["path"]);
+        assert!((85.0..=100.0).contains(&rate), "{}: rate {rate}", r["path"]);
+        assert_eq!(r["channels"], 8);
+    }
+}
+
+#[test]
+fn inspect_myo_dataset_json() {
+    let v = inspect_json(&data_path("myo-armband-dataset"));
+    assert_eq!(v["format"], "myo-dat");
+    assert_eq!(v["subjects"].as_array().unwrap().len(), 22);
+    assert_eq!(v["n_recordings"], 22 * 28);
+    let mut per: BTreeMap<&str, usize> = BTreeMap::new();
+    for r in recordings(&v) {
+        *per.entry(r["subject"].as_str().unwrap()).or_default() += 1;
+        assert_eq!(r["rate_hz"], 200.0);
+    }
+    assert!(per.values().all(|&n| n == 28), "{per:?}");
+    let gestures = [
+        "neutral",
+        "radial_deviation",
+        "wrist_flexion",
+        "ulnar_deviation",
+        "wrist_extension",
+        "hand_close",
+        "hand_open",
+    ];
+    for (subject, tasks) in tasks_by_subject(&v) {
+        assert_eq!(tasks.len(), 7, "{subject}: {tasks:?}");
+        assert!(gestures.iter().all(|g| tasks.contains(*g)), "{subject}");
+    }
+    let labels = v["label_counts"].as_object().unwrap();
+    assert_eq!(labels.len(), 7, "{labels:?}");
+    // 4 cycles of each gesture per subject.
+    let cycles: BTreeSet<u64> = recordings(&v)
+        .iter()
+        .map(|r| r["cycle"].as_u64().unwrap())
+        .collect();
+    assert_eq!(cycles, [0, 1, 2, 3].into());
+}
+
+#[test]
+fn inspect_grip_force_json() {
+    let v = inspect_json(&data_path("grip-force"));
+    assert_eq!(v["format"], "mat");
+    assert_eq!(v["n_recordings"], 8);
+    for r in recordings(&v) {
+        assert_eq!(r["has_force"], true, "{}", r["path"]);
+        assert_eq!(r["channels"], 8);
+    }
+}
+
+#[test]
+fn inspect_table_names_the_subjects() {
+    let out = ok(&["inspect", s(&data_path("wrist-effort-pilot/P1"))]);
+    assert!(out.contains("P1") && out.contains("mvcflex"), "{out}");
+}
+
+/// Every file under `dir` (relative path -> bytes).
+fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn simulate_twice_gives_identical_files_that_inspect_reads() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let da = a.path().join("sim-out");
+    let db = b.path().join("sim-out");
+    let out = ok(&["simulate", "--out", s(&da), "--seed", "7"]);
+    assert!(out.contains("wrote"), "{out}");
+    ok(&["simulate", "--out", s(&db), "--seed", "7"]);
+    let fa = files(&da);
+    let fb = files(&db);
+    assert!(!fa.is_empty());
+    assert_eq!(
+        fa.keys().collect::<Vec<_>>(),
+        fb.keys().collect::<Vec<_>>(),
+        "file names"
+    );
+    for (name, bytes) in &fa {
+        assert!(
+            bytes == &fb[name],
+            "{} differs between runs",
+            name.display()
+        );
+    }
+    let v = inspect_json(&da);
+    assert_eq!(v["format"], "wemg");
+    assert_eq!(v["n_recordings"].as_u64().unwrap() as usize, fa.len());
+    // Six subjects by default, each on both hands.
+    assert_eq!(
+        v["subjects"].as_array().unwrap().len(),
+        6,
+        "{}",
+        v["subjects"]
+    );
+    assert_eq!(v["hands"].as_array().unwrap().len(), 2, "{}", v["hands"]);
+    // A different seed gives different signals.
+    let c = tempfile::tempdir().unwrap();
+    ok(&["simulate", "--out", s(c.path()), "--seed", "8"]);
+    let fc = files(c.path());
+    assert_eq!(fc.len(), fa.len());
+    assert!(fa.iter().any(|(k, v)| &fc[k] != v), "seed 8 == seed 7");
+}
+
+#[test]
+fn help_for_every_subcommand() {
+    let top = ok(&["--help"]);
+    let subs = ["inspect", "simulate", "demo", "study", "train", "predict"];
+    for sub in subs {
+        assert!(top.contains(sub), "--help does not list {sub}:\n{top}");
+        let h = ok(&[sub, "--help"]);
+        assert!(h.contains("Usage"), "{sub} --help:\n{h}");
+    }
+    assert!(ok(&["--version"]).contains("wristemg"));
+    // A usage error is exit code 2 (clap), not a panic.
+    let o = wristemg(&["inspect"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!stderr(&o).contains("panicked"));
+    let o = wristemg(&["no-such-command"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn inspect_empty_folder_fails_cleanly() {
+    let d = tempfile::tempdir().unwrap();
+    let empty = d.path().join("empty-folder");
+    std::fs::create_dir(&empty).unwrap();
+    let err = fails(&["inspect", s(&empty)]);
+    assert!(err.contains("empty-folder"), "{err}");
+    let err = fails(&["inspect", s(&d.path().join("does-not-exist"))]);
+    assert!(err.contains("does-not-exist"), "{err}");
+}
+
+#[test]
+fn inspect_truncated_dat_fails_cleanly() {
+    let d = tempfile::tempdir().unwrap();
+    let session = d.path().join("Male0").join("training0");
+    std::fs::create_dir_all(&session).unwrap();
+    let real = std::fs::read(data_path(
+        "myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_0.dat",
+    ))
+    .unwrap();
+    // Cut mid-frame: 100 frames of 16 bytes and 5 bytes of the next.
+    let f = session.join("classe_0.dat");
+    std::fs::write(&f, &real[..100 * 16 + 5]).unwrap();
+    let err = fails(&["inspect", s(d.path())]);
+    assert!(err.contains("classe_0.dat"), "{err}");
+    let err = fails(&["inspect", s(&f), "--json"]);
+    assert!(err.contains("classe_0.dat"), "{err}");
+    // An empty .dat too.
+    std::fs::write(&f, b"").unwrap();
+    let err = fails(&["inspect", s(&f)]);
+    assert!(
+        err.contains("classe_0.dat") && err.contains("empty"),
+        "{err}"
+    );
+}
+
+/// The first `lines` lines of P1's neutral log.
+fn pilot_head(lines: usize) -> Vec<String> {
+    let dir = data_path("wrist-effort-pilot/P1");
+    let f = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("neutral"))
+        .expect("P1 neutral log");
+    std::fs::read_to_string(f)
+        .unwrap()
+        .lines()
+        .take(lines)
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn inspect_csv_with_a_non_numeric_field_fails_cleanly() {
+    let mut lines = pilot_head(60);
+    // Line 31 of the file (1 header + 30 rows): its third field (myo_emg1) becomes text.
+    let mut fields: Vec<String> = lines[30].split(',').map(String::from).collect();
+    fields[2] = "abc".into();
+    lines[30] = fields.join(",");
+    let d = tempfile::tempdir().unwrap();
+    let f = d
+        .path()
+        .join("dm_log_2022-11-07_22%3A47%3A03_p9_neutral.dat.csv");
+    std::fs::write(&f, lines.join("\n") + "\n").unwrap();
+    let err = fails(&["inspect", s(&f)]);
+    assert!(err.contains("p9_neutral.dat.csv"), "{err}");
+    assert!(
+        err.contains("31") || err.contains("abc"),
+        "names the line or value: {err}"
+    );
+    // The intact head reads.
+    let good = d.path().join("good");
+    std::fs::create_dir(&good).unwrap();
+    let lines = pilot_head(60);
+    std::fs::write(
+        good.join("dm_log_2022-11-07_22%3A47%3A03_p9_neutral.dat.csv"),
+        lines.join("\n") + "\n",
+    )
+    .unwrap();
+    let v = inspect_json(&good);
+    assert_eq!(v["n_recordings"], 1);
+}
+
+#[test]
+fn study_fe_on_the_pilot_is_a_clear_error() {
+    let err = fails(&[
+        "study",
+        s(&data_path("wrist-effort-pilot/P1")),
+        "--task",
+        "fe",
+    ]);
+    assert!(err.contains("force"), "{err}");
+    let err = fails(&[
+        "study",
+        s(&data_path("wrist-effort-pilot/P1")),
+        "--task",
+        "xyz",
+    ]);
+    assert!(err.contains("xyz"), "{err}");
+}
+
+#[test]
+fn study_gr_on_one_pilot_subject() {
+    let d = tempfile::tempdir().unwrap();
+    let json = d.path().join("study.json");
+    let out = ok(&[
+        "study",
+        s(&data_path("wrist-effort-pilot/P1")),
+        "--task",
+        "gr",
+        "--cv",
+        "blocked5",
+        "--channels",
+        "3",
+        "--fixed",
+        "",
+        "--json",
+        s(&json),
+    ]);
+    assert!(out.contains("blocked5"), "{out}");
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["cv"], "blocked5");
+    assert_eq!(v["leakage_free"], true);
+    let a = v["mean_by_k"]["3"].as_f64().unwrap();
+    // P1 blocked5 k=3 measured 93.4 % (pipeline study tests pin it).
+    assert!((0.92..0.95).contains(&a), "accuracy {a}");
+}
+
+#[test]
+fn train_then_predict_on_p1() {
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("p1-model.json");
+    let p1 = data_path("wrist-effort-pilot/P1");
+    let out = ok(&[
+        "train",
+        s(&p1),
+        "--task",
+        "gr",
+        "--out",
+        s(&model),
+        "--cv",
+        "none",
+    ]);
+    assert!(out.contains("wrote"), "{out}");
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(m["format"], "wristemg-model");
+    assert_eq!(m["version"], 1);
+    assert_eq!(m["fitted"]["channels"].as_array().unwrap().len(), 3);
+
+    let rec = std::fs::read_dir(&p1)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("dynamic"))
+        .unwrap();
+    let csv = d.path().join("pred.csv");
+    let o = wristemg(&["predict", s(&model), s(&rec), "--out", s(&csv)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("agreement"), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("sample,t_s,gesture,share,force,force_raw,label")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.len() > 2000, "{} rows", rows.len());
+    // The first output is at the first full window (N = 20).
+    assert_eq!(rows[0][0], "19");
+    let gestures: BTreeSet<&str> = rows.iter().map(|r| r[2]).collect();
+    assert!(
+        gestures.is_subset(&["neutral", "wrist_flexion", "wrist_extension"].into()),
+        "{gestures:?}"
+    );
+    // Same model, same recording, stdout: the same CSV.
+    let again = ok(&["predict", s(&model), s(&rec)]);
+    assert_eq!(again, text);
+
+    // A model file of another version fails cleanly, naming the file.
+    let broken = d.path().join("broken.json");
+    std::fs::write(&broken, "{\"format\": \"wristemg-model\", \"version\": 9}").unwrap();
+    let err = fails(&["predict", s(&broken), s(&rec)]);
+    assert!(
+        err.contains("broken.json") && err.contains("version 9"),
+        "{err}"
+    );
+}
