@@ -136,6 +136,13 @@ pub struct Knn {
     train: Matrix,
     labels: Vec<u8>,
     tree: Option<KdTree>,
+    /// For the scan: training indices sorted by their first coordinate, and those
+    /// coordinates. The scan walks outwards from the query's first coordinate and stops once
+    /// that coordinate alone puts every remaining point beyond the k-th best distance. With
+    /// PCA scores, the first coordinate carries the most variance, so this prunes most of
+    /// the set; it cut the study's KNN time several-fold on the simulated cohort (perf).
+    scan_order: Vec<u32>,
+    scan_key: Vec<f64>,
 }
 
 /// Squared Euclidean distance, summed in dimension order (the one summation order every
@@ -369,6 +376,18 @@ impl Knn {
             KnnAlgorithm::KdTree => true,
             KnnAlgorithm::Auto => x.cols <= KDTREE_MAX_DIMS && x.rows > 4 * KDTREE_LEAF,
         };
+        let (scan_order, scan_key) = if use_tree {
+            (Vec::new(), Vec::new())
+        } else {
+            let mut order: Vec<u32> = (0..x.rows as u32).collect();
+            order.sort_by(|&a, &b| {
+                x.data[a as usize * x.cols]
+                    .total_cmp(&x.data[b as usize * x.cols])
+                    .then(a.cmp(&b))
+            });
+            let key = order.iter().map(|&i| x.data[i as usize * x.cols]).collect();
+            (order, key)
+        };
         Ok(Self {
             k: params.k,
             dims: x.cols,
@@ -376,6 +395,8 @@ impl Knn {
             train: x.clone(),
             labels: y.to_vec(),
             tree: use_tree.then(|| KdTree::build(x)),
+            scan_order,
+            scan_key,
         })
     }
 
@@ -424,9 +445,41 @@ impl Knn {
                 t.search(0, x, &mut scratch.offsets, &mut scratch.best);
             }
             None => {
+                // Walk outwards from the query's first coordinate, always taking the nearer
+                // side. A point's squared distance is at least the square of its first
+                // coordinate's gap (the first term of the same sum), so once the nearer
+                // gap exceeds the k-th best distance no remaining point can enter.
                 let d = self.dims;
-                for (i, r) in self.train.data.chunks_exact(d.max(1)).enumerate() {
+                let n = self.scan_key.len();
+                let x0 = x[0];
+                let start = self.scan_key.partition_point(|&v| v < x0);
+                let (mut lo, mut hi) = (start, start); // lo: next is lo - 1
+                loop {
+                    let glo = (lo > 0).then(|| {
+                        let g = x0 - self.scan_key[lo - 1];
+                        g * g
+                    });
+                    let ghi = (hi < n).then(|| {
+                        let g = self.scan_key[hi] - x0;
+                        g * g
+                    });
+                    let (pos, gap) = match (glo, ghi) {
+                        (Some(a), Some(b)) if a <= b => (lo - 1, a),
+                        (_, Some(b)) => (hi, b),
+                        (Some(a), None) => (lo - 1, a),
+                        (None, None) => break,
+                    };
                     let limit = scratch.best[self.k - 1].0;
+                    if gap > limit {
+                        break;
+                    }
+                    if pos < lo {
+                        lo -= 1;
+                    } else {
+                        hi += 1;
+                    }
+                    let i = self.scan_order[pos] as usize;
+                    let r = &self.train.data[i * d..(i + 1) * d];
                     if let Some(dd) = dist2_bounded(x, r, limit) {
                         offer(&mut scratch.best, dd, i as u32);
                     }

@@ -16,6 +16,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use wristemg_dsp::{SosFilter, butterworth_lowpass, filtfilt};
+use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
 use wristemg_learn::{
     CvScheme, Fold, Matrix, MrmrParams, MrmrRanking, MrmrTarget, accuracy, balanced_accuracy,
     mdape, mrmr, r2, rmse,
@@ -420,6 +421,115 @@ pub fn features(
     Matrix::new(idx.len(), cols, rows).map_err(|e| PipelineError::learn("features", e))
 }
 
+/// Per-channel window features of every instance, computed once on the unnormalised
+/// envelope, then rescaled for each fold's normalisation constants.
+///
+/// Why: the study refits the normalisation in every fold, and recomputing the window features
+/// of every channel set in every fold was a third of the study's time (measured with `perf`
+/// on the simulated cohort). The per-channel features are homogeneous in the scale (MAV, RMS,
+/// STD, MAX, MIN and WL scale with it, VAR with its square, the AR coefficients not at all),
+/// so dividing the cached values gives the features of the normalised envelope up to
+/// rounding (checked against [`features`] in the tests). The spatial features mix channels and
+/// are recomputed from the envelope at the instance with the features crate's own code.
+/// Training a model ([`crate::train`]) always uses [`features`], the shared streaming path.
+#[derive(Debug, Clone)]
+pub struct FeatureCache {
+    per_channel: usize,
+    channels: usize,
+    /// Scale exponent of each per-channel column.
+    exps: Vec<i32>,
+    spatial: bool,
+    data: Vec<f64>,
+}
+
+impl FeatureCache {
+    /// Computes the per-channel features of every instance of `data`.
+    pub fn build(cfg: &ChainConfig, data: &StudyData) -> Result<Self, PipelineError> {
+        let spec = crate::chain::feature_spec(&cfg.features);
+        let c = data.channels;
+        let all: Vec<usize> = (0..data.instances.len()).collect();
+        let ones: BTreeMap<String, Vec<f64>> = data
+            .subjects()
+            .into_iter()
+            .map(|s| (s, vec![1.0; c]))
+            .collect();
+        let chans: Vec<usize> = (0..c).collect();
+        let m = features(cfg, data, &all, &chans, &ones)?;
+        let pcl = spec.per_channel_len();
+        let mut exps = Vec::with_capacity(pcl);
+        for f in &spec.per_channel {
+            match f {
+                ChannelFeature::Var => exps.push(2),
+                ChannelFeature::Ar => exps.extend(std::iter::repeat_n(0, spec.ar_order)),
+                _ => exps.push(1),
+            }
+        }
+        debug_assert_eq!(exps.len(), pcl);
+        let mut d = Vec::with_capacity(m.rows * c * pcl);
+        for r in m.iter_rows() {
+            d.extend_from_slice(&r[..c * pcl]);
+        }
+        Ok(Self {
+            per_channel: pcl,
+            channels: c,
+            exps,
+            spatial: spec.spatial,
+            data: d,
+        })
+    }
+
+    /// The feature rows of the given instances on `channels` with each subject's scales.
+    pub fn rows(
+        &self,
+        data: &StudyData,
+        idx: &[usize],
+        channels: &[usize],
+        scales: &BTreeMap<String, Vec<f64>>,
+    ) -> Result<Matrix, PipelineError> {
+        let k = channels.len();
+        let pcl = self.per_channel;
+        let spatial_spec = FeatureSpec {
+            window: 1,
+            per_channel: vec![],
+            spatial: self.spatial,
+            ..FeatureSpec::paper()
+        };
+        let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
+        let mut out = vec![0.0; idx.len() * cols];
+        let mut last = vec![0.0; k];
+        for (row, &i) in out.chunks_exact_mut(cols).zip(idx) {
+            let inst = &data.instances[i];
+            let p = &data.preps[inst.prep];
+            let s = &scales[&*p.subject];
+            let base = i * self.channels * pcl;
+            for (j, &c) in channels.iter().enumerate() {
+                let src = &self.data[base + c * pcl..base + (c + 1) * pcl];
+                let inv = 1.0 / s[c];
+                for ((o, &v), &e) in row[j * pcl..(j + 1) * pcl]
+                    .iter_mut()
+                    .zip(src)
+                    .zip(&self.exps)
+                {
+                    *o = match e {
+                        0 => v,
+                        1 => v * inv,
+                        _ => v * inv * inv,
+                    };
+                }
+            }
+            if self.spatial {
+                let env = p.envelope.row(inst.pos);
+                for (l, &c) in last.iter_mut().zip(channels) {
+                    *l = env[c] / s[c];
+                }
+                let windows: Vec<&[f64]> = last.chunks(1).collect();
+                window_features(&spatial_spec, &windows, &mut row[k * pcl..]);
+            }
+        }
+        Matrix::new(idx.len(), cols, out).map_err(|e| PipelineError::learn("features", e))
+    }
+}
+
 /// Out-of-fold predictions of one channel set in one fold.
 struct FoldPred {
     test: Vec<usize>,
@@ -432,12 +542,13 @@ fn fit_predict(
     cfg: &ChainConfig,
     task: Task,
     data: &StudyData,
+    cache: &FeatureCache,
     fold: &Fold,
     channels: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<FoldPred, PipelineError> {
-    let xtr = features(cfg, data, &fold.train, channels, scales)?;
-    let xte = features(cfg, data, &fold.test, channels, scales)?;
+    let xtr = cache.rows(data, &fold.train, channels, scales)?;
+    let xte = cache.rows(data, &fold.test, channels, scales)?;
     let target_c: Vec<u8>;
     let target_v: Vec<f64>;
     let target = match task {
@@ -574,6 +685,7 @@ fn run_unit(
     cfg: &ChainConfig,
     opts: &StudyOptions,
     data: &StudyData,
+    cache: &FeatureCache,
     unit: &[usize],
 ) -> Result<UnitResult, PipelineError> {
     let info: Vec<_> = unit.iter().map(|&i| data.info[i].clone()).collect();
@@ -615,7 +727,7 @@ fn run_unit(
                 ChannelSet::TopK(k) => ranking.order[..*k].to_vec(),
                 ChannelSet::Fixed(c) => c.clone(),
             };
-            let fp = fit_predict(cfg, opts.task, data, fold, &channels, &scales)?;
+            let fp = fit_predict(cfg, opts.task, data, cache, fold, &channels, &scales)?;
             comps.entry(set.clone()).or_default().push(fp.components);
             match opts.task {
                 Task::Gr => class_preds
@@ -632,7 +744,7 @@ fn run_unit(
             let c = data.channels.min(16);
             for mask in 1u32..(1 << c) {
                 let channels: Vec<usize> = (0..c).filter(|b| mask >> b & 1 == 1).collect();
-                let fp = fit_predict(cfg, opts.task, data, fold, &channels, &scales)?;
+                let fp = fit_predict(cfg, opts.task, data, cache, fold, &channels, &scales)?;
                 let e = subset_scores.entry(channels).or_default();
                 match opts.task {
                     Task::Gr => e.0.extend(fp.test.iter().copied().zip(fp.class)),
@@ -760,9 +872,10 @@ pub fn run_study(
     } else {
         vec![(0..data.instances.len()).collect()]
     };
+    let cache = FeatureCache::build(cfg, data)?;
     let results: Vec<UnitResult> = units
         .par_iter()
-        .map(|u| run_unit(cfg, opts, data, u))
+        .map(|u| run_unit(cfg, opts, data, &cache, u))
         .collect::<Result<_, _>>()?;
     let per_subject: Vec<SubjectResult> = results
         .into_iter()
@@ -822,4 +935,115 @@ pub fn run_study(
             normalisation: norm.into(),
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Selection;
+    use wristemg_core::{Dataset, Gesture, LabelSource, Meta, Recording, Signals};
+
+    fn toy_dataset() -> Dataset {
+        // Two subjects, two recordings each, 3 channels of deterministic pseudo-EMG whose
+        // amplitude depends on the gesture.
+        let mut recs = Vec::new();
+        let mut state = 12345u64;
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64) - 0.5
+        };
+        for subj in ["A", "B"] {
+            for (t, g) in [("rest", Gesture::Neutral), ("flex", Gesture::WristFlexion)] {
+                let n = 300;
+                let amp = if g == Gesture::Neutral {
+                    [2.0, 3.0, 1.0]
+                } else {
+                    [20.0, 5.0, 12.0]
+                };
+                let data: Vec<f64> = (0..n * 3).map(|i| amp[i % 3] * noise()).collect();
+                let mut r = Recording::new(
+                    Meta {
+                        subject: subj.into(),
+                        task: t.into(),
+                        ..Meta::default()
+                    },
+                    100.0,
+                    Signals::new(3, data).unwrap(),
+                );
+                r.label_all(g, LabelSource::Stored);
+                recs.push(r);
+            }
+        }
+        Dataset {
+            recordings: recs,
+            ..Dataset::default()
+        }
+    }
+
+    #[test]
+    fn cached_features_equal_direct_features() {
+        let cfg = ChainConfig::reference();
+        let ds = toy_dataset();
+        let data = StudyData::build(
+            &ds,
+            &cfg,
+            &Selection {
+                task: Some(Task::Gr),
+                ..Selection::default()
+            },
+        )
+        .unwrap();
+        let cache = FeatureCache::build(&cfg, &data).unwrap();
+        let mut scales = BTreeMap::new();
+        scales.insert("A".to_string(), vec![3.0, 0.5, 7.0]);
+        scales.insert("B".to_string(), vec![1.5, 2.5, 0.25]);
+        let idx: Vec<usize> = (0..data.instances.len()).step_by(7).collect();
+        for chans in [vec![0], vec![2, 0], vec![1, 2, 0]] {
+            let a = cache.rows(&data, &idx, &chans, &scales).unwrap();
+            let b = features(&cfg, &data, &idx, &chans, &scales).unwrap();
+            assert_eq!((a.rows, a.cols), (b.rows, b.cols));
+            for (x, y) in a.data.iter().zip(&b.data) {
+                assert!(
+                    (x - y).abs() <= 1e-9 * y.abs().max(1e-12) + 1e-12,
+                    "{x} vs {y}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn study_separates_toy_gestures() {
+        let cfg = ChainConfig::reference();
+        let ds = toy_dataset();
+        let data = StudyData::build(
+            &ds,
+            &cfg,
+            &Selection {
+                task: Some(Task::Gr),
+                ..Selection::default()
+            },
+        )
+        .unwrap();
+        let scheme = SchemeSpec::parse("blocked5", &cfg, 0, &[], &[]).unwrap();
+        let r = run_study(
+            &cfg,
+            &data,
+            &StudyOptions {
+                task: Task::Gr,
+                scheme,
+                counts: vec![1, 3],
+                fixed: vec![],
+                exhaustive: false,
+            },
+        )
+        .unwrap();
+        let Metric::Accuracy(a) = r.mean_by_k["3"] else {
+            panic!("GR gives accuracy")
+        };
+        assert!(a > 0.95, "accuracy {a}");
+        assert_eq!(r.per_subject.len(), 2);
+        assert_eq!(r.ranking.order.len(), 3);
+    }
 }
