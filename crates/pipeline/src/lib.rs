@@ -29,6 +29,7 @@ pub mod chain;
 pub mod config;
 pub mod data;
 mod error;
+pub mod labels;
 pub mod model;
 pub mod prepare;
 pub mod study;

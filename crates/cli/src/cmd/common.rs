@@ -6,7 +6,7 @@ use wristemg_core::Dataset;
 use wristemg_io::{Format, ReadOptions};
 
 /// How to read recordings: shared by `inspect`, `study`, `train`, `predict` and `run`.
-#[derive(clap::Args, Debug, Clone, Default)]
+#[derive(clap::Args, Debug, Clone)]
 pub struct ReadArgs {
     /// Input format; recognised from the file or folder when not given.
     /// One of: pilot-csv, myo-dat, mat, generic-csv, wemg.
@@ -20,6 +20,12 @@ pub struct ReadArgs {
     /// (time in seconds, rate in Hz).
     #[arg(long, value_name = "MAP")]
     pub columns: Option<String>,
+    /// Labels of the pilot logger's `dynamic` and `mvc*` recordings: `protocol` (equal
+    /// fifths / thirds, the authors' convention) or `onset` (onset detection on the EMG
+    /// envelope; recordings whose segments do not fit the protocol keep the protocol labels
+    /// and report a quirk).
+    #[arg(long, default_value = "protocol", value_parser = ["protocol", "onset"])]
+    pub labels: String,
 }
 
 impl ReadArgs {
@@ -42,6 +48,14 @@ impl ReadArgs {
     /// Reads a file or a folder.
     pub fn read(&self, path: &Path) -> Result<Dataset> {
         let opts = self.options()?;
-        wristemg_io::read_path(path, &opts).with_context(|| format!("reading {}", path.display()))
+        let mut ds = wristemg_io::read_path(path, &opts)
+            .with_context(|| format!("reading {}", path.display()))?;
+        if self.labels == "onset" {
+            for r in &mut ds.recordings {
+                wristemg_pipeline::labels::relabel_onset(r)
+                    .with_context(|| format!("labelling {}", r.meta.source.display()))?;
+            }
+        }
+        Ok(ds)
     }
 }

@@ -1,0 +1,77 @@
+//! Labels from onset detection: better than the protocol's equal fifths and thirds for the
+//! pilot logger's `dynamic` and `mvc*` recordings, whose real durations differ from the
+//! protocol's (the data README: `dynamic` files last 27.5-35.9 s, not 25 s).
+//!
+//! The envelope (|x|, then the chain's 4th-order 5 Hz Butterworth run forward-backward, so
+//! that boundaries are not delayed) goes to [`wristemg_dsp::detect_active_segments`]. A
+//! `dynamic` recording must show exactly two active segments (flexion, then extension); an
+//! `mvc*` recording exactly one (the hold). Anything else keeps the protocol labels and adds
+//! a quirk saying why, so no recording is silently relabelled wrongly.
+
+use crate::error::PipelineError;
+use wristemg_core::{Gesture, LabelSource, Phase, Quirk, Recording, Signals};
+use wristemg_dsp::{
+    OnsetParams, Segment, butterworth_lowpass, detect_active_segments, filtfilt_signals,
+};
+
+fn envelope(rec: &Recording) -> Result<Signals, PipelineError> {
+    let src = rec.meta.source.display().to_string();
+    let sos = butterworth_lowpass(4, 5.0, rec.rate_hz).map_err(|e| PipelineError::dsp(&src, e))?;
+    let rect = Signals::new(
+        rec.emg.channels,
+        rec.emg.data.iter().map(|v| v.abs()).collect(),
+    )?;
+    filtfilt_signals(&sos, &rect).map_err(|e| PipelineError::dsp(&src, e))
+}
+
+/// What the protocol expects: the gesture of each active segment, in order.
+fn expected(rec: &Recording) -> Option<Vec<Gesture>> {
+    let t = rec.meta.task.to_ascii_lowercase();
+    match t.as_str() {
+        "dynamic" => Some(vec![Gesture::WristFlexion, Gesture::WristExtension]),
+        "mvcflex" => Some(vec![Gesture::WristFlexion]),
+        "mvcext" => Some(vec![Gesture::WristExtension]),
+        _ => None,
+    }
+}
+
+/// Relabels a protocol recording from onset detection. Returns true when relabelled; false
+/// (with a quirk) when the segments do not fit the protocol, or when the task has no
+/// protocol timing (static holds keep their whole-file label).
+pub fn relabel_onset(rec: &mut Recording) -> Result<bool, PipelineError> {
+    let Some(gestures) = expected(rec) else {
+        return Ok(false);
+    };
+    let env = envelope(rec)?;
+    let segs: Vec<Segment> = detect_active_segments(&env, &OnsetParams::default())
+        .map_err(|e| PipelineError::dsp(rec.meta.source.display().to_string(), e))?;
+    if segs.len() != gestures.len() {
+        rec.quirks.push(Quirk {
+            kind: "onset_mismatch".into(),
+            detail: format!(
+                "onset detection found {} active segments where the {} protocol has {}; kept \
+                 the protocol-timing labels",
+                segs.len(),
+                rec.meta.task,
+                gestures.len()
+            ),
+        });
+        return Ok(false);
+    }
+    let n = rec.len();
+    let mut g = vec![Some(Gesture::Neutral); n];
+    let mut p = vec![Some(Phase::Rest); n];
+    for (s, &gest) in segs.iter().zip(&gestures) {
+        for i in s.start..s.end.min(n) {
+            g[i] = Some(gest);
+            p[i] = Some(Phase::Hold);
+        }
+        for slot in p.iter_mut().skip(s.end.min(n)) {
+            *slot = Some(Phase::Relax);
+        }
+    }
+    rec.labels.gesture = Some(g);
+    rec.labels.phase = Some(p);
+    rec.labels.source = LabelSource::Onset;
+    Ok(true)
+}
