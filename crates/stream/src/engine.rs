@@ -26,6 +26,13 @@ pub struct EngineConfig {
     /// How long the run loop sleeps when its input queue is empty (bounded wait; the watchdog
     /// runs between sleeps, so this bounds its resolution too).
     pub idle_sleep: Duration,
+    /// Enable the controller by itself once, at the first sample for which every model's
+    /// estimate is ready (its window has filled). Arming on a ready estimate, not at start-up,
+    /// means a stream that starts late (stdin, UDP) does not trip the watchdog before its
+    /// first sample, and the first command is based on a full window. It fires at most once
+    /// per engine: after a fault, [`Engine::reset`] and an explicit [`Engine::enable`] are
+    /// needed, as the controller's safety rules say.
+    pub auto_enable: bool,
 }
 
 impl Default for EngineConfig {
@@ -35,6 +42,7 @@ impl Default for EngineConfig {
             clip_level: 127.0,
             clip_consecutive: 1,
             idle_sleep: Duration::from_micros(100),
+            auto_enable: false,
         }
     }
 }
@@ -86,6 +94,8 @@ pub struct Engine {
     /// between samples.
     clock: (f64, Instant),
     last_seq: u64,
+    /// [`EngineConfig::auto_enable`] has not fired yet.
+    auto_armed: bool,
 }
 
 impl Engine {
@@ -128,7 +138,6 @@ impl Engine {
             )));
         }
         Ok(Self {
-            cfg,
             channels,
             gr,
             fe,
@@ -139,6 +148,8 @@ impl Engine {
             latency: LatencyStats::default(),
             clock: (0.0, Instant::now()),
             last_seq: 0,
+            auto_armed: cfg.auto_enable,
+            cfg,
         })
     }
 
@@ -222,6 +233,16 @@ impl Engine {
         }
         let gr = self.gr.as_ref().map(|_| self.gr_est).filter(|e| e.ready);
         let fe = self.fe.as_ref().map(|_| self.fe_est).filter(|e| e.ready);
+        if self.auto_armed
+            && health.is_ok()
+            && self.gr.is_none() == gr.is_none()
+            && self.fe.is_none() == fe.is_none()
+            && self.controller.state() == State::Disabled
+        {
+            self.auto_armed = false;
+            // Cannot fail from Disabled; the state check above rules out a latched fault.
+            let _ = self.controller.enable(s.t_s);
+        }
         let force = fe.and_then(|e| e.force).or(gr.and_then(|e| e.force));
         let input = ControlInput {
             gesture: gr.and_then(|e| e.gesture),

@@ -14,7 +14,9 @@
 //! (`benches/engine.rs`).
 //!
 //! Principal types: [`Sample`] (fixed size, `Copy`), [`SampleModel`] and [`Estimate`] (what a
-//! fitted model does per sample), [`Engine`] and [`EngineConfig`], [`OutputRecord`],
+//! fitted model does per sample), [`ChainModel`] (a trained `wristemg_pipeline::Model` as a
+//! `SampleModel`; its hold / not-ready / force-unit conventions are in [`chain`]),
+//! [`Engine`] and [`EngineConfig`], [`OutputRecord`],
 //! [`LatencyStats`]; the sources in [`source`] ([`source::ReplaySource`],
 //! [`source::ReaderSource`], [`source::UdpSource`], [`source::FnSource`]) and the sinks in
 //! [`sink`] ([`sink::JsonLinesSink`], [`sink::CsvSink`], [`sink::UdpSink`]). The binary frame of
@@ -36,7 +38,11 @@
 //! - EMG values are raw device units (Myo counts, -128..127); channels are numbered from 0.
 //!   A sample is "clipped" when any `|x| >= clip_level` (127 by default).
 //! - Force: `force_meas` is whatever the source measured (e.g. newtons); `force_est` is the
-//!   model's estimate normalised to MVC.
+//!   model's estimate normalised to MVC (for a [`ChainModel`]: the FE output, in units of the
+//!   training force's 95th percentile, times its force scale, default 1; see [`chain`]).
+//! - Rates: the engine and the controller step once per *source* sample; a model that runs
+//!   at a lower rate (the chain's 100 Hz from a 200 Hz source) repeats its last estimate on
+//!   the samples it skips.
 //! - Latency: nanoseconds from entering to leaving [`Engine::process_sample`], measured with
 //!   [`std::time::Instant`].
 //!
@@ -52,6 +58,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod chain;
 mod engine;
 pub mod frame;
 mod latency;
@@ -59,6 +66,7 @@ pub mod sink;
 pub mod source;
 pub mod testing;
 
+pub use chain::{ChainModel, load_model};
 pub use engine::{Engine, EngineConfig, RunOptions, RunReport, StopReason, run_threads};
 pub use latency::{LatencyStats, LatencySummary};
 
@@ -96,6 +104,14 @@ pub enum StreamError {
         line: u64,
         /// What is wrong.
         message: String,
+    },
+    /// A model file that cannot be used.
+    #[error("model file {path}: {reason}")]
+    Model {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
     },
     /// Inconsistent engine set-up.
     #[error("engine set-up: {0}")]

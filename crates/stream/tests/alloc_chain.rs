@@ -1,0 +1,123 @@
+//! No allocation per sample with the REAL models: a GR model (KNN) trained on pilot P1 and an
+//! FE model (regression tree) trained on a simulated subject, both wrapped in `ChainModel`,
+//! through `Engine::process_sample`, for P1's whole dynamic recording (after the window has
+//! filled) and for a 200 Hz simulated recording (the down-sampling path).
+//!
+//! The counting allocator counts per thread, as in `tests/alloc.rs`.
+#![allow(unsafe_code)]
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use wristemg_control::{Controller, ControllerConfig, State};
+use wristemg_pipeline::Model;
+use wristemg_stream::source::ReplaySource;
+use wristemg_stream::{ChainModel, Engine, EngineConfig, Sample};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; the only addition is a
+// thread-local counter increment, which neither allocates nor unwinds.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as our caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as our caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+fn engine(gr: &Model, fe: &Model, rate: f64) -> Engine {
+    let ctl = Controller::new(ControllerConfig {
+        sample_rate_hz: rate,
+        ..ControllerConfig::default()
+    })
+    .unwrap();
+    let ecfg = EngineConfig {
+        clip_consecutive: 10,
+        ..EngineConfig::default()
+    };
+    let mut e = Engine::new(
+        ecfg,
+        ctl,
+        Some(Box::new(ChainModel::new(gr.clone(), rate).unwrap())),
+        Some(Box::new(ChainModel::new(fe.clone(), rate).unwrap())),
+    )
+    .unwrap();
+    e.enable().unwrap();
+    e
+}
+
+/// Allocations while processing `samples[warm..]`, and the samples with torque.
+fn count(e: &mut Engine, samples: &[Sample], warm: usize) -> (u64, usize) {
+    for s in &samples[..warm] {
+        e.process_sample(s);
+    }
+    let before = allocs();
+    let mut torque = 0;
+    for s in &samples[warm..] {
+        torque += (e.process_sample(s).command.torque_nm != 0.0) as usize;
+    }
+    (allocs() - before, torque)
+}
+
+#[test]
+fn real_models_allocate_nothing_per_sample() {
+    let gr = common::train_gr_p1(None);
+    let fe = common::train_fe_sim(None);
+    let rec = common::p1_dynamic();
+    let samples = ReplaySource::from_recording(&rec, None)
+        .unwrap()
+        .samples()
+        .to_vec();
+    let mut e = engine(&gr, &fe, rec.rate_hz);
+    let (n, torque) = count(&mut e, &samples, 50);
+    assert_eq!(n, 0, "{n} allocations in {} samples", samples.len() - 50);
+    assert!(
+        torque > 500,
+        "the whole chain ran: torque on {torque} samples"
+    );
+    assert_eq!(e.controller().state(), State::Active);
+
+    // 200 Hz input (every second sample skipped by the chain), 8-channel models.
+    let gr8 = common::train_gr_p1(Some((0..8).collect()));
+    let fe8 = common::train_fe_sim(Some((0..8).collect()));
+    let sim = common::sim_right(3).remove(0);
+    let samples = ReplaySource::from_recording(&sim, None)
+        .unwrap()
+        .samples()
+        .to_vec();
+    let mut e = engine(&gr8, &fe8, sim.rate_hz);
+    let (n, _) = count(&mut e, &samples, 100);
+    assert_eq!(n, 0, "{n} allocations at 200 Hz with 8 channels");
+
+    // The counter works: a Vec allocates.
+    let b = allocs();
+    drop(std::hint::black_box(vec![1u8; 10]));
+    assert_eq!(allocs() - b, 1);
+}
