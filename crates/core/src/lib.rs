@@ -136,7 +136,11 @@ impl Signals {
 
     /// Iterates over one channel.
     pub fn channel(&self, c: usize) -> impl Iterator<Item = f64> + '_ {
-        self.data.iter().skip(c).step_by(self.channels.max(1)).copied()
+        self.data
+            .iter()
+            .skip(c)
+            .step_by(self.channels.max(1))
+            .copied()
     }
 
     /// One channel copied into a vector.
@@ -169,7 +173,9 @@ impl Signals {
 }
 
 /// Which arm the armband is on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, Default,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Hand {
     /// Left forearm.
@@ -702,7 +708,11 @@ mod tests {
             Recording::new(m, 1.0, Signals::new(1, vec![0.0]).unwrap())
         };
         let d = Dataset {
-            recordings: vec![mk("P1", Hand::Left), mk("P1", Hand::Right), mk("P0", Hand::Left)],
+            recordings: vec![
+                mk("P1", Hand::Left),
+                mk("P1", Hand::Right),
+                mk("P0", Hand::Left),
+            ],
             ..Dataset::default()
         };
         assert_eq!(d.subjects(), vec!["P0", "P1"]);

@@ -18,8 +18,8 @@ use std::collections::BTreeMap;
 use wristemg_dsp::{SosFilter, butterworth_lowpass, filtfilt};
 use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
 use wristemg_learn::{
-    CvScheme, Fold, Matrix, MrmrParams, MrmrRanking, MrmrTarget, accuracy, balanced_accuracy,
-    mdape, mrmr, r2, rmse,
+    ConfusionMatrix, CvScheme, Fold, Matrix, MrmrParams, MrmrRanking, MrmrTarget, accuracy,
+    balanced_accuracy, mdape, mrmr, r2, rmse,
 };
 
 /// A cross-validation scheme as named on the command line.
@@ -251,11 +251,45 @@ pub struct SubjectResult {
     /// GR: balanced accuracy by channel set.
     #[serde(skip_serializing_if = "BTreeMap::is_empty", default)]
     pub balanced_by_set: BTreeMap<String, f64>,
+    /// GR: confusion matrix and per-class recall by channel set.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty", default)]
+    pub confusion_by_set: BTreeMap<String, Confusion>,
     /// Mean PCA components kept by channel set.
     pub pca_components: BTreeMap<String, f64>,
     /// Exhaustive search: the best subset of each size and its metric (with `--exhaustive`).
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub best_subsets: Vec<BestSubset>,
+}
+
+/// A confusion matrix with gesture names (GR).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Confusion {
+    /// Class names labelling rows (true) and columns (predicted).
+    pub classes: Vec<String>,
+    /// Counts, one row per true class.
+    pub counts: Vec<Vec<u64>>,
+    /// Recall of each class (null when the class has no true instance).
+    pub recall: Vec<Option<f64>>,
+}
+
+impl From<&ConfusionMatrix> for Confusion {
+    fn from(c: &ConfusionMatrix) -> Self {
+        let m = c.classes.len();
+        Self {
+            classes: c
+                .classes
+                .iter()
+                .map(|&k| {
+                    wristemg_core::Gesture::from_code(k)
+                        .map_or_else(|| k.to_string(), |g| g.name().to_string())
+                })
+                .collect(),
+            counts: (0..m)
+                .map(|i| (0..m).map(|j| c.count(i, j)).collect())
+                .collect(),
+            recall: c.recall(),
+        }
+    }
 }
 
 /// The best channel subset of one size.
@@ -640,7 +674,7 @@ fn metric_of(
     data: &StudyData,
     class_preds: &[(usize, u8)],
     value_preds: &mut [(usize, f64)],
-) -> Result<(Metric, Option<f64>), PipelineError> {
+) -> Result<(Metric, Option<(f64, Confusion)>), PipelineError> {
     match task {
         Task::Gr => {
             let t: Vec<u8> = class_preds
@@ -650,7 +684,9 @@ fn metric_of(
             let p: Vec<u8> = class_preds.iter().map(|&(_, c)| c).collect();
             let acc = accuracy(&t, &p).map_err(|e| PipelineError::learn("accuracy", e))?;
             let bal = balanced_accuracy(&t, &p).map_err(|e| PipelineError::learn("accuracy", e))?;
-            Ok((Metric::Accuracy(acc), Some(bal)))
+            let cm =
+                ConfusionMatrix::new(&t, &p).map_err(|e| PipelineError::learn("confusion", e))?;
+            Ok((Metric::Accuracy(acc), Some((bal, Confusion::from(&cm)))))
         }
         Task::Fe => {
             filter_force(cfg, data, value_preds)?;
@@ -767,6 +803,7 @@ fn run_unit(
         let ranking = RankingOut::from(&rank(cfg, opts.task, data, &mine, &scales)?);
         let mut by_set = BTreeMap::new();
         let mut balanced = BTreeMap::new();
+        let mut confusion = BTreeMap::new();
         let mut pca = BTreeMap::new();
         let mut tested = 0;
         for set in &sets {
@@ -794,8 +831,9 @@ fn run_unit(
             tested = cp.len().max(vp.len());
             let (m, bal) = metric_of(cfg, opts.task, data, &cp, &mut vp)?;
             by_set.insert(set.label(), m);
-            if let Some(b) = bal {
+            if let Some((b, c)) = bal {
                 balanced.insert(set.label(), b);
+                confusion.insert(set.label(), c);
             }
             let c = &comps[set];
             pca.insert(set.label(), c.iter().sum::<usize>() as f64 / c.len() as f64);
@@ -845,6 +883,7 @@ fn run_unit(
             ranking,
             by_set,
             balanced_by_set: balanced,
+            confusion_by_set: confusion,
             pca_components: pca,
             best_subsets,
         });

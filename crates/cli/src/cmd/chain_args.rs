@@ -37,6 +37,12 @@ pub struct ChainArgs {
     /// the minimum.
     #[arg(long, default_value_t = 0.05)]
     pub mdape_threshold: f64,
+    /// mRMR criterion: miq (relevance / mean redundancy) or mid (relevance - mean redundancy).
+    #[arg(long, default_value = "miq", value_parser = ["miq", "mid"])]
+    pub mrmr: String,
+    /// mRMR equal-frequency bins per channel (and for the force target).
+    #[arg(long, default_value_t = 32)]
+    pub mrmr_bins: usize,
 }
 
 impl ChainArgs {
@@ -69,6 +75,14 @@ impl ChainArgs {
         c.model.pca_variance = self.pca_variance;
         c.model.mdape_threshold =
             wristemg_learn::MdapeThreshold::RangeFraction(self.mdape_threshold);
+        c.model.mrmr_criterion = match self.mrmr.as_str() {
+            "mid" => wristemg_learn::MrmrCriterion::Mid,
+            _ => wristemg_learn::MrmrCriterion::Miq,
+        };
+        if self.mrmr_bins < 2 {
+            bail!("--mrmr-bins {}: expected at least 2", self.mrmr_bins);
+        }
+        c.model.mrmr_bins = self.mrmr_bins;
         Ok(c)
     }
 }
