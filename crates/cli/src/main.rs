@@ -41,6 +41,11 @@ enum Command {
     Train(cmd::train::Args),
     /// Per-sample predictions of a model on a recording (gesture with vote share, or force).
     Predict(cmd::predict::Args),
+    /// The real-time engine: models and controller sample by sample, from a source (replay,
+    /// stdin, UDP, the simulator) to sinks (JSON lines, UDP, CSV).
+    Run(cmd::run::Args),
+    /// Benchmarks: `bench latency` prints the per-sample compute of the whole chain.
+    Bench(cmd::bench::Args),
 }
 
 fn main() {
@@ -52,6 +57,8 @@ fn main() {
         Command::Study(a) => cmd::study::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Predict(a) => cmd::predict::run(a),
+        Command::Run(a) => cmd::run::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(err) = result {
         if is_broken_pipe(&err) {

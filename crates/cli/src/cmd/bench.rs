@@ -1,0 +1,258 @@
+//! `wristemg bench latency`: per-sample compute of the whole real-time chain.
+//!
+//! Replays a recording through [`Engine::process_sample`] on this thread (no queues, no
+//! threads, no I/O), so the figures are the chain's own cost: the checks, both models'
+//! features, PCA and KNN / tree, and the controller. The first pass is a warm-up that is not
+//! counted (caches, branch predictors, page faults of the model's buffers).
+
+use super::common::ReadArgs;
+use super::run::{chain_models, load_model};
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use wristemg_control::{Controller, ControllerConfig};
+use wristemg_core::{Hand, Recording};
+use wristemg_pipeline::{Model, ModelHead, Task};
+use wristemg_stream::{Engine, EngineConfig, LatencyStats, Sample};
+
+/// Arguments of `wristemg bench`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(subcommand)]
+    pub what: What,
+}
+
+/// The benchmarks.
+#[derive(clap::Subcommand, Debug)]
+pub enum What {
+    /// p50, p99 and max of the per-sample compute (µs) over a replayed recording.
+    Latency(LatencyArgs),
+}
+
+/// Arguments of `wristemg bench latency`.
+#[derive(clap::Args, Debug)]
+pub struct LatencyArgs {
+    /// The GR model. With neither model given, both are trained first on a simulated subject
+    /// (see --channels).
+    #[arg(long, value_name = "MODEL")]
+    pub gr_model: Option<PathBuf>,
+    /// The FE model.
+    #[arg(long, value_name = "MODEL")]
+    pub fe_model: Option<PathBuf>,
+    /// The recording to replay (any format wristemg reads). Default: the simulator's six
+    /// protocol recordings of one subject's right forearm, back to back (200 Hz, 8 channels).
+    #[arg(long, value_name = "FILE")]
+    pub recording: Option<PathBuf>,
+    /// Timed passes over the recording (after one warm-up pass).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Without models: how many channels the simulated-subject models use (mRMR top N of 8).
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub channels: usize,
+    /// Seed of the simulated subject and recordings.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub read: ReadArgs,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    match args.what {
+        What::Latency(a) => latency(a),
+    }
+}
+
+fn describe(m: &Model) -> String {
+    let f = &m.fitted;
+    let head = match &f.head {
+        ModelHead::Gr { knn, .. } => format!(
+            "KNN k={} over {} training points in {} dims ({})",
+            knn.k(),
+            knn.n_train(),
+            knn.dims(),
+            if knn.uses_kdtree() {
+                "kd-tree"
+            } else {
+                "exhaustive scan"
+            }
+        ),
+        ModelHead::Fe { .. } => "regression tree".into(),
+    };
+    format!(
+        "{}: channels {:?} of {}, {} features, {} PCA components, {head}",
+        m.task.name(),
+        f.channels.iter().map(|c| c + 1).collect::<Vec<_>>(),
+        m.input_channels,
+        f.standardiser.dims(),
+        f.pca.n_components(),
+    )
+}
+
+/// Samples of recordings played back to back on one continuous clock.
+fn samples_of(recs: &[Recording]) -> Result<(Vec<Sample>, f64)> {
+    let rate = recs[0].rate_hz;
+    let mut out = Vec::new();
+    for r in recs {
+        if r.channels() != recs[0].channels() || r.rate_hz != rate {
+            bail!("the replayed recordings differ in channels or rate");
+        }
+        for row in r.emg.rows() {
+            let i = out.len();
+            out.push(Sample::new(i as f64 / rate, i as u64, row, None)?);
+        }
+    }
+    Ok((out, rate))
+}
+
+/// Peak and current resident memory, kB (Linux `/proc/self/status`).
+pub fn memory_kb() -> Option<(u64, u64)> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let get = |key: &str| {
+        s.lines()
+            .find(|l| l.starts_with(key))?
+            .split_whitespace()
+            .nth(1)?
+            .parse::<u64>()
+            .ok()
+    };
+    Some((get("VmHWM:")?, get("VmRSS:")?))
+}
+
+fn latency(args: LatencyArgs) -> Result<()> {
+    if args.repeat == 0 {
+        bail!("--repeat 0: expected at least one timed pass");
+    }
+    let (gr, fe, sim_recs) = if args.gr_model.is_none() && args.fe_model.is_none() {
+        if !(1..=8).contains(&args.channels) {
+            bail!("--channels {}: expected 1..=8", args.channels);
+        }
+        eprintln!(
+            "bench latency: no model given; training GR and FE models (mRMR top {}) on a \
+             simulated subject (seed {})",
+            args.channels, args.seed
+        );
+        let (g, f, recs) = wristemg_stream::testing::sim_models(args.channels, args.seed)?;
+        (Some(g), Some(f), Some(recs))
+    } else {
+        let gr = args
+            .gr_model
+            .as_deref()
+            .map(|p| load_model(p, Task::Gr))
+            .transpose()?;
+        let fe = args
+            .fe_model
+            .as_deref()
+            .map(|p| load_model(p, Task::Fe))
+            .transpose()?;
+        (gr, fe, None)
+    };
+    let recs: Vec<Recording> = match (&args.recording, sim_recs) {
+        (Some(p), _) => vec![
+            wristemg_io::read_recording(p, &args.read.options()?)
+                .with_context(|| format!("reading {}", p.display()))?,
+        ],
+        (None, Some(r)) => r,
+        (None, None) => {
+            let cfg = wristemg_sim::SimConfig {
+                subjects: 1,
+                seed: args.seed.wrapping_add(1),
+                ..wristemg_sim::SimConfig::default()
+            };
+            wristemg_sim::Task::PROTOCOL
+                .iter()
+                .map(|&t| wristemg_sim::simulate_recording(&cfg, 0, Hand::Right, t))
+                .collect::<Result<_, _>>()?
+        }
+    };
+    let what = match &args.recording {
+        Some(p) => p.display().to_string(),
+        None => "simulated protocol, right forearm".into(),
+    };
+    let (samples, rate) = samples_of(&recs)?;
+    for m in gr.iter().chain(fe.iter()) {
+        if m.input_channels != recs[0].channels() {
+            bail!(
+                "the {} model takes {} channels, the recording has {}",
+                m.task.name(),
+                m.input_channels,
+                recs[0].channels()
+            );
+        }
+        println!("model {}", describe(m));
+    }
+    let factor = gr
+        .as_ref()
+        .or(fe.as_ref())
+        .map_or(1, |m| decimation(rate, m.config.preprocess.target_rate_hz));
+    let (gr_m, fe_m) = chain_models(gr, fe, rate, 1.0)?;
+    let ctl = Controller::new(ControllerConfig {
+        sample_rate_hz: rate,
+        ..ControllerConfig::default()
+    })?;
+    // No clipping faults: a faulted controller skips its torque path and would flatter the
+    // figures. The check itself still runs on every sample.
+    let ecfg = EngineConfig {
+        clip_level: f64::INFINITY,
+        ..EngineConfig::default()
+    };
+    let mut engine = Engine::new(ecfg, ctl, gr_m, fe_m)?;
+    engine.enable()?;
+    let n = samples.len();
+    let span = n as f64 / rate;
+    let mut all = LatencyStats::default();
+    let mut computed = LatencyStats::default();
+    let mut active = 0u64;
+    for pass in 0..=args.repeat {
+        for (i, s) in samples.iter().enumerate() {
+            let mut s = *s;
+            // One continuous clock across passes keeps the watchdog quiet.
+            s.t_s += pass as f64 * span;
+            let r = engine.process_sample(&s);
+            if pass == 0 {
+                continue;
+            }
+            all.record(r.latency_ns);
+            if (pass * n + i) % factor == 0 {
+                computed.record(r.latency_ns);
+            }
+            active += (r.command.torque_nm != 0.0) as u64;
+        }
+    }
+    if engine.controller().state().fault().is_some() {
+        bail!(
+            "the controller faulted during the replay ({}): the figures would not be the \
+             whole chain's",
+            engine.controller().state().name()
+        );
+    }
+    println!(
+        "recording {what}: {n} samples at {rate} Hz, {} timed passes after 1 warm-up; \
+         torque commanded on {:.0}% of samples",
+        args.repeat,
+        100.0 * active as f64 / (n * args.repeat) as f64
+    );
+    let line = |name: &str, h: &LatencyStats| {
+        let s = h.summary();
+        println!(
+            "{name:<26} samples {:>8}  p50 {:>7.2} µs  p99 {:>7.2} µs  max {:>8.2} µs  mean {:>7.2} µs",
+            s.count, s.p50_us, s.p99_us, s.max_us, s.mean_us
+        );
+    };
+    line("per sample (all)", &all);
+    if factor > 1 {
+        line(&format!("per computed sample (1/{factor})"), &computed);
+    }
+    if let Some((hwm, rss)) = memory_kb() {
+        println!(
+            "memory: peak resident {:.1} MB, resident now {:.1} MB",
+            hwm as f64 / 1024.0,
+            rss as f64 / 1024.0
+        );
+    }
+    Ok(())
+}
+
+/// The chain's down-sampling factor (as the pipeline computes it).
+fn decimation(rate_hz: f64, target_hz: f64) -> usize {
+    wristemg_pipeline::prepare::decimation_factor(rate_hz, target_hz)
+}

@@ -1,0 +1,371 @@
+//! `wristemg run`: the real-time engine, sample by sample, from a source to one or more sinks.
+//!
+//! Wiring: the trained models become [`ChainModel`]s, the controller is built from
+//! `--config` (or the defaults), and [`run_threads`] runs the source and each sink on their
+//! own thread around the engine (bounded lock-free queues, drops counted, never blocking; see
+//! `wristemg-stream`).
+
+use super::common::ReadArgs;
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use wristemg_control::{Controller, ControllerConfig};
+use wristemg_core::Hand;
+use wristemg_pipeline::{Model, Task};
+use wristemg_stream::sink::{CsvSink, JsonLinesSink, RecordSink, UdpSink};
+use wristemg_stream::source::{
+    FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
+};
+use wristemg_stream::{
+    ChainModel, Engine, EngineConfig, RunOptions, RunReport, Sample, SampleModel, run_threads,
+};
+
+/// Arguments of `wristemg run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The gesture-recognition model (from `wristemg train --task gr`).
+    #[arg(long, value_name = "MODEL")]
+    pub gr_model: Option<PathBuf>,
+    /// The force-estimation model (from `wristemg train --task fe`). Without it there is no
+    /// force estimate and the torque stays 0 (the commanded DoF and direction still flow).
+    #[arg(long, value_name = "MODEL")]
+    pub fe_model: Option<PathBuf>,
+    /// Where samples come from: `replay:FILE` (any recording wristemg reads), `stdin` (CSV
+    /// lines `t,emg1..emgK[,force]`), `stdin:binary` (binary frames, see the stream crate's
+    /// PROTOCOL.md), `udp:HOST:PORT` (one binary frame per datagram, bound here), `sim` or
+    /// `sim:SEED` (the simulator, live: one subject's right-forearm protocol, endlessly).
+    #[arg(long, value_name = "SRC")]
+    pub source: String,
+    /// Where records go (repeatable): `stdout` (JSON lines), `udp:HOST:PORT` (one JSON object
+    /// per datagram), `csv:FILE`. Default: stdout.
+    #[arg(long, value_name = "SNK")]
+    pub sink: Vec<String>,
+    /// Pace of `replay:` and `sim`: `1` real time (default), any factor (`2` = twice as
+    /// fast), or `max` as fast as the engine takes them (lossless for replay).
+    #[arg(long, default_value = "1", value_name = "1|max|FACTOR")]
+    pub speed: String,
+    /// Controller configuration (TOML, see crates/control/controller.example.toml). Default:
+    /// the built-in defaults with `sample_rate_hz` set to the source's rate.
+    #[arg(long, value_name = "TOML")]
+    pub config: Option<PathBuf>,
+    /// Arm the controller: it starts disabled (zero torque) and is enabled once, at the first
+    /// sample for which every model's window is full. Without this flag the controller stays
+    /// disabled: the post-processed gesture is still reported, the torque stays 0.
+    #[arg(long)]
+    pub enable: bool,
+    /// Sample rate of `stdin` and `udp:` sources, Hz (replay uses the recording's, sim 200).
+    #[arg(long, default_value_t = 200.0, value_name = "HZ")]
+    pub rate: f64,
+    /// A sample is clipped when any |EMG| reaches this (raw units; the Myo's int8 rail).
+    #[arg(long, default_value_t = 127.0, value_name = "COUNTS")]
+    pub clip_level: f64,
+    /// Consecutive clipped samples before the controller faults as saturated. Short clipping
+    /// at contraction peaks is normal in real Myo data (0.1% of a pilot file's samples, in
+    /// runs of up to 3 logger rows); a saturated or detached electrode stays on the rail.
+    /// The default, 10, is 50 ms at 200 Hz.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub clip_consecutive: u32,
+    /// Multiplies the FE model's output (units of its training force's 95th percentile) to
+    /// give the controller's fraction of MVC. 1 takes that percentile as MVC.
+    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    pub force_scale: f64,
+    /// Stop after this many samples (`replay:` and `sim` only).
+    #[arg(long, value_name = "N")]
+    pub samples: Option<u64>,
+    /// Source and sink queue capacity, samples (a full queue drops and counts).
+    #[arg(long, default_value_t = 1024, value_name = "N")]
+    pub queue: usize,
+    #[command(flatten)]
+    pub read: ReadArgs,
+}
+
+/// Parsed `--speed`: `None` = as fast as possible.
+pub fn parse_speed(s: &str) -> Result<Option<f64>> {
+    if s.eq_ignore_ascii_case("max") {
+        return Ok(None);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+        _ => bail!("--speed {s}: expected 1 (real time), a factor > 0, or max"),
+    }
+}
+
+/// Loads a model file (streamed, see `wristemg_stream::load_model`) and checks its task.
+pub fn load_model(path: &std::path::Path, task: Task) -> Result<Model> {
+    let m = wristemg_stream::load_model(path)?;
+    if m.task != task {
+        bail!(
+            "{} is a {} model, expected a {} model here",
+            path.display(),
+            m.task.name(),
+            task.name()
+        );
+    }
+    Ok(m)
+}
+
+/// A model slot of the engine.
+pub type EngineModel = Option<Box<dyn SampleModel>>;
+
+/// The models, wrapped for the engine, for a source at `rate_hz`.
+pub fn chain_models(
+    gr: Option<Model>,
+    fe: Option<Model>,
+    rate_hz: f64,
+    force_scale: f64,
+) -> Result<(EngineModel, EngineModel)> {
+    let wrap = |m: Option<Model>| -> Result<EngineModel> {
+        Ok(match m {
+            Some(m) => Some(Box::new(
+                ChainModel::new(m, rate_hz)?.with_force_scale(force_scale)?,
+            )),
+            None => None,
+        })
+    };
+    Ok((wrap(gr)?, wrap(fe)?))
+}
+
+/// A source, its rate and (when known up front) its channel count.
+struct SourceSpec {
+    source: Box<dyn Source>,
+    rate_hz: f64,
+    channels: Option<usize>,
+    what: String,
+}
+
+fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
+    let speed = parse_speed(&args.speed)?;
+    let src = args.source.as_str();
+    if let Some(file) = src.strip_prefix("replay:") {
+        let path = PathBuf::from(file);
+        let rec = wristemg_io::read_recording(&path, &args.read.options()?)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let mut replay = ReplaySource::from_recording(&rec, speed)?;
+        if let Some(n) = args.samples {
+            let mut v = replay.samples().to_vec();
+            v.truncate(n.min(usize::MAX as u64) as usize);
+            replay = ReplaySource::new(v, speed);
+        }
+        return Ok(SourceSpec {
+            source: Box::new(replay),
+            rate_hz: rec.rate_hz,
+            channels: Some(rec.channels()),
+            what: format!(
+                "replay of {} ({} samples, {} channels, {} Hz)",
+                path.display(),
+                rec.len(),
+                rec.channels(),
+                rec.rate_hz
+            ),
+        });
+    }
+    if src == "sim" || src.starts_with("sim:") {
+        let seed = match src.strip_prefix("sim:") {
+            Some(s) => s
+                .parse::<u64>()
+                .with_context(|| format!("--source {src}: the seed must be an integer"))?,
+            None => 1,
+        };
+        let cfg = wristemg_sim::SimConfig {
+            subjects: 1,
+            seed,
+            ..wristemg_sim::SimConfig::default()
+        };
+        let mut live = wristemg_sim::LiveSim::session(&cfg, 0, Hand::Right)?;
+        let rate = live.rate_hz();
+        let mut left = args.samples;
+        let next = move || {
+            if let Some(n) = left.as_mut() {
+                if *n == 0 {
+                    return None;
+                }
+                *n -= 1;
+            }
+            let f = live.next_frame()?;
+            Sample::new(f.time_s, f.index, &f.emg, Some(f.force_n)).ok()
+        };
+        return Ok(SourceSpec {
+            source: Box::new(FnSource::new(next, speed)),
+            rate_hz: rate,
+            channels: Some(wristemg_sim::CHANNELS),
+            what: format!("simulator (seed {seed}, subject S01, right forearm, {rate} Hz)"),
+        });
+    }
+    if args.samples.is_some() {
+        bail!("--samples applies to replay: and sim sources only");
+    }
+    let rate = args.rate;
+    if !(rate.is_finite() && rate > 0.0) {
+        bail!("--rate {rate}: expected a rate > 0 Hz");
+    }
+    let stdin_source = |format: StreamFormat| -> Box<dyn Source> {
+        Box::new(ReaderSource::new(
+            std::io::BufReader::new(std::io::stdin()),
+            format,
+            "stdin",
+            None,
+        ))
+    };
+    match src {
+        "stdin" | "stdin:csv" => Ok(SourceSpec {
+            source: stdin_source(StreamFormat::Csv { channels }),
+            rate_hz: rate,
+            channels: None,
+            what: format!("CSV lines on stdin ({channels} channels, {rate} Hz)"),
+        }),
+        "stdin:binary" => Ok(SourceSpec {
+            source: stdin_source(StreamFormat::Binary),
+            rate_hz: rate,
+            channels: None,
+            what: format!("binary frames on stdin ({rate} Hz)"),
+        }),
+        _ => match src.strip_prefix("udp:") {
+            Some(addr) => {
+                let udp = UdpSource::bind(addr, None)?;
+                let local = udp.local_addr()?;
+                Ok(SourceSpec {
+                    source: Box::new(udp),
+                    rate_hz: rate,
+                    channels: None,
+                    what: format!("binary frames on udp {local} ({rate} Hz)"),
+                })
+            }
+            None => bail!(
+                "--source {src}: expected replay:FILE, stdin, stdin:binary, udp:HOST:PORT or sim"
+            ),
+        },
+    }
+}
+
+fn build_sinks(specs: &[String]) -> Result<Vec<Box<dyn RecordSink>>> {
+    let default = ["stdout".to_string()];
+    let specs = if specs.is_empty() {
+        &default[..]
+    } else {
+        specs
+    };
+    specs
+        .iter()
+        .map(|s| -> Result<Box<dyn RecordSink>> {
+            if s == "stdout" {
+                Ok(Box::new(JsonLinesSink::new(std::io::stdout())))
+            } else if let Some(file) = s.strip_prefix("csv:") {
+                Ok(Box::new(CsvSink::create(std::path::Path::new(file))?))
+            } else if let Some(addr) = s.strip_prefix("udp:") {
+                Ok(Box::new(UdpSink::connect(addr)?))
+            } else {
+                bail!("--sink {s}: expected stdout, csv:FILE or udp:HOST:PORT")
+            }
+        })
+        .collect()
+}
+
+/// The controller configuration: the file's, or the defaults at the source's rate.
+fn controller_config(args: &Args, rate_hz: f64) -> Result<ControllerConfig> {
+    match &args.config {
+        Some(p) => {
+            let c = ControllerConfig::load(p)?;
+            if (c.sample_rate_hz - rate_hz).abs() > 0.05 * rate_hz {
+                eprintln!(
+                    "wristemg run: warning: {} sets sample_rate_hz = {} but the source runs at \
+                     {rate_hz} Hz; slew limits will be off by that ratio",
+                    p.display(),
+                    c.sample_rate_hz
+                );
+            }
+            Ok(c)
+        }
+        None => Ok(ControllerConfig {
+            sample_rate_hz: rate_hz,
+            ..ControllerConfig::default()
+        }),
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    if args.gr_model.is_none() && args.fe_model.is_none() {
+        bail!("give --gr-model, --fe-model or both");
+    }
+    let gr = args
+        .gr_model
+        .as_deref()
+        .map(|p| load_model(p, Task::Gr))
+        .transpose()?;
+    let fe = args
+        .fe_model
+        .as_deref()
+        .map(|p| load_model(p, Task::Fe))
+        .transpose()?;
+    let model_channels = gr.as_ref().or(fe.as_ref()).map_or(0, |m| m.input_channels);
+    if let (Some(g), Some(f)) = (&gr, &fe)
+        && g.input_channels != f.input_channels
+    {
+        bail!(
+            "the GR model takes {} channels, the FE model {}: they cannot share a source",
+            g.input_channels,
+            f.input_channels
+        );
+    }
+    let spec = build_source(&args, model_channels)?;
+    if let Some(c) = spec.channels
+        && c != model_channels
+    {
+        // The issue's rule: a mismatch is a fault with zero torque, reported on the sink
+        // (every sample carries it), not only a refusal to start. Say so up front as well.
+        eprintln!(
+            "wristemg run: warning: the source has {c} channels, the models take \
+             {model_channels}: every sample will fault the controller (channel_mismatch)"
+        );
+    }
+    let (gr, fe) = chain_models(gr, fe, spec.rate_hz, args.force_scale)?;
+    let ctl = Controller::new(controller_config(&args, spec.rate_hz)?)?;
+    let ecfg = EngineConfig {
+        channels: Some(model_channels),
+        clip_level: args.clip_level,
+        clip_consecutive: args.clip_consecutive,
+        auto_enable: args.enable,
+        ..EngineConfig::default()
+    };
+    let mut engine = Engine::new(ecfg, ctl, gr, fe)?;
+    let sinks = build_sinks(&args.sink)?;
+    eprintln!("wristemg run: {}", spec.what);
+    let stop = AtomicBool::new(false);
+    let opts = RunOptions {
+        input_capacity: args.queue.max(1),
+        output_capacity: args.queue.max(1),
+        enable: false,
+    };
+    let report = run_threads(&mut engine, spec.source, sinks, opts, &stop)?;
+    print_report(&report);
+    if let Some(e) = &report.source_error {
+        eprintln!("wristemg run: the source failed: {e}");
+    }
+    for (i, r) in report.sink_results.iter().enumerate() {
+        if let Err(e) = r {
+            // A closed stdout (piped into `head`) is not worth an error exit.
+            if e.contains("Broken pipe") {
+                continue;
+            }
+            bail!("sink {}: {e}", args.sink.get(i).map_or("stdout", |s| s));
+        }
+    }
+    Ok(())
+}
+
+fn print_report(r: &RunReport) {
+    let l = &r.latency;
+    eprintln!(
+        "wristemg run: {} samples, stop: {:?}, final state: {}, latency p50 {:.1} µs, p99 {:.1} \
+         µs, max {:.1} µs; source dropped {}, bad {}; sink drops {:?}",
+        r.samples,
+        r.stop,
+        r.final_state.name(),
+        l.p50_us,
+        l.p99_us,
+        l.max_us,
+        r.source.dropped,
+        r.source.bad,
+        r.sink_drops
+    );
+}
