@@ -31,7 +31,7 @@ enum Command {
     /// folder of .wemg recordings.
     Simulate(cmd::simulate::Args),
     /// The main job on an embedded default, no data needed: simulate the paper's cohort and
-    /// inspect it.
+    /// run the GR and FE channel studies on it (paper-style table).
     Demo(cmd::demo::Args),
     /// The paper's channel study: accuracy (GR) or RMSE and MdAPE (FE) against the number of
     /// mRMR-ranked channels, per subject, under one or more cross-validation schemes.
