@@ -74,6 +74,12 @@ pub struct KnnScratch {
     best: Vec<(f64, u32)>,
     votes: Vec<u32>,
     offsets: Vec<f64>,
+    /// The previous query's neighbours (training indices; `u32::MAX` = none). A search first
+    /// scores these against the new query: consecutive EMG windows are close, so this gives
+    /// a tight k-th distance before the search starts and lets it prune far more. The result
+    /// stays exact: these are real training points with their true distances, and the search
+    /// skips indices already held.
+    warm: Vec<u32>,
 }
 
 impl KnnScratch {
@@ -183,6 +189,11 @@ fn offer(best: &mut [(f64, u32)], d: f64, i: u32) {
     let k = best.len();
     let last = best[k - 1];
     if d < last.0 || (d == last.0 && i < last.1) {
+        // A warm-started search may meet a point it already holds (same index, same
+        // distance): keep one copy.
+        if best.iter().any(|&(_, j)| j == i) {
+            return;
+        }
         let mut p = k - 1;
         while p > 0 {
             let q = best[p - 1];
@@ -431,6 +442,7 @@ impl Knn {
             best: vec![(f64::INFINITY, u32::MAX); self.k],
             votes: vec![0; self.n_classes.max(1)],
             offsets: vec![0.0; self.dims],
+            warm: vec![u32::MAX; self.k],
         }
     }
 
@@ -439,6 +451,13 @@ impl Knn {
         debug_assert_eq!(x.len(), self.dims);
         debug_assert_eq!(scratch.best.len(), self.k);
         scratch.best.fill((f64::INFINITY, u32::MAX));
+        let d = self.dims;
+        for &i in &scratch.warm {
+            if (i as usize) < self.labels.len() {
+                let r = &self.train.data[i as usize * d..(i as usize + 1) * d];
+                offer(&mut scratch.best, dist2(x, r), i);
+            }
+        }
         match &self.tree {
             Some(t) => {
                 scratch.offsets.fill(0.0);
@@ -449,7 +468,6 @@ impl Knn {
                 // side. A point's squared distance is at least the square of its first
                 // coordinate's gap (the first term of the same sum), so once the nearer
                 // gap exceeds the k-th best distance no remaining point can enter.
-                let d = self.dims;
                 let n = self.scan_key.len();
                 let x0 = x[0];
                 let start = self.scan_key.partition_point(|&v| v < x0);
@@ -485,6 +503,9 @@ impl Knn {
                     }
                 }
             }
+        }
+        for (w, &(_, i)) in scratch.warm.iter_mut().zip(&scratch.best) {
+            *w = i;
         }
         &scratch.best
     }
