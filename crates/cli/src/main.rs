@@ -6,7 +6,27 @@
 //! Exit codes: 0 success (also when stdout is closed early, e.g. piped into `head`),
 //! 1 an error (the message names the file, line or field), 2 a usage error (from clap).
 
+/// `println!` that never panics: `println!` panics when stdout is a closed pipe
+/// (`wristemg train ... | head -1`). A closed pipe ends the program with exit code 0, any
+/// other write error with a message and exit code 1.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
+            $crate::stdout_failed(e)
+        }
+    }};
+}
 mod cmd;
+
+/// Ends the program after a failed write to stdout (see `outln!`).
+fn stdout_failed(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("wristemg: error: writing to stdout: {e}");
+    std::process::exit(1);
+}
 
 use clap::{Parser, Subcommand};
 

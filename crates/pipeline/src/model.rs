@@ -52,8 +52,12 @@ impl std::str::FromStr for Task {
 }
 
 /// The model's last stage.
+///
+/// Serialised externally tagged (`{"gr": {...}}` / `{"fe": {...}}`): an internally tagged
+/// enum makes serde buffer the whole variant (about 32 bytes per number) before it can pick
+/// it, which took a 20 MB KNN model to 87 MB of resident memory on loading.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[serde(rename_all = "lowercase")]
 pub enum ModelHead {
     /// KNN on the PCA scores.
     Gr {
@@ -223,22 +227,36 @@ impl Model {
             path: path.display().to_string(),
             reason,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| err(format!("not JSON: {e}")))?;
-        let format = v.get("format").and_then(|f| f.as_str()).unwrap_or("");
-        if format != MODEL_FORMAT {
+        // Two streaming passes: the header first, so that a file of another format or version
+        // gets that message rather than a field error; then the model itself, parsed
+        // straight from the reader (no text copy, no JSON tree).
+        let open = || {
+            std::fs::File::open(path)
+                .map(std::io::BufReader::new)
+                .map_err(|e| err(e.to_string()))
+        };
+        #[derive(Deserialize)]
+        struct Header {
+            #[serde(default)]
+            format: String,
+            #[serde(default)]
+            version: u64,
+        }
+        let h: Header =
+            serde_json::from_reader(open()?).map_err(|e| err(format!("not JSON: {e}")))?;
+        if h.format != MODEL_FORMAT {
             return Err(err(format!(
-                "format is '{format}', expected '{MODEL_FORMAT}'"
+                "format is '{}', expected '{MODEL_FORMAT}'",
+                h.format
             )));
         }
-        let version = v.get("version").and_then(|f| f.as_u64()).unwrap_or(0);
-        if version != u64::from(MODEL_VERSION) {
+        if h.version != u64::from(MODEL_VERSION) {
             return Err(err(format!(
-                "version {version}, this wristemg reads version {MODEL_VERSION}"
+                "version {}, this wristemg reads version {MODEL_VERSION}",
+                h.version
             )));
         }
-        let m: Model = serde_json::from_value(v).map_err(|e| err(e.to_string()))?;
+        let m: Model = serde_json::from_reader(open()?).map_err(|e| err(e.to_string()))?;
         if m.fitted.channels.len() != m.fitted.scales.len() || m.fitted.channels.is_empty() {
             return Err(err(
                 "channels and normalisation constants do not match".into()

@@ -31,166 +31,21 @@
 //! allocation-free (tested with real models in `tests/chain.rs`).
 
 use crate::{Estimate, MAX_CHANNELS, SampleModel, StreamError};
-use std::io::BufReader;
 use std::path::Path;
 use wristemg_core::Gesture;
-use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION};
 use wristemg_pipeline::{Model, OnlineChain, Task};
 
-/// Reads a model file with the checks of [`Model::load`] (format tag, version, channels),
-/// parsing the file as a stream straight into the typed model.
-///
-/// Why not `Model::load`: it holds the file's text and a generic JSON tree of it at once, and
-/// the model head is an internally tagged enum, which serde buffers element by element (about
-/// 32 bytes per number) before it knows the variant. For an 8-channel KNN model of one
-/// simulated subject (28 256 points x 35 dimensions, a 20 MB file) that peaks at 87 MB of
-/// resident memory; streamed, with the head's variant read from its `kind` field by hand,
-/// the same model peaks near its own size. The mirror types below refuse unknown fields, so
-/// a change of the model format fails loudly here (and in `tests/chain.rs`, which compares
-/// this loader with `Model::load`) instead of being skipped.
+/// Reads a model file: [`Model::load`] (format tag, version and channel checks), with its
+/// error as a [`StreamError`]. `Model::load` parses the file as a stream, so an 8-channel KNN
+/// model of 28 256 points x 35 dimensions (a 20 MB file) loads near its own size in memory.
 pub fn load_model(path: &Path) -> Result<Model, StreamError> {
-    let err = |reason: String| StreamError::Model {
+    Model::load(path).map_err(|e| StreamError::Model {
         path: path.display().to_string(),
-        reason,
-    };
-    let open = || {
-        std::fs::File::open(path)
-            .map(BufReader::new)
-            .map_err(|e| err(e.to_string()))
-    };
-    #[derive(serde::Deserialize)]
-    struct Header {
-        #[serde(default)]
-        format: String,
-        #[serde(default)]
-        version: u64,
-    }
-    let h: Header =
-        serde_json::from_reader(open()?).map_err(|e| err(format!("not a model file: {e}")))?;
-    if h.format != MODEL_FORMAT {
-        return Err(err(format!(
-            "format is '{}', expected '{MODEL_FORMAT}'",
-            h.format
-        )));
-    }
-    if h.version != u64::from(MODEL_VERSION) {
-        return Err(err(format!(
-            "version {}, this wristemg reads version {MODEL_VERSION}",
-            h.version
-        )));
-    }
-    // The standardiser and PCA types are inferred from `Fitted` (they are not re-exported by
-    // the pipeline, and this crate does not depend on wristemg-learn).
-    let lm: lean::LeanModel<_, _> =
-        serde_json::from_reader(open()?).map_err(|e| err(e.to_string()))?;
-    let f = lm.fitted;
-    let m = Model {
-        format: lm.format,
-        version: lm.version,
-        task: lm.task,
-        config: lm.config,
-        input_channels: lm.input_channels,
-        input_rate_hz: lm.input_rate_hz,
-        fitted: wristemg_pipeline::Fitted {
-            channels: f.channels,
-            scales: f.scales,
-            standardiser: f.standardiser,
-            pca: f.pca,
-            head: f.head.0,
+        reason: match e {
+            wristemg_pipeline::PipelineError::ModelFile { reason, .. } => reason,
+            other => other.to_string(),
         },
-        training: lm.training,
-        cv: lm.cv,
-    };
-    if m.fitted.channels.len() != m.fitted.scales.len() || m.fitted.channels.is_empty() {
-        return Err(err(
-            "channels and normalisation constants do not match".into()
-        ));
-    }
-    if let Some(&c) = m.fitted.channels.iter().find(|&&c| c >= m.input_channels) {
-        return Err(err(format!(
-            "uses channel {} but declares {} input channels",
-            c + 1,
-            m.input_channels
-        )));
-    }
-    Ok(m)
-}
-
-/// Mirrors of the model file's types that deserialize without buffering (see [`load_model`]).
-mod lean {
-    use serde::de::{self, Deserializer, MapAccess, Visitor};
-    use wristemg_pipeline::{ChainConfig, ModelHead, Task, TrainingSummary};
-
-    #[derive(serde::Deserialize)]
-    #[serde(deny_unknown_fields)]
-    pub(super) struct LeanModel<S, P> {
-        pub format: String,
-        pub version: u32,
-        pub task: Task,
-        pub config: ChainConfig,
-        pub input_channels: usize,
-        pub input_rate_hz: f64,
-        pub fitted: LeanFitted<S, P>,
-        pub training: TrainingSummary,
-        pub cv: Option<serde_json::Value>,
-    }
-
-    #[derive(serde::Deserialize)]
-    #[serde(deny_unknown_fields)]
-    pub(super) struct LeanFitted<S, P> {
-        pub channels: Vec<usize>,
-        pub scales: Vec<f64>,
-        pub standardiser: S,
-        pub pca: P,
-        pub head: LeanHead,
-    }
-
-    pub(super) struct LeanHead(pub ModelHead);
-
-    impl<'de> serde::Deserialize<'de> for LeanHead {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-            struct V;
-            impl<'de> Visitor<'de> for V {
-                type Value = LeanHead;
-                fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                    f.write_str("a model head: {kind: gr, knn, classes} or {kind: fe, tree}")
-                }
-                fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<LeanHead, A::Error> {
-                    let mut kind: Option<String> = None;
-                    let mut knn = None;
-                    let mut classes = None;
-                    let mut tree = None;
-                    while let Some(key) = map.next_key::<String>()? {
-                        match key.as_str() {
-                            "kind" => kind = Some(map.next_value()?),
-                            "knn" => knn = Some(map.next_value()?),
-                            "classes" => classes = Some(map.next_value()?),
-                            "tree" => tree = Some(map.next_value()?),
-                            other => {
-                                return Err(de::Error::unknown_field(
-                                    other,
-                                    &["kind", "knn", "classes", "tree"],
-                                ));
-                            }
-                        }
-                    }
-                    let head = match kind.as_deref() {
-                        Some("gr") => ModelHead::Gr {
-                            knn: knn.ok_or_else(|| de::Error::missing_field("knn"))?,
-                            classes: classes.ok_or_else(|| de::Error::missing_field("classes"))?,
-                        },
-                        Some("fe") => ModelHead::Fe {
-                            tree: tree.ok_or_else(|| de::Error::missing_field("tree"))?,
-                        },
-                        Some(k) => return Err(de::Error::unknown_variant(k, &["gr", "fe"])),
-                        None => return Err(de::Error::missing_field("kind")),
-                    };
-                    Ok(LeanHead(head))
-                }
-            }
-            d.deserialize_map(V)
-        }
-    }
+    })
 }
 
 /// A trained GR or FE model as a [`SampleModel`]. See the module docs for its conventions.

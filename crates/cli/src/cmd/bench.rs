@@ -178,7 +178,7 @@ fn latency(args: LatencyArgs) -> Result<()> {
                 recs[0].channels()
             );
         }
-        println!("model {}", describe(m));
+        outln!("model {}", describe(m));
     }
     let factor = gr
         .as_ref()
@@ -225,7 +225,7 @@ fn latency(args: LatencyArgs) -> Result<()> {
             engine.controller().state().name()
         );
     }
-    println!(
+    outln!(
         "recording {what}: {n} samples at {rate} Hz, {} timed passes after 1 warm-up; \
          torque commanded on {:.0}% of samples",
         args.repeat,
@@ -233,9 +233,13 @@ fn latency(args: LatencyArgs) -> Result<()> {
     );
     let line = |name: &str, h: &LatencyStats| {
         let s = h.summary();
-        println!(
+        outln!(
             "{name:<26} samples {:>8}  p50 {:>7.2} µs  p99 {:>7.2} µs  max {:>8.2} µs  mean {:>7.2} µs",
-            s.count, s.p50_us, s.p99_us, s.max_us, s.mean_us
+            s.count,
+            s.p50_us,
+            s.p99_us,
+            s.max_us,
+            s.mean_us
         );
     };
     line("per sample (all)", &all);
@@ -243,7 +247,7 @@ fn latency(args: LatencyArgs) -> Result<()> {
         line(&format!("per computed sample (1/{factor})"), &computed);
     }
     if let Some((hwm, rss)) = memory_kb() {
-        println!(
+        outln!(
             "memory: peak resident {:.1} MB, resident now {:.1} MB",
             hwm as f64 / 1024.0,
             rss as f64 / 1024.0

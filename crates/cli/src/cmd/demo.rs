@@ -35,7 +35,7 @@ pub fn run(args: Args) -> Result<()> {
     let ds = wristemg_io::read_path(dir.path(), &wristemg_io::ReadOptions::default())
         .context("reading the simulated cohort back")?;
     let summary = wristemg_io::inspect::summarize(&ds);
-    println!(
+    outln!(
         "Simulated the paper's protocol (seed {}): {} subjects x 2 hands, {} recordings, {:.0} s \
          of 8-channel EMG at 200 Hz with dynamometer force, written as .wemg and read back.",
         args.seed,
@@ -43,7 +43,7 @@ pub fn run(args: Args) -> Result<()> {
         ds.recordings.len(),
         summary.total_duration_s
     );
-    println!("Tasks: {}\n", summary.tasks.join(", "));
+    outln!("Tasks: {}\n", summary.tasks.join(", "));
     let cfg = ChainConfig::reference();
     for task in [Task::Gr, Task::Fe] {
         let sel = Selection {
@@ -67,11 +67,11 @@ pub fn run(args: Args) -> Result<()> {
                 },
             )?);
         }
-        println!(
+        outln!(
             "{}",
             super::study::render(&results, task, "the simulated cohort")
         );
     }
-    println!("demo finished in {:.1} s", start.elapsed().as_secs_f64());
+    outln!("demo finished in {:.1} s", start.elapsed().as_secs_f64());
     Ok(())
 }

@@ -23,7 +23,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let recs = simulate(args.subjects, args.seed)?;
     let n = write_all(&recs, &args.out)?;
-    println!(
+    outln!(
         "wrote {n} recordings of {} subjects to {}",
         args.subjects,
         args.out.display()

@@ -61,7 +61,7 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("training on {}", args.data.display()))?;
     model.save(&args.out)?;
     let t = &model.training;
-    println!(
+    outln!(
         "{} model: channels {:?} ({}), {} instances from {} recordings of {:?}, {} PCA components, \
          normalisation from {}",
         model.task.name(),
@@ -79,8 +79,8 @@ pub fn run(args: Args) -> Result<()> {
         t.normalisation
     );
     if let Some(cv) = &model.cv {
-        println!("cross-validated ({}): {}", cv["cv"], cv["mean"]);
+        outln!("cross-validated ({}): {}", cv["cv"], cv["mean"]);
     }
-    println!("wrote {}", args.out.display());
+    outln!("wrote {}", args.out.display());
     Ok(())
 }
