@@ -1,6 +1,6 @@
 //! Fitted models and the model file.
 //!
-//! A model file is JSON: `{"format": "wristemg-model", "version": 1, ...}` holding the whole
+//! A model file is JSON: `{"format": "wristemg-model", "version": 2, ...}` holding the whole
 //! pipeline: the settings, the input's channel count and rate, the channels used (0-based),
 //! the normalisation constants, the standardiser, the PCA, and the KNN's training set or the
 //! tree, plus a summary of the training data and its cross-validated metrics.
@@ -13,8 +13,9 @@ use wristemg_learn::{Knn, KnnParams, Matrix, Pca, RegressionTree, Standardiser, 
 
 /// The model file's format tag.
 pub const MODEL_FORMAT: &str = "wristemg-model";
-/// The model file's version; loading refuses any other.
-pub const MODEL_VERSION: u32 = 1;
+/// The model file's version; loading refuses any other. Version 2: the head is externally
+/// tagged and the KNN stores its scan order (version 1 files came from earlier builds).
+pub const MODEL_VERSION: u32 = 2;
 
 /// Gesture recognition or force estimation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
