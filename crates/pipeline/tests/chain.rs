@@ -333,8 +333,9 @@ fn load_edited(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value))
 fn load_refuses_other_versions_formats_and_broken_files() {
     let model = p1_model();
     let dir = tempfile::tempdir().unwrap();
-    let msg = load_edited(model, dir.path(), |v| v["version"] = 2.into());
-    assert!(msg.contains("version 2"), "{msg}");
+    let other = MODEL_VERSION + 1;
+    let msg = load_edited(model, dir.path(), |v| v["version"] = other.into());
+    assert!(msg.contains(&format!("version {other}")), "{msg}");
     let msg = load_edited(model, dir.path(), |v| v["format"] = "other-model".into());
     assert!(
         msg.contains("other-model") && msg.contains(MODEL_FORMAT),
