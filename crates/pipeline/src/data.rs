@@ -284,20 +284,31 @@ impl StudyData {
                 source = "training data";
             }
         }
-        let mut scales = Vec::with_capacity(c);
-        for (ch, mut col) in cols.into_iter().enumerate() {
-            let s = percentile_in_place(&mut col, q).map_err(|e| {
-                PipelineError::dsp(format!("subject {subject} channel {}", ch + 1), e)
-            })?;
-            if !(s > 0.0 && s.is_finite()) {
-                return Err(PipelineError::Data(format!(
-                    "subject {subject}: channel {} has a {q}th-percentile envelope of {s}: it is \
-                     flat or disconnected, and cannot be normalised",
-                    ch + 1
-                )));
-            }
-            scales.push(s);
-        }
+        let scales = column_scales(cols, q, &format!("subject {subject}"))?;
         Ok((scales, source))
     }
+}
+
+/// The `q`th percentile of each channel's calibration values (`cols[c]`), refusing a zero or
+/// non-finite constant: such a channel is flat or disconnected. `who` names the subject(s) in
+/// the error.
+pub(crate) fn column_scales(
+    cols: Vec<Vec<f64>>,
+    q: f64,
+    who: &str,
+) -> Result<Vec<f64>, PipelineError> {
+    let mut scales = Vec::with_capacity(cols.len());
+    for (ch, mut col) in cols.into_iter().enumerate() {
+        let s = percentile_in_place(&mut col, q)
+            .map_err(|e| PipelineError::dsp(format!("{who} channel {}", ch + 1), e))?;
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(PipelineError::Data(format!(
+                "{who}: channel {} has a {q}th-percentile envelope of {s}: it is flat or \
+                 disconnected, and cannot be normalised",
+                ch + 1
+            )));
+        }
+        scales.push(s);
+    }
+    Ok(scales)
 }

@@ -9,7 +9,6 @@ use crate::study::{self, SchemeSpec, StudyOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use wristemg_core::{Dataset, Gesture, Recording};
-use wristemg_dsp::percentile_in_place;
 
 /// Training settings beyond the chain's.
 #[derive(Debug, Clone)]
@@ -65,18 +64,7 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
             }
         }
     }
-    let mut scales = Vec::with_capacity(c);
-    for (ch, mut col) in cols.into_iter().enumerate() {
-        let s = percentile_in_place(&mut col, cfg.preprocess.norm_percentile)
-            .map_err(|e| PipelineError::dsp(format!("channel {}", ch + 1), e))?;
-        if !(s > 0.0 && s.is_finite()) {
-            return Err(PipelineError::Data(format!(
-                "channel {} is flat (95th percentile {s}) and cannot be normalised",
-                ch + 1
-            )));
-        }
-        scales.push(s);
-    }
+    let scales = crate::data::column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
     Ok((scales, src.into()))
 }
 
