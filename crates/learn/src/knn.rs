@@ -1,5 +1,6 @@
 //! K-nearest-neighbour classification (Euclidean, uniform vote).
 
+use crate::screen::{Screen, ScreenScratch};
 use crate::{LearnError, Matrix};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -7,26 +8,30 @@ use serde::{Deserialize, Serialize};
 /// How neighbours are searched. Every algorithm returns exactly the same neighbours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum KnnAlgorithm {
-    /// Pick at fit time: a kd-tree up to [`KDTREE_MAX_DIMS`] dimensions, brute force above.
+    /// Pick at fit time: a kd-tree up to [`KDTREE_MAX_DIMS`] dimensions, the screen above.
     #[default]
     Auto,
-    /// Scan every training instance, abandoning a distance as soon as its partial sum
-    /// exceeds the current k-th best.
+    /// Scan every training instance in order of its first coordinate, abandoning a distance
+    /// as soon as its partial sum exceeds the current k-th best.
     Brute,
     /// A kd-tree (median splits on the widest dimension, buckets of [`KDTREE_LEAF`]).
     KdTree,
+    /// Every training instance screened in single precision, eight at a time, with exact
+    /// distances for those the screen cannot rule out (module `screen`: the error bound that
+    /// keeps it exact). Falls back to [`KnnAlgorithm::Brute`] for training sets with
+    /// coordinates beyond 1e15, and to a plain scan for such queries.
+    Screen,
 }
 
-/// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree.
+/// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree (the screen above).
 ///
-/// Measured with `tests/knn_speed.rs` (release, k = 10, 6 Gaussian clusters, 1500 queries,
-/// a shared 2-core machine under load, so absolute times are inflated): per query, at
-/// n = 6000 the tree took 16 / 121 / 241 / 322 / 423 / 787 us against the scan's
-/// 253 / 242 / 328 / 516 / 570 / 807 us for 3 / 8 / 12 / 15 / 20 / 30 dimensions; at
-/// n = 20000, 15 / 331 / 895 / 1213 / 2057 / 3382 against 778 / 725 / 1336 / 1505 /
-/// 2161 / 2727. The tree's lead shrinks to nothing near 20 dimensions and reverses at 30,
-/// so the cut is placed where it still clearly wins.
-pub const KDTREE_MAX_DIMS: usize = 16;
+/// Measured with `tests/knn_speed.rs` (release, k = 10, 6 Gaussian clusters, 1500 queries in
+/// random order, this 2-core machine), us per query for kd-tree / screen: at n = 3000,
+/// 3.9 / 5.1, 8.6 / 10.9, 26.1 / 13.7, 40.1 / 8.8 and 118.9 / 22.3 for 3 / 5 / 8 / 12 / 30
+/// dimensions; at n = 20000, 4.4 / 23.4, 29.2 / 43.0, 68.2 / 66.4, 234.4 / 57.1 and
+/// 720.6 / 118.9. The tree wins up to 5 dimensions and loses from 8, so the cut sits between.
+/// (The scan pruned by the first coordinate lost to both everywhere.)
+pub const KDTREE_MAX_DIMS: usize = 6;
 
 /// Training instances per kd-tree leaf.
 pub const KDTREE_LEAF: usize = 16;
@@ -80,6 +85,8 @@ pub struct KnnScratch {
     /// stays exact: these are real training points with their true distances, and the search
     /// skips indices already held.
     warm: Vec<u32>,
+    /// The screen's single-precision query (empty for the other searches).
+    screen: Option<ScreenScratch>,
 }
 
 impl KnnScratch {
@@ -90,7 +97,7 @@ impl KnnScratch {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 enum Node {
     Split {
         dim: u32,
@@ -102,7 +109,7 @@ enum Node {
     Leaf { start: u32, end: u32 },
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 struct KdTree {
     nodes: Vec<Node>,
     /// Training rows in leaf order (row-major, `dims` wide), for cache locality.
@@ -134,27 +141,115 @@ struct KdTree {
 /// assert_eq!(p.class, 1);
 /// assert!((p.share - 2.0 / 3.0).abs() < 1e-12);
 /// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// # Serialised form
+/// The parameters, the training set and its labels. The search index is rebuilt from them
+/// when the classifier is read (milliseconds for thousands of points), so files do not depend
+/// on the index's layout; fields of older files' stored indices (`tree`, `scan_order`,
+/// `scan_key`) are ignored.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(try_from = "KnnFile", into = "KnnFile")]
 pub struct Knn {
     k: usize,
     dims: usize,
     n_classes: usize,
+    algorithm: KnnAlgorithm,
     train: Matrix,
     labels: Vec<u8>,
-    tree: Option<KdTree>,
+    index: Index,
+}
+
+/// The search structure, derived from the training set at fit or load time.
+#[derive(Debug, Clone)]
+enum Index {
+    KdTree(KdTree),
+    Screen(Screen),
     /// For the scan: training indices sorted by their first coordinate, and those
     /// coordinates. The scan walks outwards from the query's first coordinate and stops once
     /// that coordinate alone puts every remaining point beyond the k-th best distance. With
     /// PCA scores, the first coordinate carries the most variance, so this prunes most of
     /// the set; it cut the study's KNN time several-fold on the simulated cohort (perf).
-    scan_order: Vec<u32>,
-    scan_key: Vec<f64>,
+    Scan {
+        order: Vec<u32>,
+        key: Vec<f64>,
+    },
+}
+
+/// [`Knn`] as stored: everything but the index.
+#[derive(Serialize, Deserialize)]
+struct KnnFile {
+    k: usize,
+    dims: usize,
+    n_classes: usize,
+    #[serde(default)]
+    algorithm: KnnAlgorithm,
+    train: Matrix,
+    labels: Vec<u8>,
+}
+
+impl From<Knn> for KnnFile {
+    fn from(m: Knn) -> Self {
+        Self {
+            k: m.k,
+            dims: m.dims,
+            n_classes: m.n_classes,
+            algorithm: m.algorithm,
+            train: m.train,
+            labels: m.labels,
+        }
+    }
+}
+
+impl TryFrom<KnnFile> for Knn {
+    type Error = LearnError;
+    fn try_from(f: KnnFile) -> Result<Self, LearnError> {
+        if f.train.cols != f.dims {
+            return Err(LearnError::Shape {
+                what: "knn training set columns (dims)",
+                expected: f.dims,
+                got: f.train.cols,
+            });
+        }
+        let knn = Knn::fit(
+            &f.train,
+            &f.labels,
+            KnnParams {
+                k: f.k,
+                algorithm: f.algorithm,
+            },
+        )?;
+        if knn.n_classes > f.n_classes {
+            return Err(LearnError::InvalidParam {
+                name: "knn n_classes",
+                value: f.n_classes.to_string(),
+                expected: "more than the largest label",
+            });
+        }
+        Ok(Self {
+            n_classes: f.n_classes,
+            ..knn
+        })
+    }
+}
+
+/// Equal when the parameters and training data are: the index is a function of them.
+impl PartialEq for Knn {
+    fn eq(&self, o: &Self) -> bool {
+        (
+            self.k,
+            self.dims,
+            self.n_classes,
+            self.algorithm,
+            &self.train,
+            &self.labels,
+        ) == (o.k, o.dims, o.n_classes, o.algorithm, &o.train, &o.labels)
+    }
 }
 
 /// Squared Euclidean distance, summed in dimension order (the one summation order every
 /// search path uses, so equal points give bit-identical distances).
 #[inline]
-fn dist2(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dist2(a: &[f64], b: &[f64]) -> f64 {
     let mut s = 0.0;
     for (x, y) in a.iter().zip(b) {
         let d = x - y;
@@ -185,7 +280,7 @@ fn dist2_bounded(a: &[f64], b: &[f64], limit: f64) -> Option<f64> {
 
 /// Inserts `(d, i)` into the ascending list `best` if it beats the last entry.
 #[inline]
-fn offer(best: &mut [(f64, u32)], d: f64, i: u32) {
+pub(crate) fn offer(best: &mut [(f64, u32)], d: f64, i: u32) {
     let k = best.len();
     let last = best[k - 1];
     if d < last.0 || (d == last.0 && i < last.1) {
@@ -382,33 +477,41 @@ impl Knn {
         }
         x.check_finite("knn training features")?;
         let n_classes = y.iter().copied().max().map_or(0, |m| m as usize + 1);
-        let use_tree = match params.algorithm {
-            KnnAlgorithm::Brute => false,
-            KnnAlgorithm::KdTree => true,
-            KnnAlgorithm::Auto => x.cols <= KDTREE_MAX_DIMS && x.rows > 4 * KDTREE_LEAF,
+        let choice = match params.algorithm {
+            KnnAlgorithm::Auto if x.cols <= KDTREE_MAX_DIMS && x.rows > 4 * KDTREE_LEAF => {
+                KnnAlgorithm::KdTree
+            }
+            KnnAlgorithm::Auto => KnnAlgorithm::Screen,
+            other => other,
         };
-        let (scan_order, scan_key) = if use_tree {
-            (Vec::new(), Vec::new())
-        } else {
-            let mut order: Vec<u32> = (0..x.rows as u32).collect();
-            order.sort_by(|&a, &b| {
-                x.data[a as usize * x.cols]
-                    .total_cmp(&x.data[b as usize * x.cols])
-                    .then(a.cmp(&b))
-            });
-            let key = order.iter().map(|&i| x.data[i as usize * x.cols]).collect();
-            (order, key)
+        let index = match choice {
+            KnnAlgorithm::KdTree => Index::KdTree(KdTree::build(x)),
+            KnnAlgorithm::Screen => match Screen::build(&x.data, x.cols) {
+                Some(s) => Index::Screen(s),
+                None => Self::scan_index(x),
+            },
+            _ => Self::scan_index(x),
         };
         Ok(Self {
             k: params.k,
             dims: x.cols,
             n_classes,
+            algorithm: params.algorithm,
             train: x.clone(),
             labels: y.to_vec(),
-            tree: use_tree.then(|| KdTree::build(x)),
-            scan_order,
-            scan_key,
+            index,
         })
+    }
+
+    fn scan_index(x: &Matrix) -> Index {
+        let mut order: Vec<u32> = (0..x.rows as u32).collect();
+        order.sort_by(|&a, &b| {
+            x.data[a as usize * x.cols]
+                .total_cmp(&x.data[b as usize * x.cols])
+                .then(a.cmp(&b))
+        });
+        let key = order.iter().map(|&i| x.data[i as usize * x.cols]).collect();
+        Index::Scan { order, key }
     }
 
     /// Number of neighbours.
@@ -426,14 +529,27 @@ impl Knn {
         self.train.rows
     }
 
-    /// True when a kd-tree is used, false for the scan.
+    /// True when a kd-tree is used.
     pub fn uses_kdtree(&self) -> bool {
-        self.tree.is_some()
+        matches!(self.index, Index::KdTree(_))
+    }
+
+    /// The search in use ([`KnnAlgorithm::KdTree`], [`KnnAlgorithm::Screen`] or
+    /// [`KnnAlgorithm::Brute`]; never `Auto`).
+    pub fn search_used(&self) -> KnnAlgorithm {
+        match self.index {
+            Index::KdTree(_) => KnnAlgorithm::KdTree,
+            Index::Screen(_) => KnnAlgorithm::Screen,
+            Index::Scan { .. } => KnnAlgorithm::Brute,
+        }
     }
 
     /// Depth of the kd-tree (0 without one); the recursion depth of a search.
     pub fn tree_depth(&self) -> usize {
-        self.tree.as_ref().map_or(0, |t| t.depth(0))
+        match &self.index {
+            Index::KdTree(t) => t.depth(0),
+            _ => 0,
+        }
     }
 
     /// A scratch buffer for [`Knn::predict_into`] (one per thread).
@@ -443,6 +559,10 @@ impl Knn {
             votes: vec![0; self.n_classes.max(1)],
             offsets: vec![0.0; self.dims],
             warm: vec![u32::MAX; self.k],
+            screen: match &self.index {
+                Index::Screen(s) => Some(s.scratch()),
+                _ => None,
+            },
         }
     }
 
@@ -458,27 +578,45 @@ impl Knn {
                 offer(&mut scratch.best, dist2(x, r), i);
             }
         }
-        match &self.tree {
-            Some(t) => {
+        let row = |i: usize| &self.train.data[i * d..(i + 1) * d];
+        match &self.index {
+            Index::KdTree(t) => {
                 scratch.offsets.fill(0.0);
                 t.search(0, x, &mut scratch.offsets, &mut scratch.best);
             }
-            None => {
+            Index::Screen(s) => {
+                let KnnScratch { best, screen, .. } = scratch;
+                let done = match screen {
+                    Some(sc) => s.search(x, sc, best, |i| dist2(x, row(i))),
+                    None => false,
+                };
+                if !done {
+                    // A query the screen cannot take (non-finite or huge), or a scratch
+                    // from another model: every distance, exactly.
+                    for i in 0..self.labels.len() {
+                        offer(best, dist2(x, row(i)), i as u32);
+                    }
+                }
+            }
+            Index::Scan {
+                order: scan_order,
+                key: scan_key,
+            } => {
                 // Walk outwards from the query's first coordinate, always taking the nearer
                 // side. A point's squared distance is at least the square of its first
                 // coordinate's gap (the first term of the same sum), so once the nearer
                 // gap exceeds the k-th best distance no remaining point can enter.
-                let n = self.scan_key.len();
+                let n = scan_key.len();
                 let x0 = x[0];
-                let start = self.scan_key.partition_point(|&v| v < x0);
+                let start = scan_key.partition_point(|&v| v < x0);
                 let (mut lo, mut hi) = (start, start); // lo: next is lo - 1
                 loop {
                     let glo = (lo > 0).then(|| {
-                        let g = x0 - self.scan_key[lo - 1];
+                        let g = x0 - scan_key[lo - 1];
                         g * g
                     });
                     let ghi = (hi < n).then(|| {
-                        let g = self.scan_key[hi] - x0;
+                        let g = scan_key[hi] - x0;
                         g * g
                     });
                     let (pos, gap) = match (glo, ghi) {
@@ -496,9 +634,8 @@ impl Knn {
                     } else {
                         hi += 1;
                     }
-                    let i = self.scan_order[pos] as usize;
-                    let r = &self.train.data[i * d..(i + 1) * d];
-                    if let Some(dd) = dist2_bounded(x, r, limit) {
+                    let i = scan_order[pos] as usize;
+                    if let Some(dd) = dist2_bounded(x, row(i), limit) {
                         offer(&mut scratch.best, dd, i as u32);
                     }
                 }

@@ -92,6 +92,7 @@ mod matrix;
 mod metrics;
 mod mrmr;
 mod pca;
+mod screen;
 mod standardise;
 mod tree;
 

@@ -17,9 +17,13 @@ fn check_same(knn: &Knn, queries: &Matrix) {
     }
 }
 
-fn both(x: &Matrix, y: &[u8], k: usize) -> [Knn; 2] {
-    [KnnAlgorithm::Brute, KnnAlgorithm::KdTree]
-        .map(|algorithm| Knn::fit(x, y, KnnParams { k, algorithm }).unwrap())
+fn all_searches(x: &Matrix, y: &[u8], k: usize) -> [Knn; 3] {
+    [
+        KnnAlgorithm::Brute,
+        KnnAlgorithm::KdTree,
+        KnnAlgorithm::Screen,
+    ]
+    .map(|algorithm| Knn::fit(x, y, KnnParams { k, algorithm }).unwrap())
 }
 
 proptest! {
@@ -39,10 +43,42 @@ proptest! {
         let x = Matrix::new(n, d, (0..n * d).map(|_| r.random_range(0..levels) as f64).collect()).unwrap();
         let y: Vec<u8> = (0..n).map(|_| r.random_range(0..4u8)).collect();
         let q = Matrix::new(30, d, (0..30 * d).map(|_| r.random_range(-1..levels + 1) as f64 * 0.5).collect()).unwrap();
-        for knn in both(&x, &y, k.min(n)) {
+        for knn in all_searches(&x, &y, k.min(n)) {
             check_same(&knn, &q);
             check_same(&knn, &x);
         }
+    }
+
+    /// The screen in the dimensions it is chosen for (up to 40), on data where single
+    /// precision cannot tell neighbours apart: clusters far from the origin (offset 1e4,
+    /// where an f32 step is 1e-3) whose points differ by about one f32 step or less, plus
+    /// exact duplicates. The exact distances must still decide, so the screen's answers
+    /// equal the oracle's (without the error bound in the threshold, this fails).
+    #[test]
+    fn screen_is_exact_below_f32_resolution(
+        d in 1usize..41,
+        n in 20usize..400,
+        offset in prop_oneof![Just(0.0), Just(1e4)],
+        spread in prop_oneof![Just(1.0), Just(1e-3), Just(3e-4), Just(1e-6)],
+        seed in any::<u64>(),
+    ) {
+        let mut r = rng(seed);
+        let (mut x, y) = clusters(&mut r, n, d, 4, 0.7);
+        for v in x.data.iter_mut() {
+            *v = offset + *v * spread;
+        }
+        for i in (0..n).step_by(5) {
+            let src = x.row((i * 17) % n).to_vec();
+            x.row_mut(i).copy_from_slice(&src);
+        }
+        let (mut q, _) = clusters(&mut r, 30, d, 4, 1.0);
+        for v in q.data.iter_mut() {
+            *v = offset + *v * spread;
+        }
+        let knn = Knn::fit(&x, &y, KnnParams { k: 10.min(n), algorithm: KnnAlgorithm::Screen }).unwrap();
+        prop_assert_eq!(knn.search_used(), KnnAlgorithm::Screen);
+        check_same(&knn, &q);
+        check_same(&knn, &x);
     }
 
     /// Continuous clustered data, with some rows duplicated.
@@ -59,7 +95,7 @@ proptest! {
             x.row_mut(i).copy_from_slice(&src);
         }
         let (q, _) = clusters(&mut r, 40, d, 6, 1.5);
-        for knn in both(&x, &y, 10) {
+        for knn in all_searches(&x, &y, 10) {
             check_same(&knn, &q);
         }
     }
@@ -72,7 +108,7 @@ fn distance_ties_take_the_smaller_index() {
     let x =
         Matrix::from_rows(&[[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [9.0, 9.0]]).unwrap();
     let y = [5, 3, 1, 1, 1];
-    for knn in both(&x, &y, 2) {
+    for knn in all_searches(&x, &y, 2) {
         let mut s = knn.scratch();
         let nb: Vec<u32> = knn
             .neighbours_into(&[0.0, 0.0], &mut s)
@@ -90,7 +126,7 @@ fn distance_ties_take_the_smaller_index() {
 fn vote_tie_goes_to_smallest_code_and_share_is_votes_over_k() {
     let x = Matrix::from_rows(&[[0.0], [0.1], [0.2], [0.3], [0.4], [0.5], [10.0]]).unwrap();
     let y = [4, 2, 4, 2, 0, 0, 1];
-    for knn in both(&x, &y, 6) {
+    for knn in all_searches(&x, &y, 6) {
         let mut s = knn.scratch();
         let p = knn.predict_into(&[0.25], &mut s);
         // Votes: 4 -> 2, 2 -> 2, 0 -> 2: smallest code wins.

@@ -1,4 +1,4 @@
-//! Timing of the two KNN searches and of one cross-validation fold at the caller's scale.
+//! Timing of the three KNN searches and of one cross-validation fold at the caller's scale.
 //! Run in release: `cargo test -p wristemg-learn --release --test knn_speed -- --ignored --nocapture`.
 
 mod common;
@@ -8,14 +8,18 @@ use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Pca, Standardiser};
 
 #[test]
 #[ignore]
-fn brute_vs_kdtree() {
+fn searches_side_by_side() {
     let mut r = rng(5);
-    for &n in &[6000, 20_000] {
+    for &n in &[3000, 6000, 20_000] {
         for &d in &[3, 5, 8, 10, 12, 15, 20, 30] {
             let (x, y) = clusters(&mut r, n, d, 6, 1.0);
             let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
             let mut line = format!("n={n:>6} d={d:>2}:");
-            for alg in [KnnAlgorithm::Brute, KnnAlgorithm::KdTree] {
+            for alg in [
+                KnnAlgorithm::Brute,
+                KnnAlgorithm::KdTree,
+                KnnAlgorithm::Screen,
+            ] {
                 let t0 = Instant::now();
                 let knn = Knn::fit(
                     &x,

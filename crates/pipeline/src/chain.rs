@@ -223,6 +223,11 @@ impl OnlineChain {
         self.stage.features()
     }
 
+    /// The PCA scores of the last full window: the head's input (KNN query or tree input).
+    pub fn scores(&self) -> &[f64] {
+        &self.p
+    }
+
     /// Processes one raw frame (all input channels, raw units). Allocates nothing.
     pub fn push(&mut self, raw: &[f64]) -> Estimate {
         let mut est = Estimate::default();

@@ -13,9 +13,16 @@ use wristemg_learn::{Knn, KnnParams, Matrix, Pca, RegressionTree, Standardiser, 
 
 /// The model file's format tag.
 pub const MODEL_FORMAT: &str = "wristemg-model";
-/// The model file's version; loading refuses any other. Version 2: the head is externally
-/// tagged and the KNN stores its scan order (version 1 files came from earlier builds).
-pub const MODEL_VERSION: u32 = 2;
+/// The model file's version, written by [`Model::save`].
+///
+/// - Version 1 files came from earlier builds and are refused.
+/// - Version 2: the head is externally tagged; the KNN also stored its search index.
+/// - Version 3: the KNN stores only its parameters, training set and labels; the index is
+///   rebuilt on loading. Version 2 files still load (their stored index is ignored).
+pub const MODEL_VERSION: u32 = 3;
+
+/// The oldest version [`Model::load`] reads.
+pub const MODEL_VERSION_OLDEST: u32 = 2;
 
 /// Gesture recognition or force estimation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -222,7 +229,7 @@ impl Model {
         w.flush().map_err(|e| err(e.to_string()))
     }
 
-    /// Reads a model, checking its format tag and version.
+    /// Reads a model, checking its format tag and version (see [`MODEL_VERSION`]).
     pub fn load(path: &Path) -> Result<Self, PipelineError> {
         let err = |reason: String| PipelineError::ModelFile {
             path: path.display().to_string(),
@@ -251,13 +258,15 @@ impl Model {
                 h.format
             )));
         }
-        if h.version != u64::from(MODEL_VERSION) {
+        if !(u64::from(MODEL_VERSION_OLDEST)..=u64::from(MODEL_VERSION)).contains(&h.version) {
             return Err(err(format!(
-                "version {}, this wristemg reads version {MODEL_VERSION}",
+                "version {}, this wristemg reads versions {MODEL_VERSION_OLDEST} to {MODEL_VERSION}",
                 h.version
             )));
         }
-        let m: Model = serde_json::from_reader(open()?).map_err(|e| err(e.to_string()))?;
+        let mut m: Model = serde_json::from_reader(open()?).map_err(|e| err(e.to_string()))?;
+        // In memory it is a current model: saving it writes the current version.
+        m.version = MODEL_VERSION;
         if m.fitted.channels.len() != m.fitted.scales.len() || m.fitted.channels.is_empty() {
             return Err(err(
                 "channels and normalisation constants do not match".into()

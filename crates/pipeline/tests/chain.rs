@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 use wristemg_core::testing::data_path;
 use wristemg_core::{Dataset, Meta, Recording, Signals};
 use wristemg_learn::Matrix;
-use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION};
+use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION, MODEL_VERSION_OLDEST};
 use wristemg_pipeline::study::features;
 use wristemg_pipeline::{
     ChainConfig, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData, Task,
@@ -313,6 +313,29 @@ fn model_file_round_trip_gives_identical_predictions() {
     );
 }
 
+#[test]
+fn version_2_files_load_and_predict_the_same() {
+    // A version 2 file: the same fields plus the KNN's stored index, which is now ignored.
+    let model = p1_model();
+    let dir = tempfile::tempdir().unwrap();
+    let mut v = serde_json::to_value(model).unwrap();
+    v["version"] = 2.into();
+    let knn = &mut v["fitted"]["head"]["gr"]["knn"];
+    knn.as_object_mut().unwrap().remove("algorithm");
+    knn["tree"] = serde_json::Value::Null;
+    knn["scan_order"] = serde_json::json!([0, 1, 2]);
+    knn["scan_key"] = serde_json::json!([0.5, 1.5, 2.5]);
+    let p = dir.path().join("v2.json");
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    let back = Model::load(&p).unwrap();
+    assert_eq!(back.version, MODEL_VERSION);
+    let rec = p1_recording("flexion");
+    assert_eq!(
+        predict_recording(model, &rec).unwrap(),
+        predict_recording(&back, &rec).unwrap()
+    );
+}
+
 /// Writes the model's JSON with one edit and loads it.
 fn load_edited(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value)) -> String {
     let mut v = serde_json::to_value(model).unwrap();
@@ -333,9 +356,10 @@ fn load_edited(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value))
 fn load_refuses_other_versions_formats_and_broken_files() {
     let model = p1_model();
     let dir = tempfile::tempdir().unwrap();
-    let other = MODEL_VERSION + 1;
-    let msg = load_edited(model, dir.path(), |v| v["version"] = other.into());
-    assert!(msg.contains(&format!("version {other}")), "{msg}");
+    for other in [MODEL_VERSION + 1, MODEL_VERSION_OLDEST - 1] {
+        let msg = load_edited(model, dir.path(), |v| v["version"] = other.into());
+        assert!(msg.contains(&format!("version {other}")), "{msg}");
+    }
     let msg = load_edited(model, dir.path(), |v| v["format"] = "other-model".into());
     assert!(
         msg.contains("other-model") && msg.contains(MODEL_FORMAT),

@@ -11,6 +11,7 @@ use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::{Hand, Recording};
+use wristemg_learn::KnnAlgorithm;
 use wristemg_pipeline::{Model, ModelHead, Task};
 use wristemg_stream::{Engine, EngineConfig, LatencyStats, Sample};
 
@@ -70,10 +71,10 @@ fn describe(m: &Model) -> String {
             knn.k(),
             knn.n_train(),
             knn.dims(),
-            if knn.uses_kdtree() {
-                "kd-tree"
-            } else {
-                "exhaustive scan"
+            match knn.search_used() {
+                KnnAlgorithm::KdTree => "kd-tree",
+                KnnAlgorithm::Screen => "single-precision screen, exact distances",
+                _ => "scan",
             }
         ),
         ModelHead::Fe { .. } => "regression tree".into(),

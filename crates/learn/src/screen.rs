@@ -1,0 +1,248 @@
+//! A single-precision screen over the whole training set, for exact KNN in 10-40 dimensions.
+//!
+//! # Why
+//! In the dimensions the paper's PCA leaves (14 for three channels, 34 for eight on the
+//! pilot data), neither the kd-tree nor the scan pruned by the first coordinate prunes much:
+//! queries from a dynamic recording sit far from the static training clusters, so the k-th
+//! neighbour distance is large and a third of the points stay inside it. On P1's 3144
+//! training points the kd-tree took 26 us per query in 14 dimensions and 40 us in 34 (this
+//! machine, release). Every point is visited anyway, so the job is to visit them cheaply.
+//!
+//! # How
+//! The training set is copied to `f32` in blocks of eight points, laid out dimension-major
+//! inside a block, so one 8-lane vector operation ([`wide::f32x8`]: SSE on baseline x86-64,
+//! NEON on a Raspberry Pi 4's aarch64) advances eight distances by one dimension. The first
+//! [`HEAD_DIMS`] dimensions (the PCA's largest) are summed first; with the norm of each point's
+//! remaining coordinates they give a lower bound, and a block whose eight bounds all exceed
+//! the threshold is skipped. Every point that passes the screen gets its exact `f64`
+//! distance (the same [`crate::knn::dist2`] as every other path) and is offered to the k best.
+//! On the same data this took 7-10 us (14 dimensions) and 13-16 us (34), exact on every query.
+//!
+//! # Why the result is exact
+//! The screen only decides which points get an exact distance. The threshold `T` is the
+//! current k-th exact distance `L` widened by a bound on the single-precision error, so no
+//! point whose exact distance is `<= L` can fail it (`u = 2^-24`, `d` dimensions):
+//! - rounding `x` and `q` to `f32` and subtracting moves each coordinate difference by at
+//!   most `3u (|x_j| + |q_j|)`; by the triangle inequality the `f32` difference vector is
+//!   within `E = 3u (|x| + |q|)` of the true one, so its norm is at most `sqrt(D) + E`;
+//! - squaring and summing `d` non-negative terms in `f32` (any order) multiplies by at most
+//!   `1 + (d + 1) u / (1 - (d + 1) u)`;
+//! - the tail-norm bound `(|x_tail| - |q_tail|)^2` never exceeds the tail's squared distance
+//!   (reverse triangle inequality); its `f32` rounding is absorbed by shrinking `| |x_tail| -
+//!   |q_tail| |` by the same kind of bound before squaring.
+//!
+//! `T = (sqrt(L (1 + 1e-9)) + E)^2 (1 + 4 (d + 8) u)` covers all of these with room to spare
+//! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
+//! training sets with coordinates beyond [`F32_SAFE`] (where squares could overflow `f32`)
+//! and non-finite queries do not use the screen.
+
+use wide::f32x8;
+
+/// Points per block (vector lanes).
+pub(crate) const LANES: usize = 8;
+
+/// Dimensions summed before the block-skip test.
+///
+/// Measured on P1's 14- and 34-dimension GR training sets (2541 queries from the dynamic
+/// recording): 2 / 3 / 4 / 6 / 8 head dimensions gave 9.1 / 6.9-9.2 / 6.5-9.9 / 8.2-11.2 /
+/// 9.0-11.7 us per query in 14 dimensions and 14.4 / - / 13.0-15.1 / 15.2 / 14.8-16.1 us in 34
+/// (the spread is run-to-run variation on a shared virtual machine).
+pub(crate) const HEAD_DIMS: usize = 4;
+
+/// Largest coordinate magnitude the screen accepts: squares of differences of up to twice
+/// this stay far inside `f32` range even when summed over thousands of dimensions.
+pub(crate) const F32_SAFE: f64 = 1e15;
+
+const U: f64 = f32::EPSILON as f64 / 2.0;
+
+/// The `f32` copy of a training set, in blocks of [`LANES`] points.
+#[derive(Debug, Clone)]
+pub(crate) struct Screen {
+    dims: usize,
+    head_dims: usize,
+    /// `blocks x head_dims` vectors: block `b`, dimension `j` at `b * head_dims + j`.
+    head: Vec<f32x8>,
+    /// `blocks x (dims - head_dims)` vectors, laid out like `head`.
+    tail: Vec<f32x8>,
+    /// Per block, the norm of each point's coordinates past `head_dims`.
+    tail_norm: Vec<f32x8>,
+    /// Points in the data set (the last block is padded with far-away points).
+    n: usize,
+    /// Largest training-row norm, and largest tail norm.
+    max_norm: f64,
+    max_tail_norm: f64,
+}
+
+/// Per-query single-precision scratch, owned by the caller's `KnnScratch`.
+#[derive(Debug, Clone)]
+pub(crate) struct ScreenScratch {
+    q: Vec<f32x8>,
+}
+
+impl Screen {
+    /// Builds the screen, or `None` when a coordinate exceeds [`F32_SAFE`].
+    pub(crate) fn build(data: &[f64], dims: usize) -> Option<Self> {
+        if dims == 0 || !data.iter().all(|v| screenable(*v)) {
+            return None;
+        }
+        let n = data.len() / dims;
+        let head_dims = HEAD_DIMS.min(dims);
+        let tail_dims = dims - head_dims;
+        let blocks = n.div_ceil(LANES);
+        // Padding lanes sit at f32::MAX: their distance is +inf (or huge), and their index
+        // is past `n`, which the search ignores.
+        let mut head = vec![[f32::MAX; LANES]; blocks * head_dims];
+        let mut tail = vec![[f32::MAX; LANES]; blocks * tail_dims];
+        let mut tail_norm = vec![[f32::MAX; LANES]; blocks];
+        let (mut max_norm, mut max_tail_norm) = (0.0f64, 0.0f64);
+        for (p, row) in data.chunks_exact(dims).enumerate() {
+            let (b, l) = (p / LANES, p % LANES);
+            for (j, &v) in row[..head_dims].iter().enumerate() {
+                head[b * head_dims + j][l] = v as f32;
+            }
+            for (j, &v) in row[head_dims..].iter().enumerate() {
+                tail[b * tail_dims + j][l] = v as f32;
+            }
+            let tn = norm(&row[head_dims..]);
+            tail_norm[b][l] = tn as f32;
+            max_norm = max_norm.max(norm(row));
+            max_tail_norm = max_tail_norm.max(tn);
+        }
+        let vecs = |v: Vec<[f32; LANES]>| v.into_iter().map(f32x8::from).collect();
+        Some(Self {
+            dims,
+            head_dims,
+            head: vecs(head),
+            tail: vecs(tail),
+            tail_norm: vecs(tail_norm),
+            n,
+            max_norm,
+            max_tail_norm,
+        })
+    }
+
+    pub(crate) fn scratch(&self) -> ScreenScratch {
+        ScreenScratch {
+            q: vec![f32x8::ZERO; self.dims],
+        }
+    }
+
+    /// Bytes held (for memory reports).
+    #[cfg(test)]
+    pub(crate) fn bytes(&self) -> usize {
+        (self.head.len() + self.tail.len() + self.tail_norm.len()) * std::mem::size_of::<f32x8>()
+    }
+
+    /// Offers every training point that can be among the k nearest of `q` to `best` (the
+    /// ascending k best so far, possibly warm-started), calling `exact(i)` for its exact
+    /// distance. Returns `false`, doing nothing, when the query is not screenable (a
+    /// non-finite or huge coordinate); the caller then runs an exact path.
+    pub(crate) fn search(
+        &self,
+        q: &[f64],
+        s: &mut ScreenScratch,
+        best: &mut [(f64, u32)],
+        mut exact: impl FnMut(usize) -> f64,
+    ) -> bool {
+        if !q.iter().all(|v| screenable(*v)) {
+            return false;
+        }
+        let (d, m) = (self.dims, self.head_dims);
+        let tail_dims = d - m;
+        for (a, &v) in s.q.iter_mut().zip(q) {
+            *a = f32x8::splat(v as f32);
+        }
+        let q_norm = norm(q);
+        let q_tail = norm(&q[m..]);
+        let e = 3.0 * U * (self.max_norm + q_norm) + 1e-30;
+        let widen = 1.0 + 4.0 * (d as f64 + 8.0) * U;
+        let threshold = |l: f64| -> f32x8 {
+            if l.is_finite() {
+                let t = (f64::sqrt(l * (1.0 + 1e-9)) + e).powi(2) * widen;
+                // The cast rounds to nearest: push it up by more than half an f32 ulp.
+                f32x8::splat((t * (1.0 + 4.0 * U)) as f32)
+            } else {
+                f32x8::splat(f32::INFINITY)
+            }
+        };
+        let k = best.len();
+        let mut t = threshold(best[k - 1].0);
+        let qt = f32x8::splat(q_tail as f32);
+        let g_slack = f32x8::splat((4.0 * U * (self.max_tail_norm + q_tail) + 1e-30) as f32);
+        let (qh, qtail) = s.q.split_at(m);
+        for (b, head) in self.head.chunks_exact(m).enumerate() {
+            let mut acc = lanes(f32x8::ZERO, head, qh);
+            if tail_dims > 0 {
+                let g = ((self.tail_norm[b] - qt).abs() - g_slack).max(f32x8::ZERO);
+                if (acc + g * g).simd_gt(t).all() {
+                    continue;
+                }
+                acc = lanes(acc, &self.tail[b * tail_dims..(b + 1) * tail_dims], qtail);
+            }
+            let mut mask = acc.simd_le(t).to_bitmask();
+            while mask != 0 {
+                let l = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let i = b * LANES + l;
+                if i >= self.n {
+                    continue;
+                }
+                let before = best[k - 1];
+                crate::knn::offer(best, exact(i), i as u32);
+                if best[k - 1] != before {
+                    t = threshold(best[k - 1].0);
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Adds the squared differences of `q` and one block's coordinates to `acc`. Two
+/// accumulators keep the additions of neighbouring dimensions independent.
+#[inline(always)]
+fn lanes(acc: f32x8, block: &[f32x8], q: &[f32x8]) -> f32x8 {
+    let (mut a, mut b) = (acc, f32x8::ZERO);
+    let mut pairs = block.chunks_exact(2).zip(q.chunks_exact(2));
+    for (x, y) in &mut pairs {
+        let s = x[0] - y[0];
+        let t = x[1] - y[1];
+        a += s * s;
+        b += t * t;
+    }
+    if q.len() % 2 == 1 {
+        let j = q.len() - 1;
+        let s = block[j] - q[j];
+        a += s * s;
+    }
+    a + b
+}
+
+/// Finite and within [`F32_SAFE`] (false for NaN).
+fn screenable(v: f64) -> bool {
+    v.is_finite() && v.abs() <= F32_SAFE
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refuses_huge_or_non_finite() {
+        assert!(Screen::build(&[0.0, 1e16], 2).is_none());
+        assert!(Screen::build(&[0.0, f64::NAN], 2).is_none());
+        let s = Screen::build(&[0.0, 1.0, 2.0, 3.0], 2).unwrap();
+        let mut sc = s.scratch();
+        let mut best = [(f64::INFINITY, u32::MAX)];
+        assert!(!s.search(&[f64::NAN, 0.0], &mut sc, &mut best, |_| 0.0));
+        assert!(!s.search(&[2e15, 0.0], &mut sc, &mut best, |_| 0.0));
+        assert!(s.search(&[2.0, 3.0], &mut sc, &mut best, |i| [8.0, 0.0][i]));
+        assert_eq!(best, [(0.0, 1)]);
+        // 2 points, one block of 8 lanes, 2 head + 0 tail dimensions.
+        assert_eq!(s.bytes(), 2 * 32 + 32);
+    }
+}
