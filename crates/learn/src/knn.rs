@@ -210,9 +210,9 @@ impl TryFrom<KnnFile> for Knn {
                 got: f.train.cols,
             });
         }
-        let knn = Knn::fit(
-            &f.train,
-            &f.labels,
+        let knn = Knn::fit_owned(
+            f.train,
+            f.labels,
             KnnParams {
                 k: f.k,
                 algorithm: f.algorithm,
@@ -440,6 +440,12 @@ impl Knn {
     /// assert!(Knn::fit(&x, &[0, 1], KnnParams::default()).is_err()); // k = 10 > 2
     /// ```
     pub fn fit(x: &Matrix, y: &[u8], params: KnnParams) -> Result<Self, LearnError> {
+        Self::fit_owned(x.clone(), y.to_vec(), params)
+    }
+
+    /// [`Knn::fit`] taking ownership of the training set (no copy: reading a model file
+    /// builds the classifier this way, so its training set is held once, not twice).
+    pub fn fit_owned(x: Matrix, y: Vec<u8>, params: KnnParams) -> Result<Self, LearnError> {
         if params.k == 0 {
             return Err(LearnError::InvalidParam {
                 name: "k",
@@ -485,20 +491,20 @@ impl Knn {
             other => other,
         };
         let index = match choice {
-            KnnAlgorithm::KdTree => Index::KdTree(KdTree::build(x)),
+            KnnAlgorithm::KdTree => Index::KdTree(KdTree::build(&x)),
             KnnAlgorithm::Screen => match Screen::build(&x.data, x.cols) {
                 Some(s) => Index::Screen(s),
-                None => Self::scan_index(x),
+                None => Self::scan_index(&x),
             },
-            _ => Self::scan_index(x),
+            _ => Self::scan_index(&x),
         };
         Ok(Self {
             k: params.k,
             dims: x.cols,
             n_classes,
             algorithm: params.algorithm,
-            train: x.clone(),
-            labels: y.to_vec(),
+            train: x,
+            labels: y,
             index,
         })
     }

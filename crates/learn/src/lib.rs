@@ -17,7 +17,9 @@
 //! - [`Pca`]: covariance eigen-decomposition, fewest components reaching a cumulative explained
 //!   variance ratio (the paper keeps 95 %, section 3.4).
 //! - [`Knn`]: k-nearest-neighbour classifier, Euclidean, uniform vote (the paper: 10
-//!   neighbours, section 4); kd-tree or early-exit scan chosen at fit time ([`KnnAlgorithm`]).
+//!   neighbours, section 4); a kd-tree in low dimensions, a single-precision screen with exact
+//!   distances above, chosen at fit time ([`KnnAlgorithm`]); every search gives the same
+//!   neighbours.
 //! - [`RegressionTree`]: CART with squared error and `min_samples_leaf` (the paper: 10).
 //! - [`mrmr`]: mRMR channel ranking (Peng et al. 2005, the paper's reference 15) on
 //!   equal-frequency discretised values, MIQ or MID.
