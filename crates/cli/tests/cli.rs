@@ -376,6 +376,71 @@ fn study_gr_on_one_pilot_subject() {
 }
 
 #[test]
+fn study_plot_draws_the_study_it_reports() {
+    // Two pilot subjects, top 1..3 channels: the figure's mean line must follow the JSON's
+    // mean accuracies (higher accuracy = higher on the page, equal steps = equal heights).
+    let d = tempfile::tempdir().unwrap();
+    let (json, svg) = (d.path().join("study.json"), d.path().join("fig4.svg"));
+    let data = data_path("wrist-effort-pilot");
+    let out = ok(&[
+        "study",
+        s(&data),
+        "--subjects",
+        "P1,P2",
+        "--task",
+        "gr",
+        "--cv",
+        "blocked5",
+        "--channels",
+        "1..3",
+        "--json",
+        s(&json),
+        "--plot",
+        s(&svg),
+    ]);
+    assert!(out.contains("1 panels: blocked5, accuracy %"), "{out}");
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let acc: Vec<f64> = ["1", "2", "3"]
+        .iter()
+        .map(|k| v["mean_by_k"][k].as_f64().unwrap())
+        .collect();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for label in ["P1", "P2", "mean", "{2,5,8} (mean)", "channels"] {
+        assert!(text.contains(label), "{label} missing from the figure");
+    }
+    // The mean line: the one 3-px polyline with three points.
+    let mean: Vec<Vec<(f64, f64)>> = text
+        .split("<polyline")
+        .filter(|e| e.contains("stroke-width=\"3\""))
+        .map(|e| {
+            e.split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|p| {
+                    let (x, y) = p.split_once(',').unwrap();
+                    (x.parse().unwrap(), y.parse().unwrap())
+                })
+                .collect()
+        })
+        .filter(|p: &Vec<(f64, f64)>| p.len() == 3)
+        .collect();
+    assert_eq!(mean.len(), 1, "{mean:?}");
+    let y: Vec<f64> = mean[0].iter().map(|p| p.1).collect();
+    // Pixel y is affine in accuracy with a negative slope: check it with the three points.
+    let slope = (y[2] - y[0]) / (acc[2] - acc[0]);
+    assert!(slope < 0.0, "y {y:?} for accuracies {acc:?}");
+    let predicted = y[0] + slope * (acc[1] - acc[0]);
+    assert!(
+        (predicted - y[1]).abs() <= 1.5,
+        "y {y:?} for accuracies {acc:?}"
+    );
+}
+
+#[test]
 fn train_then_predict_on_p1() {
     let d = tempfile::tempdir().unwrap();
     let model = d.path().join("p1-model.json");

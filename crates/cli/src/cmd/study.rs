@@ -41,6 +41,10 @@ pub struct Args {
     /// Write the per-subject table as CSV.
     #[arg(long, value_name = "OUT")]
     pub csv: Option<PathBuf>,
+    /// Draw the metric against the number of channels as an SVG figure: a line per subject
+    /// and their mean, a column per scheme (the paper's Figure 4; FE: MdAPE and RMSE rows).
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
     #[command(flatten)]
     pub chain: ChainArgs,
     #[command(flatten)]
@@ -96,6 +100,20 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(p) = &args.csv {
         write_csv(&results, p)?;
+    }
+    if let Some(p) = &args.plot {
+        let fig = wristemg_report::channel_figure(&results, p)?;
+        writeln!(
+            out,
+            "wrote {} ({} panels: {})",
+            p.display(),
+            fig.panels.len(),
+            fig.panels
+                .iter()
+                .map(|f| format!("{}, {}", f.title, f.metric))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )?;
     }
     Ok(())
 }

@@ -1,0 +1,301 @@
+//! The paper's figures, drawn from wristemg's results.
+//!
+//! - [`channel_figure`]: a channel study's metric against the number of channels, one line
+//!   per subject and their mean (Pitzalis et al., Figure 4 for GR accuracy; the same layout
+//!   for FE's MdAPE and RMSE, which the paper reports in its text), one column per
+//!   cross-validation scheme. SVG, drawn with `plotters`.
+//!
+//! ```no_run
+//! # fn results() -> Vec<wristemg_pipeline::StudyResult> { unimplemented!() }
+//! let summary = wristemg_report::channel_figure(&results(), "fig4.svg".as_ref()).unwrap();
+//! assert_eq!(summary.panels.len(), 2); // e.g. shuffled5 and blocked5, GR
+//! ```
+#![forbid(unsafe_code)]
+
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::Path;
+use wristemg_pipeline::{Metric, StudyResult};
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Nothing to draw.
+    #[error("{what}: nothing to draw ({reason})")]
+    Empty {
+        /// What was asked for.
+        what: &'static str,
+        /// Why it is empty.
+        reason: String,
+    },
+    /// Drawing or writing the file failed.
+    #[error("{path}: {reason}")]
+    Draw {
+        /// The output file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// What a figure holds, for callers and tests.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FigureSummary {
+    /// One entry per panel, row by row.
+    pub panels: Vec<PanelSummary>,
+}
+
+/// One panel of a figure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PanelSummary {
+    /// Panel title.
+    pub title: String,
+    /// The metric on the y axis.
+    pub metric: &'static str,
+    /// The lines drawn, in drawing order: the subjects, then `mean`.
+    pub lines: Vec<String>,
+    /// Fixed channel sets drawn as single markers (their mean), e.g. `{2,5,8}`.
+    pub markers: Vec<String>,
+}
+
+/// Width and height of one panel, pixels.
+const PANEL: (u32, u32) = (520, 380);
+/// Above this many subjects the legend shows one entry for all of them.
+const MAX_NAMED_SUBJECTS: usize = 8;
+
+/// The y-axis quantities a study result can give.
+#[derive(Debug, Clone, Copy)]
+enum Quantity {
+    AccuracyPct,
+    MdapePct,
+    Rmse,
+}
+
+impl Quantity {
+    fn name(self) -> &'static str {
+        match self {
+            Quantity::AccuracyPct => "accuracy %",
+            Quantity::MdapePct => "MdAPE %",
+            Quantity::Rmse => "RMSE (fraction of the 95th-percentile force)",
+        }
+    }
+
+    fn of(self, m: &Metric) -> Option<f64> {
+        let v = match (self, m) {
+            (Quantity::AccuracyPct, Metric::Accuracy(a)) => 100.0 * a,
+            (Quantity::MdapePct, Metric::Force { mdape, .. }) => *mdape,
+            (Quantity::Rmse, Metric::Force { rmse, .. }) => *rmse,
+            _ => return None,
+        };
+        v.is_finite().then_some(v)
+    }
+}
+
+/// Points `(k, value)` of the top-k entries of a by-set map (keys `"1"`..`"8"`), in k order.
+fn by_k(map: &BTreeMap<String, Metric>, q: Quantity) -> Vec<(f64, f64)> {
+    let mut v: Vec<(usize, f64)> = map
+        .iter()
+        .filter_map(|(key, m)| Some((key.parse::<usize>().ok()?, q.of(m)?)))
+        .collect();
+    v.sort_by_key(|p| p.0);
+    v.into_iter().map(|(k, y)| (k as f64, y)).collect()
+}
+
+/// Size of a fixed set from its label (`{2,5,8}` -> 3).
+fn set_size(label: &str) -> Option<usize> {
+    let inner = label.strip_prefix('{')?.strip_suffix('}')?;
+    Some(inner.split(',').filter(|s| !s.trim().is_empty()).count())
+}
+
+/// Draws a channel study (one [`StudyResult`] per scheme, all of one task) as an SVG file:
+/// a column per scheme; a row per metric (GR: accuracy; FE: MdAPE and RMSE). Each panel has
+/// a thin line per subject, their mean as a thick black line with dots, and each fixed
+/// channel set's mean as a diamond at its size.
+///
+/// Errors: no results, results of different tasks, no top-k values, or a file that cannot
+/// be written (named in the error).
+pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSummary, ReportError> {
+    let what = "channel figure";
+    let first = results.first().ok_or_else(|| ReportError::Empty {
+        what,
+        reason: "no study results".into(),
+    })?;
+    if let Some(r) = results.iter().find(|r| r.task != first.task) {
+        return Err(ReportError::Empty {
+            what,
+            reason: format!("results of two tasks ({} and {})", first.task, r.task),
+        });
+    }
+    let quantities: &[Quantity] = if first.task == "gr" {
+        &[Quantity::AccuracyPct]
+    } else {
+        &[Quantity::MdapePct, Quantity::Rmse]
+    };
+    let title = if first.task == "gr" {
+        "Gesture recognition (KNN) against the number of channels (mRMR top k; cf. Pitzalis et al., Fig. 4)"
+    } else {
+        "Force estimation (regression tree) against the number of channels (mRMR top k; cf. Pitzalis et al., section 4)"
+    };
+    let (rows, cols) = (quantities.len(), results.len());
+    let draw_err = |e: &dyn std::fmt::Display| ReportError::Draw {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    let root = SVGBackend::new(path, (PANEL.0 * cols as u32, PANEL.1 * rows as u32 + 40))
+        .into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    let body = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| draw_err(&e))?;
+    let areas = body.split_evenly((rows, cols));
+    let mut panels = Vec::new();
+    for (idx, area) in areas.iter().enumerate() {
+        let (row, col) = (idx / cols, idx % cols);
+        let (q, res) = (quantities[row], &results[col]);
+        let subjects: Vec<(String, Vec<(f64, f64)>)> = res
+            .per_subject
+            .iter()
+            .map(|s| (s.subject.clone(), by_k(&s.by_set, q)))
+            .filter(|(_, pts)| !pts.is_empty())
+            .collect();
+        let mean = by_k(&res.mean_by_k, q);
+        if mean.is_empty() {
+            return Err(ReportError::Empty {
+                what,
+                reason: format!("scheme {} has no top-k {}", res.cv, q.name()),
+            });
+        }
+        let markers: Vec<(String, f64, f64)> = res
+            .fixed
+            .iter()
+            .filter_map(|(label, m)| Some((label.clone(), set_size(label)? as f64, q.of(m)?)))
+            .collect();
+        let k_max = mean
+            .iter()
+            .chain(subjects.iter().flat_map(|s| &s.1))
+            .map(|p| p.0)
+            .chain(markers.iter().map(|m| m.1))
+            .fold(1.0, f64::max);
+        let all_y = || {
+            mean.iter()
+                .chain(subjects.iter().flat_map(|s| &s.1))
+                .map(|p| p.1)
+                .chain(markers.iter().map(|m| m.2))
+        };
+        // Accuracy: from the tens below the lowest value (so the lines are not squeezed at
+        // the top) to 100; errors: from 0 to 10% above the highest.
+        let y_min = match q {
+            Quantity::AccuracyPct => {
+                let lo = all_y().fold(100.0, f64::min);
+                (((lo - 2.0) / 10.0).floor() * 10.0).clamp(0.0, 90.0)
+            }
+            _ => 0.0,
+        };
+        let y_max = match q {
+            Quantity::AccuracyPct => 100.0,
+            _ => {
+                let top = all_y().fold(0.0, f64::max);
+                if top > 0.0 { top * 1.1 } else { 1.0 }
+            }
+        };
+        let title = format!(
+            "{}{}",
+            res.cv,
+            if res.leakage_free {
+                ""
+            } else {
+                " (samples shuffled: optimistic)"
+            }
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(&title, ("sans-serif", 16))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.5..k_max + 0.5, y_min..y_max)
+            .map_err(|e| draw_err(&e))?;
+        chart
+            .configure_mesh()
+            .x_labels(k_max as usize)
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| match q {
+                Quantity::Rmse => format!("{v:.2}"),
+                _ => format!("{v:.0}"),
+            })
+            .x_desc("channels")
+            .y_desc(q.name())
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+        let named = subjects.len() <= MAX_NAMED_SUBJECTS;
+        let mut lines = Vec::new();
+        for (i, (name, pts)) in subjects.iter().enumerate() {
+            let colour = if named {
+                Palette99::pick(i).to_rgba()
+            } else {
+                RGBColor(160, 160, 160).to_rgba()
+            };
+            let drawn = chart
+                .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(1)))
+                .map_err(|e| draw_err(&e))?;
+            if named || i == 0 {
+                let label = if named {
+                    name.clone()
+                } else {
+                    format!("{} subjects", subjects.len())
+                };
+                drawn.label(label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+            }
+            lines.push(name.clone());
+        }
+        chart
+            .draw_series(LineSeries::new(mean.iter().copied(), BLACK.stroke_width(3)))
+            .map_err(|e| draw_err(&e))?
+            .label("mean")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(3)));
+        chart
+            .draw_series(mean.iter().map(|&p| Circle::new(p, 4, BLACK.filled())))
+            .map_err(|e| draw_err(&e))?;
+        lines.push("mean".into());
+        for (label, x, y) in &markers {
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    diamond(*x, *y, k_max, y_max - y_min),
+                    RED.mix(0.8).filled(),
+                )))
+                .map_err(|e| draw_err(&e))?
+                .label(format!("{label} (mean)"))
+                .legend(|(x, y)| {
+                    Polygon::new(
+                        vec![(x + 9, y - 5), (x + 14, y), (x + 9, y + 5), (x + 4, y)],
+                        RED.mix(0.8).filled(),
+                    )
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(match q {
+                Quantity::AccuracyPct => SeriesLabelPosition::LowerRight,
+                _ => SeriesLabelPosition::UpperRight,
+            })
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+        panels.push(PanelSummary {
+            title,
+            metric: q.name(),
+            lines,
+            markers: markers.into_iter().map(|m| m.0).collect(),
+        });
+    }
+    root.present().map_err(|e| draw_err(&e))?;
+    Ok(FigureSummary { panels })
+}
+
+/// A small diamond around `(x, y)` in data units, sized relative to the axes' spans.
+fn diamond(x: f64, y: f64, k_max: f64, y_span: f64) -> Vec<(f64, f64)> {
+    let (dx, dy) = (0.012 * k_max, 0.025 * y_span);
+    vec![(x, y + dy), (x + dx, y), (x, y - dy), (x - dx, y)]
+}
