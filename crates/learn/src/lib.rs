@@ -52,8 +52,10 @@
 //!   largest-magnitude loading positive.
 //!
 //! # What these are not for
-//! - The kd-tree is for the low-dimensional PCA space; above [`KDTREE_MAX_DIMS`] the scan is
-//!   used. Neither is an approximate or a high-dimensional index.
+//! - The kd-tree is for the low-dimensional PCA space; above [`KDTREE_MAX_DIMS`] the
+//!   single-precision screen is used, which still visits every training point (cheaply), so
+//!   its cost grows linearly with the training set. Neither is an approximate index, nor one
+//!   for hundreds of dimensions or millions of points.
 //! - The tree is a single unpruned CART: piecewise constant, no extrapolation beyond the
 //!   training targets, no missing-value handling; not an ensemble.
 //! - mRMR here uses the plug-in MI estimator on equal-frequency bins, which is biased upwards
