@@ -474,7 +474,7 @@ fn train_then_predict_on_p1() {
     let mut lines = text.lines();
     assert_eq!(
         lines.next(),
-        Some("sample,t_s,gesture,share,force,force_raw,label")
+        Some("sample,t_s,gesture,share,force,force_raw,force_measured,label")
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert!(rows.len() > 2000, "{} rows", rows.len());
@@ -488,6 +488,43 @@ fn train_then_predict_on_p1() {
     // Same model, same recording, stdout: the same CSV.
     let again = ok(&["predict", s(&model), s(&rec)]);
     assert_eq!(again, text);
+
+    // The figure: the same model twice (`--also`), each panel titled with the agreement
+    // that `--out` reports for the CSV.
+    let svg = d.path().join("fig5.svg");
+    let o = wristemg(&[
+        "predict",
+        s(&model),
+        s(&rec),
+        "--out",
+        s(&csv),
+        "--plot",
+        s(&svg),
+        "--also",
+        s(&model),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let agree = err
+        .split("agreement with the recording's labels: ")
+        .nth(1)
+        .and_then(|t| t.split('%').next())
+        .unwrap_or_else(|| panic!("{err}"));
+    let panel = format!("p1-model (3 channels): {agree}% agreement with the labels");
+    assert_eq!(err.matches(&panel).count(), 2, "{err}");
+    let figure = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(figure.matches(&panel).count(), 2);
+    // A missing --also model fails cleanly, naming the file.
+    let fe_err = fails(&[
+        "predict",
+        s(&model),
+        s(&rec),
+        "--plot",
+        s(&svg),
+        "--also",
+        s(&d.path().join("none.json")),
+    ]);
+    assert!(fe_err.contains("none.json"), "{fe_err}");
 
     // A model file of another version fails cleanly, naming the file.
     let broken = d.path().join("broken.json");

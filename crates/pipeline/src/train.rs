@@ -192,6 +192,11 @@ pub struct PredictionRow {
     pub force: Option<f64>,
     /// FE: the tree's raw output.
     pub force_raw: Option<f64>,
+    /// FE: the recording's own measured force at that sample, normalised as the training
+    /// targets are (minus the recording's minimum, over its 95th percentile, at the chain's
+    /// rate), so that it compares with `force`. `None` without a force channel or when the
+    /// recording holds no force (95th percentile at its minimum).
+    pub force_measured: Option<f64>,
     /// The recording's own gesture label at that sample, if any.
     pub label: Option<String>,
 }
@@ -203,6 +208,15 @@ pub fn predict_recording(
 ) -> Result<Vec<PredictionRow>, PipelineError> {
     model.check_recording(rec)?;
     let mut chain = OnlineChain::new(model.clone(), rec.rate_hz, rec.channels())?;
+    let factor =
+        crate::prepare::decimation_factor(rec.rate_hz, model.config.preprocess.target_rate_hz);
+    let measured = match (model.task, rec.primary_force()) {
+        (Task::Fe, Some(f)) => {
+            let kept: Vec<f64> = f.values.iter().step_by(factor).copied().collect();
+            crate::data::normalise_force(&kept, &rec.meta.source.display().to_string()).ok()
+        }
+        _ => None,
+    };
     let mut out = Vec::new();
     for (i, frame) in rec.emg.rows().enumerate() {
         if let Some(bad) = frame.iter().position(|v| !v.is_finite()) {
@@ -226,6 +240,7 @@ pub fn predict_recording(
             share: e.class.map(|_| e.share),
             force: e.force,
             force_raw: e.force_raw,
+            force_measured: measured.as_ref().and_then(|m| m.get(i / factor).copied()),
             label: rec.gesture_at(i).map(|g| g.name().to_string()),
         });
     }

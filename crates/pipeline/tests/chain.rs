@@ -285,6 +285,11 @@ fn fe_chain_matches_the_tree_and_the_causal_output_filter() {
             (o.2.force, o.2.force_raw, None)
         );
     }
+    // Its measured force is the training target of the same window, to the bit.
+    assert_eq!(truth.len(), rows.len());
+    for (r, t) in rows.iter().zip(&truth) {
+        assert_eq!(r.force_measured, Some(*t), "sample {}", r.sample);
+    }
 }
 
 #[test]

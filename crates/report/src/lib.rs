@@ -4,6 +4,10 @@
 //!   per subject and their mean (Pitzalis et al., Figure 4 for GR accuracy; the same layout
 //!   for FE's MdAPE and RMSE, which the paper reports in its text), one column per
 //!   cross-validation scheme. SVG, drawn with `plotters`.
+//! - [`timecourse_figure`]: one or more models' per-sample predictions on one recording
+//!   against its ground truth (Figure 5 for GR: a panel per model, the label as a line and the
+//!   predicted gesture as dots; Figures 6-7 for FE: the measured force and each model's
+//!   estimate on one panel).
 //!
 //! ```no_run
 //! # fn results() -> Vec<wristemg_pipeline::StudyResult> { unimplemented!() }
@@ -15,7 +19,8 @@
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
-use wristemg_pipeline::{Metric, StudyResult};
+use wristemg_core::Gesture;
+use wristemg_pipeline::{Metric, PredictionRow, StudyResult};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
@@ -298,4 +303,273 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
 fn diamond(x: f64, y: f64, k_max: f64, y_span: f64) -> Vec<(f64, f64)> {
     let (dx, dy) = (0.012 * k_max, 0.025 * y_span);
     vec![(x, y + dy), (x + dx, y), (x, y - dy), (x - dx, y)]
+}
+
+/// One model's predictions on a recording, for [`timecourse_figure`].
+#[derive(Debug, Clone)]
+pub struct Run<'a> {
+    /// Legend name (e.g. `8 channels`).
+    pub name: String,
+    /// Its rows from `predict_recording`.
+    pub rows: &'a [PredictionRow],
+}
+
+const TRUTH: RGBColor = RGBColor(0, 150, 60);
+const RUN_COLOURS: [RGBColor; 4] = [
+    RGBColor(20, 40, 140),
+    RGBColor(230, 170, 0),
+    RGBColor(200, 30, 30),
+    RGBColor(120, 60, 160),
+];
+
+/// Splits `(t, y)` points into runs where `y` is defined (a line is not drawn across gaps).
+fn segments(points: impl Iterator<Item = (f64, Option<f64>)>) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for (t, y) in points {
+        match y {
+            Some(y) if y.is_finite() => out.last_mut().expect("never empty").push((t, y)),
+            _ => {
+                if !out.last().expect("never empty").is_empty() {
+                    out.push(Vec::new());
+                }
+            }
+        }
+    }
+    out.retain(|s| !s.is_empty());
+    out
+}
+
+/// Draws per-sample predictions of one or more models on one recording against its ground
+/// truth, as an SVG file. GR runs (rows with a gesture) get a panel each: the recording's
+/// label as a green step line and the predicted gesture as dots, titled with the agreement.
+/// FE runs share one panel: the measured force (normalised as the training targets) in green
+/// and each model's estimate, with its RMSE against the measurement in the legend.
+///
+/// Errors: no runs, runs of both tasks or without rows, or a file that cannot be written.
+pub fn timecourse_figure(
+    runs: &[Run<'_>],
+    title: &str,
+    path: &Path,
+) -> Result<FigureSummary, ReportError> {
+    let what = "time-course figure";
+    if runs.is_empty() || runs.iter().any(|r| r.rows.is_empty()) {
+        return Err(ReportError::Empty {
+            what,
+            reason: "no predictions".into(),
+        });
+    }
+    let is_gr = |r: &Run| r.rows.iter().any(|p| p.gesture.is_some());
+    let gr = is_gr(&runs[0]);
+    if runs.iter().any(|r| is_gr(r) != gr) {
+        return Err(ReportError::Empty {
+            what,
+            reason: "GR and FE predictions mixed in one figure".into(),
+        });
+    }
+    let draw_err = |e: &dyn std::fmt::Display| ReportError::Draw {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    let n_panels = if gr { runs.len() } else { 1 };
+    let (w, h) = (PANEL.0 * 2, PANEL.1 * 3 / 4);
+    let root = SVGBackend::new(path, (w, h * n_panels as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    let body = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| draw_err(&e))?;
+    let areas = body.split_evenly((n_panels, 1));
+    let t_range = runs
+        .iter()
+        .flat_map(|r| r.rows.iter().map(|p| p.t_s))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+            (a.min(t), b.max(t))
+        });
+    let (t0, t1) = if t_range.1 > t_range.0 {
+        t_range
+    } else {
+        (t_range.0, t_range.0 + 1.0)
+    };
+    let mut panels = Vec::new();
+    if gr {
+        // The gestures on the y axis: those labelled or predicted, in code order.
+        let present = |name: &str| {
+            runs.iter().any(|r| {
+                r.rows
+                    .iter()
+                    .any(|p| p.gesture.as_deref() == Some(name) || p.label.as_deref() == Some(name))
+            })
+        };
+        let names: Vec<&'static str> = Gesture::ALL
+            .iter()
+            .map(|g| g.name())
+            .filter(|n| present(n))
+            .collect();
+        let level = |name: Option<&String>| {
+            name.and_then(|n| names.iter().position(|m| m == n))
+                .map(|i| i as f64)
+        };
+        for (area, (i, run)) in areas.iter().zip(runs.iter().enumerate()) {
+            let labelled: Vec<&PredictionRow> = run
+                .rows
+                .iter()
+                .filter(|p| p.label.is_some() && p.gesture.is_some())
+                .collect();
+            let agree = (!labelled.is_empty()).then(|| {
+                labelled.iter().filter(|p| p.label == p.gesture).count() as f64
+                    / labelled.len() as f64
+            });
+            let panel_title = match agree {
+                Some(a) => format!("{}: {:.1}% agreement with the labels", run.name, 100.0 * a),
+                None => run.name.clone(),
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel_title, ("sans-serif", 15))
+                .margin(10)
+                .x_label_area_size(32)
+                .y_label_area_size(130)
+                .build_cartesian_2d(t0..t1, -0.5..names.len() as f64 - 0.5)
+                .map_err(|e| draw_err(&e))?;
+            chart
+                .configure_mesh()
+                .y_labels(names.len())
+                .y_label_formatter(&|v| {
+                    let i = v.round();
+                    if (v - i).abs() < 1e-6 && i >= 0.0 {
+                        names.get(i as usize).copied().unwrap_or("").to_string()
+                    } else {
+                        String::new()
+                    }
+                })
+                .x_desc("time (s)")
+                .draw()
+                .map_err(|e| draw_err(&e))?;
+            let colour = RUN_COLOURS[i % RUN_COLOURS.len()];
+            let mut truth_labelled = false;
+            for seg in segments(run.rows.iter().map(|p| (p.t_s, level(p.label.as_ref())))) {
+                let drawn = chart
+                    .draw_series(LineSeries::new(seg, TRUTH.stroke_width(2)))
+                    .map_err(|e| draw_err(&e))?;
+                if !truth_labelled {
+                    drawn.label("label (ground truth)").legend(|(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], TRUTH.stroke_width(2))
+                    });
+                    truth_labelled = true;
+                }
+            }
+            chart
+                .draw_series(run.rows.iter().filter_map(|p| {
+                    Some(Circle::new(
+                        (p.t_s, level(p.gesture.as_ref())?),
+                        2,
+                        colour.filled(),
+                    ))
+                }))
+                .map_err(|e| draw_err(&e))?
+                .label("predicted")
+                .legend(move |(x, y)| Circle::new((x + 9, y), 3, colour.filled()));
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.3))
+                .draw()
+                .map_err(|e| draw_err(&e))?;
+            panels.push(PanelSummary {
+                title: panel_title,
+                metric: "gesture",
+                lines: vec!["label".into(), run.name.clone()],
+                markers: Vec::new(),
+            });
+        }
+    } else {
+        let truth: Vec<(f64, Option<f64>)> = runs[0]
+            .rows
+            .iter()
+            .map(|p| (p.t_s, p.force_measured))
+            .collect();
+        let y_max = runs
+            .iter()
+            .flat_map(|r| r.rows.iter().flat_map(|p| [p.force, p.force_measured]))
+            .flatten()
+            .filter(|v| v.is_finite())
+            .fold(1.0, f64::max)
+            * 1.05;
+        let y_min = runs
+            .iter()
+            .flat_map(|r| r.rows.iter().flat_map(|p| [p.force, p.force_measured]))
+            .flatten()
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::min);
+        let mut chart = ChartBuilder::on(&areas[0])
+            .margin(10)
+            .x_label_area_size(32)
+            .y_label_area_size(56)
+            .build_cartesian_2d(t0..t1, y_min..y_max)
+            .map_err(|e| draw_err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("force (fraction of the 95th percentile)")
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+        let mut lines = Vec::new();
+        let mut first = true;
+        for seg in segments(truth.iter().copied()) {
+            let drawn = chart
+                .draw_series(LineSeries::new(seg, TRUTH.stroke_width(2)))
+                .map_err(|e| draw_err(&e))?;
+            if first {
+                drawn.label("measured").legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], TRUTH.stroke_width(2))
+                });
+                first = false;
+            }
+        }
+        if !first {
+            lines.push("measured".to_string());
+        }
+        for (i, run) in runs.iter().enumerate() {
+            let colour = RUN_COLOURS[i % RUN_COLOURS.len()];
+            let pairs: Vec<(f64, f64)> = run
+                .rows
+                .iter()
+                .filter_map(|p| Some((p.force?, p.force_measured?)))
+                .collect();
+            let label = if pairs.is_empty() {
+                run.name.clone()
+            } else {
+                let mse =
+                    pairs.iter().map(|(a, b)| (a - b).powi(2)).sum::<f64>() / pairs.len() as f64;
+                format!("{} (RMSE {:.3})", run.name, mse.sqrt())
+            };
+            let mut labelled = false;
+            for seg in segments(run.rows.iter().map(|p| (p.t_s, p.force))) {
+                let drawn = chart
+                    .draw_series(LineSeries::new(seg, colour.stroke_width(1)))
+                    .map_err(|e| draw_err(&e))?;
+                if !labelled {
+                    drawn.label(label.clone()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                    });
+                    labelled = true;
+                }
+            }
+            lines.push(label);
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+        panels.push(PanelSummary {
+            title: title.to_string(),
+            metric: "force",
+            lines,
+            markers: Vec::new(),
+        });
+    }
+    root.present().map_err(|e| draw_err(&e))?;
+    Ok(FigureSummary { panels })
 }

@@ -168,3 +168,126 @@ fn tempfile_dir() -> std::path::PathBuf {
     // Kept for the test's lifetime: the OS temp dir is cleaned elsewhere.
     d.keep()
 }
+
+fn row(
+    i: usize,
+    gesture: Option<&str>,
+    label: Option<&str>,
+    force: Option<f64>,
+    measured: Option<f64>,
+) -> wristemg_pipeline::PredictionRow {
+    wristemg_pipeline::PredictionRow {
+        sample: i,
+        t_s: i as f64 * 0.01,
+        gesture: gesture.map(String::from),
+        share: gesture.map(|_| 1.0),
+        force,
+        force_raw: force,
+        force_measured: measured,
+        label: label.map(String::from),
+    }
+}
+
+#[test]
+fn gr_timecourse_has_a_panel_per_model_with_its_agreement() {
+    use wristemg_report::{Run, timecourse_figure};
+    let path = tempfile_dir().join("fig5.svg");
+    // 3 of 4 labelled rows agree for the first model, 4 of 4 for the second; the unlabelled
+    // row does not count.
+    let a = [
+        row(0, Some("neutral"), Some("neutral"), None, None),
+        row(1, Some("wrist_flexion"), Some("neutral"), None, None),
+        row(2, Some("wrist_flexion"), Some("wrist_flexion"), None, None),
+        row(3, Some("wrist_flexion"), Some("wrist_flexion"), None, None),
+        row(4, Some("neutral"), None, None, None),
+    ];
+    let mut b = a.clone();
+    b[1].gesture = Some("neutral".into());
+    let runs = [
+        Run {
+            name: "8 channels".into(),
+            rows: &a,
+        },
+        Run {
+            name: "3 channels".into(),
+            rows: &b,
+        },
+    ];
+    let fig = timecourse_figure(&runs, "P1 dynamic", &path).unwrap();
+    let titles: Vec<&str> = fig.panels.iter().map(|p| p.title.as_str()).collect();
+    assert_eq!(
+        titles,
+        [
+            "8 channels: 75.0% agreement with the labels",
+            "3 channels: 100.0% agreement with the labels"
+        ]
+    );
+    let svg = std::fs::read_to_string(&path).unwrap();
+    // Only the gestures that occur are on the axis, in code order.
+    assert!(svg.contains("neutral") && svg.contains("wrist_flexion"));
+    assert!(!svg.contains("wrist_extension"));
+    // Five predicted dots per panel.
+    assert_eq!(
+        svg.matches("<circle").count(),
+        2 * (5 + 1),
+        "5 dots and a legend dot per panel"
+    );
+}
+
+#[test]
+fn fe_timecourse_reports_each_models_rmse_and_refuses_mixed_runs() {
+    use wristemg_report::{Run, timecourse_figure};
+    let path = tempfile_dir().join("fig6.svg");
+    let a: Vec<_> = (0..4)
+        .map(|i| {
+            row(
+                i,
+                None,
+                None,
+                Some(0.5),
+                Some(0.5 + if i % 2 == 0 { 0.1 } else { -0.1 }),
+            )
+        })
+        .collect();
+    let b: Vec<_> = (0..4)
+        .map(|i| {
+            row(
+                i,
+                None,
+                None,
+                Some(0.5 + if i % 2 == 0 { 0.1 } else { -0.1 }),
+                a[i].force_measured,
+            )
+        })
+        .collect();
+    let runs = [
+        Run {
+            name: "fe8".into(),
+            rows: &a,
+        },
+        Run {
+            name: "fe3".into(),
+            rows: &b,
+        },
+    ];
+    let fig = timecourse_figure(&runs, "v2", &path).unwrap();
+    assert_eq!(fig.panels.len(), 1);
+    assert_eq!(
+        fig.panels[0].lines,
+        ["measured", "fe8 (RMSE 0.100)", "fe3 (RMSE 0.000)"]
+    );
+    let gr = [row(0, Some("neutral"), None, None, None)];
+    let mixed = [
+        Run {
+            name: "fe".into(),
+            rows: &a,
+        },
+        Run {
+            name: "gr".into(),
+            rows: &gr,
+        },
+    ];
+    let e = timecourse_figure(&mixed, "x", &path).unwrap_err();
+    assert!(e.to_string().contains("mixed"), "{e}");
+    assert!(timecourse_figure(&[], "x", &path).is_err());
+}

@@ -16,6 +16,15 @@ pub struct Args {
     /// Write the predictions as CSV here instead of stdout.
     #[arg(long, value_name = "CSV")]
     pub out: Option<PathBuf>,
+    /// Draw the predictions against the recording's ground truth as an SVG figure (GR: the
+    /// label and the predicted gesture over time, the paper's Figure 5; FE: measured and
+    /// estimated force, Figures 6-7).
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+    /// More models of the same task to draw beside the first in `--plot` (repeatable; e.g. an
+    /// 8-channel and a 3-channel model, as in the paper). The CSV holds the first model's.
+    #[arg(long, value_name = "MODEL", requires = "plot")]
+    pub also: Vec<PathBuf>,
     #[command(flatten)]
     pub read: ReadArgs,
 }
@@ -26,6 +35,9 @@ pub fn run(args: Args) -> Result<()> {
     let rec = wristemg_io::read_recording(&args.recording, &args.read.options()?)
         .with_context(|| format!("reading {}", args.recording.display()))?;
     let rows = predict_recording(&model, &rec)?;
+    if let Some(p) = &args.plot {
+        plot(&args, &model, &rec, &rows, p)?;
+    }
     match &args.out {
         Some(p) => {
             let f = std::fs::File::create(p).with_context(|| format!("writing {}", p.display()))?;
@@ -43,6 +55,69 @@ pub fn run(args: Args) -> Result<()> {
         }
         None => write_csv(&rows, std::io::stdout().lock())?,
     }
+    Ok(())
+}
+
+/// The legend name of a model: its file name and channel count.
+fn run_name(path: &std::path::Path, model: &Model) -> String {
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "model".into(), |s| s.to_string_lossy());
+    let n = model.fitted.channels.len();
+    format!("{stem} ({n} channel{})", if n == 1 { "" } else { "s" })
+}
+
+fn plot(
+    args: &Args,
+    model: &Model,
+    rec: &wristemg_core::Recording,
+    rows: &[PredictionRow],
+    out: &std::path::Path,
+) -> Result<()> {
+    let mut others = Vec::new();
+    for p in &args.also {
+        let m = Model::load(p)?;
+        if m.task != model.task {
+            anyhow::bail!(
+                "--also {}: a {} model, the first is {}",
+                p.display(),
+                m.task.name(),
+                model.task.name()
+            );
+        }
+        let r = predict_recording(&m, rec)
+            .with_context(|| format!("predicting with {}", p.display()))?;
+        others.push((run_name(p, &m), r));
+    }
+    let mut runs = vec![wristemg_report::Run {
+        name: run_name(&args.model, model),
+        rows,
+    }];
+    runs.extend(others.iter().map(|(name, r)| wristemg_report::Run {
+        name: name.clone(),
+        rows: r,
+    }));
+    let title = format!(
+        "{} on {}",
+        match model.task {
+            wristemg_pipeline::Task::Gr => "Gesture recognition",
+            wristemg_pipeline::Task::Fe => "Force estimation",
+        },
+        args.recording.file_name().map_or_else(
+            || args.recording.display().to_string(),
+            |n| n.to_string_lossy().into_owned()
+        )
+    );
+    let fig = wristemg_report::timecourse_figure(&runs, &title, out)?;
+    eprintln!(
+        "wrote {} ({})",
+        out.display(),
+        fig.panels
+            .iter()
+            .map(|p| p.title.clone())
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
     Ok(())
 }
 
@@ -68,6 +143,7 @@ fn write_csv(rows: &[PredictionRow], w: impl Write) -> Result<()> {
         "share",
         "force",
         "force_raw",
+        "force_measured",
         "label",
     ])?;
     let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
@@ -79,6 +155,7 @@ fn write_csv(rows: &[PredictionRow], w: impl Write) -> Result<()> {
             opt(r.share),
             opt(r.force),
             opt(r.force_raw),
+            opt(r.force_measured),
             r.label.clone().unwrap_or_default(),
         ])?;
     }
