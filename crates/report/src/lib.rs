@@ -278,16 +278,11 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
                     )
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(match q {
-                Quantity::AccuracyPct => SeriesLabelPosition::LowerRight,
-                _ => SeriesLabelPosition::UpperRight,
-            })
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .draw()
-            .map_err(|e| draw_err(&e))?;
+        let corner = match q {
+            Quantity::AccuracyPct => SeriesLabelPosition::LowerRight,
+            _ => SeriesLabelPosition::UpperRight,
+        };
+        legend(&mut chart, corner).map_err(|e| draw_err(&e))?;
         panels.push(PanelSummary {
             title,
             metric: q.name(),
@@ -297,6 +292,25 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
     }
     root.present().map_err(|e| draw_err(&e))?;
     Ok(FigureSummary { panels })
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The legend of every panel: a translucent white box with a thin border in one corner.
+fn legend<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    corner: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<<SVGBackend<'static> as DrawingBackend>::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(corner)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .draw()
 }
 
 /// A small diamond around `(x, y)` in data units, sized relative to the axes' spans.
@@ -467,13 +481,7 @@ pub fn timecourse_figure(
                 .map_err(|e| draw_err(&e))?
                 .label("predicted")
                 .legend(move |(x, y)| Circle::new((x + 9, y), 3, colour.filled()));
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.3))
-                .draw()
-                .map_err(|e| draw_err(&e))?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(|e| draw_err(&e))?;
             panels.push(PanelSummary {
                 title: panel_title,
                 metric: "gesture",
@@ -556,13 +564,7 @@ pub fn timecourse_figure(
             }
             lines.push(label);
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .draw()
-            .map_err(|e| draw_err(&e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(|e| draw_err(&e))?;
         panels.push(PanelSummary {
             title: title.to_string(),
             metric: "force",
