@@ -189,6 +189,20 @@ fn models() -> Models {
     }
 }
 
+/// An engine with both models that arms itself at the first ready estimate (`auto_enable`),
+/// tolerant of the pilot data's short clipping runs.
+fn self_arming(m: &Models) -> Engine {
+    engine(
+        Some(&m.gr),
+        Some(&m.fe),
+        m.rate,
+        EngineConfig {
+            auto_enable: true,
+            ..tolerant()
+        },
+    )
+}
+
 /// An enabled engine with both models after `n` samples of P1's dynamic recording (into the
 /// flexion, so torque is being commanded).
 fn active(m: &Models, n: usize, ecfg: EngineConfig) -> Engine {
@@ -290,15 +304,7 @@ fn recording_channel_mismatch_faults_on_the_sink_from_the_first_sample() {
         .iter()
         .map(|s| Sample::new(s.t_s, s.seq, &s.emg[..3], None).unwrap())
         .collect();
-    let mut e = engine(
-        Some(&m.gr),
-        Some(&m.fe),
-        m.rate,
-        EngineConfig {
-            auto_enable: true,
-            ..tolerant()
-        },
-    );
+    let mut e = self_arming(&m);
     let (recs, rep) = run_src(&mut e, Box::new(ReplaySource::new(three, None)));
     assert_eq!(rep.samples, 300);
     let samples: Vec<_> = recs.iter().filter(|r| r.event == Event::Sample).collect();
@@ -315,15 +321,7 @@ fn recording_channel_mismatch_faults_on_the_sink_from_the_first_sample() {
 fn stalled_and_disconnected_sources_with_real_models() {
     let m = models();
     // Stalled: the source stops for 400 ms (watchdog 100 ms) in the middle of the flexion.
-    let mut e = engine(
-        Some(&m.gr),
-        Some(&m.fe),
-        m.rate,
-        EngineConfig {
-            auto_enable: true,
-            ..tolerant()
-        },
-    );
+    let mut e = self_arming(&m);
     let owned: Vec<Sample> = m.samples[..1100].to_vec(); // moved into the source thread
     let mut it = owned.into_iter();
     let mut n = 0;
@@ -369,15 +367,7 @@ fn stalled_and_disconnected_sources_with_real_models() {
         "cut.csv",
         None,
     );
-    let mut e = engine(
-        Some(&m.gr),
-        Some(&m.fe),
-        m.rate,
-        EngineConfig {
-            auto_enable: true,
-            ..tolerant()
-        },
-    );
+    let mut e = self_arming(&m);
     let (recs, rep) = run_src(&mut e, Box::new(src));
     assert_eq!(rep.stop, StopReason::Disconnected);
     assert_eq!(rep.samples, 950);
@@ -393,15 +383,7 @@ fn stalled_and_disconnected_sources_with_real_models() {
 #[test]
 fn auto_enable_arms_once_at_the_first_ready_estimate() {
     let m = models();
-    let mut e = engine(
-        Some(&m.gr),
-        Some(&m.fe),
-        m.rate,
-        EngineConfig {
-            auto_enable: true,
-            ..tolerant()
-        },
-    );
+    let mut e = self_arming(&m);
     let recs: Vec<OutputRecord> = m.samples[..200]
         .iter()
         .map(|s| e.process_sample(s))
