@@ -1021,19 +1021,19 @@ mod tests {
         }
     }
 
+    /// The toy data set prepared for GR.
+    fn toy_gr_data(cfg: &ChainConfig) -> StudyData {
+        let gr = Selection {
+            task: Some(Task::Gr),
+            ..Selection::default()
+        };
+        StudyData::build(&toy_dataset(), cfg, &gr).unwrap()
+    }
+
     #[test]
     fn cached_features_equal_direct_features() {
         let cfg = ChainConfig::reference();
-        let ds = toy_dataset();
-        let data = StudyData::build(
-            &ds,
-            &cfg,
-            &Selection {
-                task: Some(Task::Gr),
-                ..Selection::default()
-            },
-        )
-        .unwrap();
+        let data = toy_gr_data(&cfg);
         let cache = FeatureCache::build(&cfg, &data).unwrap();
         let mut scales = BTreeMap::new();
         scales.insert("A".to_string(), vec![3.0, 0.5, 7.0]);
@@ -1055,16 +1055,7 @@ mod tests {
     #[test]
     fn study_separates_toy_gestures() {
         let cfg = ChainConfig::reference();
-        let ds = toy_dataset();
-        let data = StudyData::build(
-            &ds,
-            &cfg,
-            &Selection {
-                task: Some(Task::Gr),
-                ..Selection::default()
-            },
-        )
-        .unwrap();
+        let data = toy_gr_data(&cfg);
         let scheme = SchemeSpec::parse("blocked5", &cfg, 0, &[], &[]).unwrap();
         let r = run_study(
             &cfg,
