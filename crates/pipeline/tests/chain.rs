@@ -86,6 +86,21 @@ fn run_chain(
     out
 }
 
+/// Offline feature rows standardised and projected by the model, in one batch.
+fn batch_scores(model: &Model, mut features: Matrix) -> Matrix {
+    model.fitted.standardiser.transform(&mut features);
+    model.fitted.pca.transform(&features)
+}
+
+/// The GR model's batch classes of offline feature rows.
+fn batch_classes(model: &Model, features: Matrix) -> Vec<u8> {
+    let ModelHead::Gr { knn, .. } = &model.fitted.head else {
+        panic!("GR head")
+    };
+    let p = batch_scores(model, features);
+    knn.predict_batch(&p).iter().map(|q| q.class).collect()
+}
+
 /// The offline feature rows of every instance of `rec` (one per sample at the chain's rate
 /// from index N-1), with the model's channels and scales.
 fn offline_features(model: &Model, rec: &Recording, task: Task) -> (StudyData, Matrix) {
@@ -173,13 +188,7 @@ fn online_features_equal_offline_features_myo_200hz() {
     let (data, off) = offline_features(&model, &rec, Task::Gr);
     assert_features_equal("Male0 classe_23", &online, &off, 2, &data);
     // And the on-line classes are the batch classes of the same rows.
-    let mut x = off;
-    model.fitted.standardiser.transform(&mut x);
-    let p = model.fitted.pca.transform(&x);
-    let ModelHead::Gr { knn, .. } = &model.fitted.head else {
-        panic!("GR head")
-    };
-    let batch: Vec<u8> = knn.predict_batch(&p).iter().map(|q| q.class).collect();
+    let batch = batch_classes(&model, off);
     let live: Vec<u8> = online.iter().map(|o| o.2.class.unwrap()).collect();
     assert_eq!(batch, live);
     let correct = live.iter().filter(|&&c| c == 2).count();
@@ -211,13 +220,7 @@ fn predict_recording_is_the_online_chain() {
     }
     // Same offline batch classes as on-line ones (standardise -> PCA -> KNN).
     let (_, off) = offline_features(model, &rec, Task::Gr);
-    let mut x = off;
-    model.fitted.standardiser.transform(&mut x);
-    let p = model.fitted.pca.transform(&x);
-    let ModelHead::Gr { knn, .. } = &model.fitted.head else {
-        panic!("GR head")
-    };
-    let batch: Vec<u8> = knn.predict_batch(&p).iter().map(|q| q.class).collect();
+    let batch = batch_classes(model, off);
     let live: Vec<u8> = manual.iter().map(|m| m.2.class.unwrap()).collect();
     assert_eq!(batch, live);
     let agree = rows
@@ -251,9 +254,7 @@ fn fe_chain_matches_the_tree_and_the_causal_output_filter() {
     let online = run_chain(&model, &rec);
     let (data, off) = offline_features(&model, &rec, Task::Fe);
     assert_features_equal("grip v5", &online, &off, 2, &data);
-    let mut x = off;
-    model.fitted.standardiser.transform(&mut x);
-    let p = model.fitted.pca.transform(&x);
+    let p = batch_scores(&model, off);
     let ModelHead::Fe { tree } = &model.fitted.head else {
         panic!("FE head")
     };
