@@ -15,8 +15,8 @@ use std::hint::black_box;
 use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::Recording;
 use wristemg_pipeline::{ChainConfig, Model, Selection, Task, TrainOptions};
-use wristemg_stream::testing::{MockModel, sim_models, synthetic};
-use wristemg_stream::{ChainModel, Engine, EngineConfig, Sample};
+use wristemg_stream::testing::{MockModel, chain_engine, sim_models, synthetic};
+use wristemg_stream::{Engine, EngineConfig, Sample};
 
 fn bench_process_sample(c: &mut Criterion) {
     let mut g = c.benchmark_group("process_sample");
@@ -69,23 +69,12 @@ fn samples_of(recs: &[Recording]) -> Vec<Sample> {
 }
 
 fn real_engine(gr: &Model, fe: &Model, rate: f64) -> Engine {
-    let ctl = Controller::new(ControllerConfig {
-        sample_rate_hz: rate,
-        ..ControllerConfig::default()
-    })
-    .unwrap();
     // No clipping faults: a faulted controller would skip its torque path.
     let ecfg = EngineConfig {
         clip_level: f64::INFINITY,
         ..EngineConfig::default()
     };
-    let mut e = Engine::new(
-        ecfg,
-        ctl,
-        Some(Box::new(ChainModel::new(gr.clone(), rate).unwrap())),
-        Some(Box::new(ChainModel::new(fe.clone(), rate).unwrap())),
-    )
-    .unwrap();
+    let mut e = chain_engine(Some(gr), Some(fe), rate, ecfg);
     e.enable().unwrap();
     e
 }

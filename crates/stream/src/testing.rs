@@ -1,9 +1,13 @@
 //! Test doubles shared by this crate's tests, benches and doc examples: a mock model, a
 //! collecting sink, a deterministic synthetic signal, and real pipeline models trained on a
-//! simulated subject ([`sim_models`]). Not for production use.
+//! simulated subject ([`sim_models`]) and an engine around such models
+//! ([`chain_engine`]). Not for production use.
 
 use crate::sink::RecordSink;
-use crate::{Estimate, MAX_CHANNELS, OutputRecord, Sample, SampleModel, StreamError};
+use crate::{
+    ChainModel, Engine, EngineConfig, Estimate, MAX_CHANNELS, OutputRecord, Sample, SampleModel,
+    StreamError,
+};
 use std::sync::{Arc, Mutex};
 use wristemg_core::{Dataset, Gesture, Hand, Recording};
 use wristemg_pipeline::{ChainConfig, Model, Selection, Task, TrainOptions};
@@ -147,6 +151,31 @@ pub fn synthetic(n: usize, channels: usize, rate_hz: f64, block: usize) -> Vec<S
             }
         })
         .collect()
+}
+
+/// An engine running trained models (either may be absent) as [`ChainModel`]s at
+/// `rate_hz`, with the default controller at that rate. Disabled, as every engine starts.
+///
+/// # Panics
+/// When a model does not fit the rate or the configuration is invalid (test set-up).
+pub fn chain_engine(
+    gr: Option<&Model>,
+    fe: Option<&Model>,
+    rate_hz: f64,
+    ecfg: EngineConfig,
+) -> Engine {
+    let wrap = |m: Option<&Model>| -> Option<Box<dyn SampleModel>> {
+        m.map(|m| {
+            Box::new(ChainModel::new(m.clone(), rate_hz).expect("model fits the rate"))
+                as Box<dyn SampleModel>
+        })
+    };
+    let ctl = wristemg_control::Controller::new(wristemg_control::ControllerConfig {
+        sample_rate_hz: rate_hz,
+        ..wristemg_control::ControllerConfig::default()
+    })
+    .expect("default controller");
+    Engine::new(ecfg, ctl, wrap(gr), wrap(fe)).expect("engine set-up")
 }
 
 /// Real GR and FE models trained on one simulated subject (seed `seed`, both forearms, the

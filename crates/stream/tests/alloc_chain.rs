@@ -9,28 +9,18 @@ mod common;
 mod counting;
 
 use counting::allocs;
-use wristemg_control::{Controller, ControllerConfig, State};
+use wristemg_control::State;
 use wristemg_pipeline::Model;
 use wristemg_stream::source::ReplaySource;
-use wristemg_stream::{ChainModel, Engine, EngineConfig, Sample};
+use wristemg_stream::testing::chain_engine;
+use wristemg_stream::{Engine, EngineConfig, Sample};
 
 fn engine(gr: &Model, fe: &Model, rate: f64) -> Engine {
-    let ctl = Controller::new(ControllerConfig {
-        sample_rate_hz: rate,
-        ..ControllerConfig::default()
-    })
-    .unwrap();
     let ecfg = EngineConfig {
         clip_consecutive: 10,
         ..EngineConfig::default()
     };
-    let mut e = Engine::new(
-        ecfg,
-        ctl,
-        Some(Box::new(ChainModel::new(gr.clone(), rate).unwrap())),
-        Some(Box::new(ChainModel::new(fe.clone(), rate).unwrap())),
-    )
-    .unwrap();
+    let mut e = chain_engine(Some(gr), Some(fe), rate, ecfg);
     e.enable().unwrap();
     e
 }

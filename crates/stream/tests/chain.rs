@@ -8,11 +8,11 @@ use common::{close, p1_dynamic, sim_right, train_fe_sim, train_gr_p1};
 use std::io::Cursor;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
-use wristemg_control::{Controller, ControllerConfig, FaultReason, State};
+use wristemg_control::{FaultReason, State};
 use wristemg_core::{Gesture, Recording};
 use wristemg_pipeline::{FeatureStage, Model, predict_recording};
 use wristemg_stream::source::{FnSource, ReaderSource, ReplaySource, Source, StreamFormat};
-use wristemg_stream::testing::CollectSink;
+use wristemg_stream::testing::{CollectSink, chain_engine};
 use wristemg_stream::{
     ChainModel, Engine, EngineConfig, Event, OutputRecord, RunOptions, RunReport, Sample,
     SampleModel, StopReason, run_threads,
@@ -23,18 +23,6 @@ fn samples_of(rec: &Recording) -> Vec<Sample> {
         .unwrap()
         .samples()
         .to_vec()
-}
-
-fn engine(gr: Option<&Model>, fe: Option<&Model>, rate_hz: f64, ecfg: EngineConfig) -> Engine {
-    let wrap = |m: Option<&Model>| -> Option<Box<dyn SampleModel>> {
-        m.map(|m| Box::new(ChainModel::new(m.clone(), rate_hz).unwrap()) as Box<dyn SampleModel>)
-    };
-    let ctl = Controller::new(ControllerConfig {
-        sample_rate_hz: rate_hz,
-        ..ControllerConfig::default()
-    })
-    .unwrap();
-    Engine::new(ecfg, ctl, wrap(gr), wrap(fe)).unwrap()
 }
 
 /// Clipping tolerant enough for real pilot data (runs of up to 3 clipped logger rows).
@@ -53,7 +41,7 @@ fn streaming_equals_offline_gr_on_pilot_dynamic() {
     assert!(offline.len() > 2000, "{} offline rows", offline.len());
 
     // Predictions: the engine's records against `wristemg predict`'s rows, every sample.
-    let mut e = engine(Some(&gr), None, rec.rate_hz, tolerant());
+    let mut e = chain_engine(Some(&gr), None, rec.rate_hz, tolerant());
     let recs: Vec<OutputRecord> = samples_of(&rec)
         .iter()
         .map(|s| e.process_sample(s))
@@ -113,7 +101,7 @@ fn streaming_equals_offline_fe_at_200_hz_with_hold() {
     let rec = sim_right(7).pop().unwrap();
     assert_eq!(rec.rate_hz, 200.0);
     let offline = predict_recording(&fe, &rec).unwrap();
-    let mut e = engine(None, Some(&fe), rec.rate_hz, EngineConfig::default());
+    let mut e = chain_engine(None, Some(&fe), rec.rate_hz, EngineConfig::default());
     e.enable().unwrap();
     let recs: Vec<OutputRecord> = samples_of(&rec)
         .iter()
@@ -192,7 +180,7 @@ fn models() -> Models {
 /// An engine with both models that arms itself at the first ready estimate (`auto_enable`),
 /// tolerant of the pilot data's short clipping runs.
 fn self_arming(m: &Models) -> Engine {
-    engine(
+    chain_engine(
         Some(&m.gr),
         Some(&m.fe),
         m.rate,
@@ -206,7 +194,7 @@ fn self_arming(m: &Models) -> Engine {
 /// An enabled engine with both models after `n` samples of P1's dynamic recording (into the
 /// flexion, so torque is being commanded).
 fn active(m: &Models, n: usize, ecfg: EngineConfig) -> Engine {
-    let mut e = engine(Some(&m.gr), Some(&m.fe), m.rate, ecfg);
+    let mut e = chain_engine(Some(&m.gr), Some(&m.fe), m.rate, ecfg);
     e.enable().unwrap();
     for s in &m.samples[..n] {
         e.process_sample(s);
