@@ -495,19 +495,14 @@ pub fn timecourse_figure(
             .iter()
             .map(|p| (p.t_s, p.force_measured))
             .collect();
-        let y_max = runs
+        // The y range spans 0..1 at least, and every finite force drawn (5% headroom above).
+        let (y_min, y_max) = runs
             .iter()
             .flat_map(|r| r.rows.iter().flat_map(|p| [p.force, p.force_measured]))
             .flatten()
             .filter(|v| v.is_finite())
-            .fold(1.0, f64::max)
-            * 1.05;
-        let y_min = runs
-            .iter()
-            .flat_map(|r| r.rows.iter().flat_map(|p| [p.force, p.force_measured]))
-            .flatten()
-            .filter(|v| v.is_finite())
-            .fold(0.0, f64::min);
+            .fold((0.0, 1.0), |(lo, hi): (f64, f64), v| (lo.min(v), hi.max(v)));
+        let y_max = y_max * 1.05;
         let mut chart = ChartBuilder::on(&areas[0])
             .margin(10)
             .x_label_area_size(32)
