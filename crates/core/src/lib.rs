@@ -426,6 +426,59 @@ pub struct Imu {
     pub signals: Signals,
 }
 
+/// The unit of a recording's EMG values.
+///
+/// Readers convert every recording they understand to one canonical unit, [`EmgUnit::MyoCounts`]
+/// (the Myo Armband's signed 8-bit output), so that a model trained on one file applies to
+/// another stored differently (the grip-force set keeps some files as int8 counts and others
+/// as fractions of full scale). Data whose unit a reader cannot know is [`EmgUnit::Unknown`]
+/// and is kept as read; a model refuses it unless it was trained on the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EmgUnit {
+    /// Myo Armband counts: raw int8 samples, `-128..=127` (the canonical unit).
+    MyoCounts,
+    /// Not known (e.g. a generic CSV that does not declare it): values as stored.
+    #[default]
+    Unknown,
+}
+
+impl EmgUnit {
+    /// Snake-case name used in files, JSON and `inspect`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EmgUnit::MyoCounts => "myo_counts",
+            EmgUnit::Unknown => "unknown",
+        }
+    }
+
+    /// The largest magnitude the device can produce in this unit (`Some(128.0)` for Myo
+    /// counts), or `None` when the unit is unknown.
+    pub fn full_scale(self) -> Option<f64> {
+        match self {
+            EmgUnit::MyoCounts => Some(128.0),
+            EmgUnit::Unknown => None,
+        }
+    }
+}
+
+impl fmt::Display for EmgUnit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for EmgUnit {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "myo_counts" | "counts" => Ok(EmgUnit::MyoCounts),
+            "unknown" => Ok(EmgUnit::Unknown),
+            _ => Err(format!("EMG unit '{s}': expected myo_counts or unknown")),
+        }
+    }
+}
+
 /// Who, what and where a recording is.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Meta {
@@ -443,6 +496,10 @@ pub struct Meta {
     pub source: PathBuf,
     /// The format it was read in (e.g. `pilot-csv`, `myo-dat`, `mat`, `generic-csv`, `wemg`).
     pub format: String,
+    /// The unit of [`Recording::emg`] after reading (readers convert to
+    /// [`EmgUnit::MyoCounts`] where they know the stored unit).
+    #[serde(default)]
+    pub emg_unit: EmgUnit,
     /// Anything else (sex, age, forearm circumference, device serial, ...).
     pub extra: BTreeMap<String, String>,
 }
