@@ -3,8 +3,10 @@
 //! Each subcommand lives in its own module under `cmd/`; this file only parses the arguments,
 //! dispatches, and turns errors into a message and an exit code.
 //!
-//! Exit codes: 0 success (also when stdout is closed early, e.g. piped into `head`),
-//! 1 an error (the message names the file, line or field), 2 a usage error (from clap).
+//! Exit codes: 0 success (also when stdout is closed early, e.g. piped into `head`, except
+//! for `run`, whose output drives an actuator), 1 an error (the message names the file, line
+//! or field), 2 a usage error (from clap); `run` adds 3 (a fault was latched), 4 (the source
+//! failed), 5 (a sink failed or closed), 6 (the engine hung), see `cmd/run.rs`.
 
 /// `println!` that never panics: `println!` panics when stdout is a closed pipe
 /// (`wristemg train ... | head -1`). A closed pipe ends the program with exit code 0, any
@@ -81,6 +83,10 @@ fn main() {
         Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(err) = result {
+        if let Some(f) = err.downcast_ref::<cmd::run::RunFailure>() {
+            eprintln!("wristemg run: {f}");
+            std::process::exit(f.code);
+        }
         if is_broken_pipe(&err) {
             std::process::exit(0);
         }

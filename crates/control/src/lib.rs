@@ -169,6 +169,19 @@ pub enum FaultReason {
     Stalled,
     /// The source reported a disconnect or an unreadable stream.
     Disconnected,
+    /// An EMG value outside what the device can produce (e.g. |x| > 128 from an int8
+    /// armband).
+    OutOfRange,
+    /// Too many non-monotonic, frozen, absurd or jumping timestamps, or reordered sequence
+    /// numbers.
+    BadTimestamps,
+    /// A model stage produced a non-finite or out-of-range value (features, PCA scores,
+    /// the model's output).
+    ModelFault,
+    /// The computation of one sample missed its deadline (a slow, stalled or looping model).
+    Overrun,
+    /// A sink (the actuator link, a log) failed, closed or stopped accepting records.
+    SinkFailed,
 }
 
 impl FaultReason {
@@ -180,7 +193,38 @@ impl FaultReason {
             FaultReason::ChannelMismatch => "channel_mismatch",
             FaultReason::Stalled => "stalled",
             FaultReason::Disconnected => "disconnected",
+            FaultReason::OutOfRange => "out_of_range",
+            FaultReason::BadTimestamps => "bad_timestamps",
+            FaultReason::ModelFault => "model_fault",
+            FaultReason::Overrun => "overrun",
+            FaultReason::SinkFailed => "sink_failed",
         }
+    }
+}
+
+impl FaultReason {
+    /// Every reason, in a fixed order (codes 1.. in [`FaultReason::code`]).
+    pub const ALL: [FaultReason; 10] = [
+        FaultReason::NonFinite,
+        FaultReason::Saturated,
+        FaultReason::ChannelMismatch,
+        FaultReason::Stalled,
+        FaultReason::Disconnected,
+        FaultReason::OutOfRange,
+        FaultReason::BadTimestamps,
+        FaultReason::ModelFault,
+        FaultReason::Overrun,
+        FaultReason::SinkFailed,
+    ];
+
+    /// A small non-zero code (1-based position in [`FaultReason::ALL`]), for lock-free flags.
+    pub fn code(self) -> u8 {
+        Self::ALL.iter().position(|&r| r == self).map_or(u8::MAX, |i| i as u8 + 1)
+    }
+
+    /// The reason with this [`FaultReason::code`]; `None` for 0 or an unknown code.
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.get(usize::from(code).checked_sub(1)?).copied()
     }
 }
 

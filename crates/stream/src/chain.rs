@@ -157,6 +157,7 @@ impl ChainModel {
                 if v < 0.0 { 0.0 } else { v }
             }),
             ready: true,
+            fault: false,
         }
     }
 }
@@ -175,5 +176,9 @@ impl SampleModel for ChainModel {
         }
         // A dropped sample repeats the last estimate (hold; see the module docs).
         *out = self.current;
+    }
+
+    fn reset(&mut self) {
+        ChainModel::reset(self);
     }
 }

@@ -1,5 +1,8 @@
 //! The engine: per-sample checks, models, controller, output; and its run loop.
 
+use crate::safety::{
+    Clock, MonotonicClock, Safety, SafetyConfig, SinkWatch, TimeCheck, TimeCounts, TimeLimits,
+};
 use crate::sink::{RecordSink, spawn_sink};
 use crate::source::{Source, SourceCounts, spawn_source};
 use crate::{
@@ -7,6 +10,7 @@ use crate::{
     SinkMsg, SourceMsg, StreamError,
 };
 use rtrb::{Consumer, Producer, RingBuffer};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use wristemg_control::{Command, ControlInput, Controller, EmgHealth, FaultReason, State};
@@ -33,6 +37,21 @@ pub struct EngineConfig {
     /// per engine: after a fault, [`Engine::reset`] and an explicit [`Engine::enable`] are
     /// needed, as the controller's safety rules say.
     pub auto_enable: bool,
+    /// The largest |EMG| the device can produce (raw units; 128 for the Myo's int8 counts,
+    /// from the model's EMG unit). A value beyond it is a [`FaultReason::OutOfRange`] fault
+    /// and never reaches a model. `None`: no such check (unknown unit).
+    pub input_limit: Option<f64>,
+    /// A force estimate outside `[0, force_limit]` (fractions of MVC) is a
+    /// [`FaultReason::ModelFault`]: no trained model produces it (default 10).
+    pub force_limit: f64,
+    /// The timestamp check ([`TimeCheck`]).
+    pub time_limits: TimeLimits,
+    /// The safety monitor's deadlines; the watchdog is taken from the controller's
+    /// `watchdog_ms` when the engine is built.
+    pub safety: SafetyConfig,
+    /// Back-pressure instead of drops on the sink queues (for offline replays: every record
+    /// reaches every sink; the time spent waiting is not counted by the watchdog).
+    pub lossless: bool,
 }
 
 impl Default for EngineConfig {
@@ -43,6 +62,11 @@ impl Default for EngineConfig {
             clip_consecutive: 1,
             idle_sleep: Duration::from_micros(100),
             auto_enable: false,
+            input_limit: None,
+            force_limit: 10.0,
+            time_limits: TimeLimits::default(),
+            safety: SafetyConfig::default(),
+            lossless: false,
         }
     }
 }
@@ -56,6 +80,11 @@ pub enum StopReason {
     Disconnected,
     /// The stop flag was raised.
     Stopped,
+    /// A sink failed, closed or blocked: records could no longer be delivered.
+    SinkFailed,
+    /// The engine missed its compute deadline and did not come back within the grace period
+    /// ([`SafetyConfig::hang_grace`]); the monitor ended the run without it.
+    EngineHung,
 }
 
 /// What a run did.
@@ -77,6 +106,10 @@ pub struct RunReport {
     pub source_error: Option<String>,
     /// Records written per sink, or the sink's error (from [`run_threads`]).
     pub sink_results: Vec<Result<u64, String>>,
+    /// The fault latched by the safety layer (monitor or engine), if any.
+    pub safety_fault: Option<FaultReason>,
+    /// Timestamp and sequence anomalies seen.
+    pub time: TimeCounts,
 }
 
 /// The real-time engine. See the crate docs for the contract.
@@ -90,22 +123,45 @@ pub struct Engine {
     controller: Controller,
     clip_run: u32,
     latency: LatencyStats,
-    /// The controller's clock: a time on it and the instant it was read, for extrapolating
-    /// between samples.
-    clock: (f64, Instant),
+    safety: Arc<Safety>,
+    time: TimeCheck,
+    /// Clock time spent waiting on back-pressure, ns: taken off the controller's clock.
+    paused_ns: u64,
     last_seq: u64,
+    last_t_s: f64,
     /// [`EngineConfig::auto_enable`] has not fired yet.
     auto_armed: bool,
 }
 
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine")
+            .field("channels", &self.channels)
+            .field("state", &self.controller.state())
+            .field("safety_fault", &self.safety.latched())
+            .finish_non_exhaustive()
+    }
+}
+
 impl Engine {
-    /// Checks that the models agree on the channel count and builds the engine. All buffers
-    /// are allocated here.
+    /// Checks that the models agree on the channel count and builds the engine on the
+    /// system's monotonic clock. All buffers are allocated here.
     pub fn new(
         cfg: EngineConfig,
         controller: Controller,
         gr: Option<Box<dyn SampleModel>>,
         fe: Option<Box<dyn SampleModel>>,
+    ) -> Result<Self, StreamError> {
+        Self::with_clock(cfg, controller, gr, fe, Arc::new(MonotonicClock::new()))
+    }
+
+    /// [`Engine::new`] on a given clock (a [`crate::safety::ManualClock`] in tests).
+    pub fn with_clock(
+        cfg: EngineConfig,
+        controller: Controller,
+        gr: Option<Box<dyn SampleModel>>,
+        fe: Option<Box<dyn SampleModel>>,
+        clock: Arc<dyn Clock>,
     ) -> Result<Self, StreamError> {
         let mut channels = cfg.channels;
         for (name, m) in [("GR", &gr), ("FE", &fe)] {
@@ -137,6 +193,28 @@ impl Engine {
                 cfg.clip_level, cfg.clip_consecutive
             )));
         }
+        if cfg
+            .input_limit
+            .is_some_and(|l| !(l.is_finite() && l > 0.0))
+        {
+            return Err(StreamError::Setup(format!(
+                "input_limit {:?}: expected a finite limit > 0",
+                cfg.input_limit
+            )));
+        }
+        if !(cfg.force_limit.is_finite() && cfg.force_limit > 0.0) {
+            return Err(StreamError::Setup(format!(
+                "force_limit {}: expected a finite limit > 0",
+                cfg.force_limit
+            )));
+        }
+        let mut scfg = cfg.safety;
+        let wd = controller.config().watchdog_ms;
+        scfg.watchdog = Duration::try_from_secs_f64(wd / 1000.0).map_err(|_| {
+            StreamError::Setup(format!("watchdog_ms {wd}: expected a positive duration"))
+        })?;
+        scfg.validate().map_err(StreamError::Setup)?;
+        let safety = Arc::new(Safety::new(clock, scfg));
         Ok(Self {
             channels,
             gr,
@@ -146,11 +224,24 @@ impl Engine {
             controller,
             clip_run: 0,
             latency: LatencyStats::default(),
-            clock: (0.0, Instant::now()),
+            time: TimeCheck::new(cfg.time_limits),
+            safety,
+            paused_ns: 0,
             last_seq: 0,
+            last_t_s: 0.0,
             auto_armed: cfg.auto_enable,
             cfg,
         })
+    }
+
+    /// The safety state shared with the monitor and the sinks.
+    pub fn safety(&self) -> &Arc<Safety> {
+        &self.safety
+    }
+
+    /// Timestamp and sequence anomalies counted so far.
+    pub fn time_counts(&self) -> TimeCounts {
+        self.time.counts()
     }
 
     /// The channel count samples must have.
@@ -168,24 +259,49 @@ impl Engine {
         &mut self.controller
     }
 
-    /// The controller's clock now: the last sample's timestamp plus the wall time since it
-    /// was processed.
+    /// The controller's clock now, s: the safety clock (monotonic, never the samples' own
+    /// timestamps) less the time spent waiting on back-pressure.
     pub fn now_s(&self) -> f64 {
-        self.clock.0 + self.clock.1.elapsed().as_secs_f64()
+        self.safety.now_ns().saturating_sub(self.paused_ns) as f64 * 1e-9
     }
 
-    /// Enables the controller (arming its watchdog at [`Engine::now_s`]).
+    /// Enables the controller (arming its watchdog now). Refused while a fault is latched,
+    /// by the controller or by the safety layer.
     pub fn enable(&mut self) -> Result<(), StreamError> {
-        let now = self.now_s();
-        self.clock = (now, Instant::now());
-        self.controller.enable(now)?;
+        if let Some(r) = self.safety.latched() {
+            self.controller.fault(r);
+        }
+        self.controller.enable(self.now_s())?;
+        self.safety.input(self.safety.now_ns());
+        self.safety.set_active(self.controller.state() == State::Active);
         Ok(())
     }
 
-    /// Resets the controller (leaves a fault, to `Disabled`) and the clipping counter.
+    /// Leaves a fault for `Disabled`: resets the controller, the safety latch, the
+    /// clipping and timestamp checks, and the models' history (a fault may have left them
+    /// poisoned, e.g. an envelope filter full of infinities).
     pub fn reset(&mut self) {
         self.controller.reset();
         self.clip_run = 0;
+        self.time.reset();
+        self.gr_est = Estimate::default();
+        self.fe_est = Estimate::default();
+        if let Some(m) = self.gr.as_mut() {
+            m.reset();
+        }
+        if let Some(m) = self.fe.as_mut() {
+            m.reset();
+        }
+        self.safety.clear();
+        self.safety.set_active(false);
+    }
+
+    /// Latches a fault in the controller and the safety layer: zero torque at once.
+    fn fault(&mut self, reason: FaultReason) -> Command {
+        self.safety.latch(reason);
+        let cmd = self.controller.fault(reason);
+        self.safety.set_active(false);
+        cmd
     }
 
     /// The latency histogram of `process_sample`.
@@ -199,31 +315,53 @@ impl Engine {
     }
 
     /// Processes one sample synchronously: checks, models, controller. The run loop uses
-    /// exactly this, so a replay without threads gives the same records. Never allocates.
+    /// exactly this, so a replay without threads gives the same records. Never allocates,
+    /// never panics (a model's bad output is a fault, not an index).
+    ///
+    /// Checks, before any model runs: channel count, finiteness, the device's range
+    /// ([`EngineConfig::input_limit`]), clipping, timestamps ([`TimeCheck`]); a sample that
+    /// fails the first three never reaches a model. After the models: their own fault flag,
+    /// vote share in `[0, 1]`, force finite and in `[0, force_limit]`. And a fault latched
+    /// by the safety monitor meanwhile.
     pub fn process_sample(&mut self, s: &Sample) -> OutputRecord {
+        let now_ns = self.safety.now_ns();
+        self.safety.input(now_ns);
+        self.safety.begin(now_ns);
         let start = Instant::now();
-        self.clock = (s.t_s, start);
         self.last_seq = s.seq;
+        self.last_t_s = s.t_s;
+        if let Some(r) = self.safety.latched()
+            && self.controller.state().fault().is_none()
+        {
+            self.controller.fault(r);
+        }
 
         let n = s.channels as usize;
         let mismatch = n != self.channels || n > MAX_CHANNELS;
         let emg = &s.emg[..n.min(MAX_CHANNELS)];
         let non_finite = !s.t_s.is_finite() || emg.iter().any(|x| !x.is_finite());
+        let out_of_range = self
+            .cfg
+            .input_limit
+            .is_some_and(|l| emg.iter().any(|x| x.abs() > l));
         let clipped = emg.iter().any(|x| x.abs() >= self.cfg.clip_level);
         self.clip_run = if clipped {
             self.clip_run.saturating_add(1)
         } else {
             0
         };
+        let bad_time = self.time.push(s.t_s, s.seq);
         let health = EmgHealth {
             non_finite,
             saturated: self.clip_run >= self.cfg.clip_consecutive,
             channel_mismatch: mismatch,
         };
 
-        // Wrong-sized or non-finite input is kept away from the models: the first would break
-        // their indexing, the second would poison their running sums for a whole window.
-        if !mismatch && !non_finite {
+        // Wrong-sized, non-finite or impossible input is kept away from the models: the
+        // first would break their indexing, the others would poison their running sums and
+        // filters for a whole window.
+        let feed = !mismatch && !non_finite && !out_of_range;
+        if feed {
             if let Some(m) = self.gr.as_mut() {
                 m.process(emg, &mut self.gr_est);
             }
@@ -231,17 +369,51 @@ impl Engine {
                 m.process(emg, &mut self.fe_est);
             }
         }
-        let gr = self.gr.as_ref().map(|_| self.gr_est).filter(|e| e.ready);
-        let fe = self.fe.as_ref().map(|_| self.fe_est).filter(|e| e.ready);
+        let bad_output = |e: &Estimate, limit: f64| {
+            e.fault
+                || !(0.0..=1.0).contains(&e.vote_share)
+                || e.force.is_some_and(|f| !(0.0..=limit).contains(&f))
+        };
+        let model_fault = feed
+            && (self.gr.is_some() && bad_output(&self.gr_est, self.cfg.force_limit)
+                || self.fe.is_some() && bad_output(&self.fe_est, self.cfg.force_limit));
+        // The most fundamental first: the controller keeps the first reason it latches.
+        if let Some(r) = health.fault() {
+            self.fault(r);
+        }
+        if out_of_range {
+            self.fault(FaultReason::OutOfRange);
+        }
+        if bad_time {
+            self.fault(FaultReason::BadTimestamps);
+        }
+        if model_fault {
+            self.fault(FaultReason::ModelFault);
+        }
+        let usable = feed && !model_fault;
+        let gr = self
+            .gr
+            .as_ref()
+            .map(|_| self.gr_est)
+            .filter(|e| e.ready && usable);
+        let fe = self
+            .fe
+            .as_ref()
+            .map(|_| self.fe_est)
+            .filter(|e| e.ready && usable);
+        let now_s = self.now_s();
         if self.auto_armed
             && health.is_ok()
+            && usable
+            && !bad_time
             && self.gr.is_none() == gr.is_none()
             && self.fe.is_none() == fe.is_none()
             && self.controller.state() == State::Disabled
+            && self.safety.latched().is_none()
         {
             self.auto_armed = false;
             // Cannot fail from Disabled; the state check above rules out a latched fault.
-            let _ = self.controller.enable(s.t_s);
+            let _ = self.controller.enable(now_s);
         }
         let force = fe.and_then(|e| e.force).or(gr.and_then(|e| e.force));
         let input = ControlInput {
@@ -250,9 +422,11 @@ impl Engine {
             force,
             health,
         };
-        let command = self.controller.step(&input, s.t_s);
-        let latency_ns = start.elapsed().as_nanos().min(u64::MAX as u128) as u64;
+        let command = self.controller.step(&input, now_s);
+        let latency_ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
         self.latency.record(latency_ns);
+        self.safety
+            .end(command.state == State::Active, s.t_s, s.seq);
         OutputRecord {
             event: Event::Sample,
             seq: s.seq,
@@ -270,7 +444,7 @@ impl Engine {
         OutputRecord {
             event,
             seq: self.last_seq,
-            t_s: self.now_s(),
+            t_s: self.last_t_s,
             gesture: None,
             vote_share: 0.0,
             force_est: None,
@@ -280,11 +454,13 @@ impl Engine {
         }
     }
 
-    /// Runs until the source ends or disconnects, or `stop` is raised: pops samples, processes
-    /// them, pushes a record to every sink queue (a full queue counts a drop), and between
-    /// samples runs the watchdog (a trip is reported once, as an [`Event::Watchdog`] record).
-    /// At the end, the controller is disabled (end of stream) or faulted (disconnect), a last
-    /// record says so, and every sink gets [`SinkMsg::End`].
+    /// Runs until the source ends or disconnects, a sink fails, or `stop` is raised: pops
+    /// samples, processes them, pushes a record to every sink queue (a full queue counts a
+    /// drop, or with [`EngineConfig::lossless`] is waited for), and between samples runs
+    /// the watchdog and picks up faults latched by the safety monitor (each reported once, as
+    /// an [`Event::Watchdog`] or [`Event::Safety`] record). At the end the controller is
+    /// disabled (end of stream, stop) or faulted (disconnect, sink failure), a last record
+    /// says so, and every sink gets [`SinkMsg::End`].
     pub fn run(
         &mut self,
         input: &mut Consumer<SourceMsg>,
@@ -294,42 +470,62 @@ impl Engine {
         let mut drops = vec![0u64; sinks.len()];
         let mut samples = 0u64;
         self.latency.clear();
+        self.safety
+            .set_active(self.controller.state() == State::Active);
         let stop_reason = loop {
             if stop.load(Ordering::Relaxed) {
                 self.controller.disable();
+                self.safety.set_active(false);
                 break StopReason::Stopped;
+            }
+            if self.safety.latched() == Some(FaultReason::SinkFailed) {
+                let cmd = self.fault(FaultReason::SinkFailed);
+                let rec = self.event(Event::Safety, cmd);
+                self.push_all(sinks, &mut drops, rec);
+                break StopReason::SinkFailed;
             }
             match input.pop() {
                 Ok(SourceMsg::Sample(s)) => {
                     let rec = self.process_sample(&s);
                     samples += 1;
-                    push_all(sinks, &mut drops, rec);
+                    self.push_all(sinks, &mut drops, rec);
                 }
                 Ok(SourceMsg::End) => {
                     self.controller.disable();
+                    self.safety.set_active(false);
                     let rec = self.event(Event::End, self.controller.last_command());
-                    push_all(sinks, &mut drops, rec);
+                    self.push_all(sinks, &mut drops, rec);
                     break StopReason::End;
                 }
                 Ok(SourceMsg::Disconnected) => {
-                    let cmd = self.controller.fault(FaultReason::Disconnected);
+                    let cmd = self.fault(FaultReason::Disconnected);
                     let rec = self.event(Event::Disconnected, cmd);
-                    push_all(sinks, &mut drops, rec);
+                    self.push_all(sinks, &mut drops, rec);
                     break StopReason::Disconnected;
                 }
                 Err(_) => {
                     if input.is_abandoned() {
                         // The source thread vanished without a final message.
-                        let cmd = self.controller.fault(FaultReason::Disconnected);
+                        let cmd = self.fault(FaultReason::Disconnected);
                         let rec = self.event(Event::Disconnected, cmd);
-                        push_all(sinks, &mut drops, rec);
+                        self.push_all(sinks, &mut drops, rec);
                         break StopReason::Disconnected;
                     }
                     let before = self.controller.state();
+                    if let Some(r) = self.safety.latched()
+                        && before.fault().is_none()
+                    {
+                        let cmd = self.fault(r);
+                        let rec = self.event(Event::Safety, cmd);
+                        self.push_all(sinks, &mut drops, rec);
+                        continue;
+                    }
                     let cmd = self.controller.tick(self.now_s());
                     if cmd.state != before {
+                        self.safety.latch(FaultReason::Stalled);
+                        self.safety.set_active(false);
                         let rec = self.event(Event::Watchdog, cmd);
-                        push_all(sinks, &mut drops, rec);
+                        self.push_all(sinks, &mut drops, rec);
                     }
                     std::thread::sleep(self.cfg.idle_sleep);
                 }
@@ -356,14 +552,49 @@ impl Engine {
             latency: self.latency.summary(),
             source_error: None,
             sink_results: Vec::new(),
+            safety_fault: self.safety.latched(),
+            time: self.time.counts(),
         }
     }
-}
 
-fn push_all(sinks: &mut [Producer<SinkMsg>], drops: &mut [u64], rec: OutputRecord) {
-    for (p, d) in sinks.iter_mut().zip(drops.iter_mut()) {
-        if p.push(SinkMsg::Record(rec)).is_err() {
-            *d += 1;
+    /// Pushes a record to every sink queue. A full queue is a counted drop, or with
+    /// [`EngineConfig::lossless`] a wait (back-pressure, not counted by the watchdog). A
+    /// queue whose sink thread has gone latches [`FaultReason::SinkFailed`].
+    fn push_all(&mut self, sinks: &mut [Producer<SinkMsg>], drops: &mut [u64], rec: OutputRecord) {
+        for (p, d) in sinks.iter_mut().zip(drops.iter_mut()) {
+            if p.is_abandoned() {
+                self.safety.latch(FaultReason::SinkFailed);
+                *d += 1;
+                continue;
+            }
+            let mut msg = SinkMsg::Record(rec);
+            let mut waited: Option<u64> = None;
+            loop {
+                match p.push(msg) {
+                    Ok(()) => break,
+                    Err(rtrb::PushError::Full(m)) => {
+                        let give_up = !self.cfg.lossless
+                            || p.is_abandoned()
+                            || self.safety.latched() == Some(FaultReason::SinkFailed);
+                        if give_up {
+                            *d += 1;
+                            break;
+                        }
+                        if waited.is_none() {
+                            waited = Some(self.safety.now_ns());
+                            self.safety.set_blocked(true);
+                        }
+                        msg = m;
+                        std::thread::sleep(Duration::from_micros(50));
+                    }
+                }
+            }
+            if let Some(t0) = waited {
+                self.paused_ns = self
+                    .paused_ns
+                    .saturating_add(self.safety.now_ns().saturating_sub(t0));
+                self.safety.set_blocked(false);
+            }
         }
     }
 }
@@ -390,28 +621,127 @@ impl Default for RunOptions {
     }
 }
 
-/// Spawns the source and sink threads, runs the engine on the calling thread until the source
-/// ends, disconnects or `stop` is raised, then joins the threads.
+/// The largest queue [`run_threads`] accepts, slots (about 87 minutes at 200 Hz; each slot
+/// holds one sample or record, about 130 bytes).
+pub const MAX_QUEUE: usize = 1 << 20;
+
+/// Spawns the source and sink threads and the engine's own thread, and runs the safety
+/// monitor on the calling thread until the engine returns (the source ended or
+/// disconnected, a sink failed, `stop` was raised) or hangs.
+///
+/// The monitor ([`crate::safety`]) polls every [`SafetyConfig::poll`]: a compute overrun,
+/// a stalled source while active, or a failed or blocked sink latches a fault and sends a
+/// zero-torque [`Event::Safety`] record to every sink on a queue of its own. If the engine
+/// does not come back from an overrun within [`SafetyConfig::hang_grace`], the monitor ends
+/// the sinks and the source itself and returns [`StopReason::EngineHung`] with no engine (its
+/// thread cannot be stopped from outside; the process should exit). Otherwise the engine is
+/// returned for inspection or another run.
 pub fn run_threads(
-    engine: &mut Engine,
+    mut engine: Engine,
     source: Box<dyn Source>,
     sinks: Vec<Box<dyn RecordSink>>,
     opts: RunOptions,
-    stop: &AtomicBool,
-) -> Result<RunReport, StreamError> {
-    let (prod, mut cons) = RingBuffer::new(opts.input_capacity.max(1));
+    stop: Arc<AtomicBool>,
+) -> Result<(RunReport, Option<Engine>), StreamError> {
+    for (name, cap) in [
+        ("input queue", opts.input_capacity),
+        ("output queue", opts.output_capacity),
+    ] {
+        if !(1..=MAX_QUEUE).contains(&cap) {
+            return Err(StreamError::Setup(format!(
+                "{name} of {cap} slots: expected 1..={MAX_QUEUE}"
+            )));
+        }
+    }
+    let safety = engine.safety().clone();
+    let (prod, mut cons) = RingBuffer::new(opts.input_capacity);
     let mut producers = Vec::with_capacity(sinks.len());
+    let mut monitors = Vec::with_capacity(sinks.len());
+    let mut watches = Vec::with_capacity(sinks.len());
     let mut handles = Vec::with_capacity(sinks.len());
     for s in sinks {
-        let (p, c) = RingBuffer::new(opts.output_capacity.max(1));
+        let (p, c) = RingBuffer::new(opts.output_capacity);
+        let (mp, mc) = RingBuffer::new(8);
+        let watch = Arc::new(SinkWatch::default());
         producers.push(p);
-        handles.push(spawn_sink(s, c)?);
+        monitors.push(mp);
+        handles.push(spawn_sink(s, c, mc, watch.clone(), safety.clone())?);
+        watches.push(watch);
     }
     if opts.enable {
         engine.enable()?;
     }
     let src = spawn_source(source, prod)?;
-    let mut report = engine.run(&mut cons, &mut producers, stop);
+    let engine_stop = stop.clone();
+    let eng = std::thread::Builder::new()
+        .name("wristemg-engine".into())
+        .spawn(move || {
+            let report = engine.run(&mut cons, &mut producers, &engine_stop);
+            (report, engine, cons, producers)
+        })
+        .map_err(|e| StreamError::io("spawning the engine thread", e))?;
+
+    let cfg = *safety.config();
+    let mut hung = false;
+    while !eng.is_finished() {
+        if let Some(r) = safety.check(&watches)
+            && safety.latch(r)
+        {
+            let (t_s, seq) = safety.last_sample();
+            let rec = OutputRecord {
+                event: Event::Safety,
+                seq,
+                t_s,
+                gesture: None,
+                vote_share: 0.0,
+                force_est: None,
+                force_meas: None,
+                command: Command::idle(State::Fault(r)),
+                latency_ns: 0,
+            };
+            for m in monitors.iter_mut() {
+                let _ = m.push(SinkMsg::Record(rec));
+            }
+        }
+        if safety.latched() == Some(FaultReason::Overrun)
+            && safety.busy_for() > cfg.deadline + cfg.hang_grace
+        {
+            hung = true;
+            break;
+        }
+        std::thread::sleep(cfg.poll);
+    }
+    if hung {
+        // The engine thread is stuck inside a sample. End everything else without it.
+        stop.store(true, Ordering::Relaxed);
+        for m in monitors.iter_mut() {
+            let _ = m.push(SinkMsg::End);
+        }
+        src.stop();
+        let (counts, res) = src.join();
+        let sink_results = handles
+            .into_iter()
+            .map(|h| h.join().map_err(|e| e.to_string()))
+            .collect();
+        let report = RunReport {
+            samples: safety.processed(),
+            sink_drops: vec![0; watches.len()],
+            source: counts,
+            stop: StopReason::EngineHung,
+            final_state: State::Fault(FaultReason::Overrun),
+            latency: LatencySummary::default(),
+            source_error: res.err().map(|e| e.to_string()),
+            sink_results,
+            safety_fault: safety.latched(),
+            time: TimeCounts::default(),
+        };
+        return Ok((report, None));
+    }
+    let (mut report, engine, cons, producers) =
+        eng.join().map_err(|_| StreamError::Panicked("engine"))?;
+    // The engine has sent its own end to every sink, after its last record; the monitor's
+    // queues only close (an end on them would cut the records still queued).
+    drop(monitors);
     src.stop();
     drop(cons);
     let (counts, res) = src.join();
@@ -422,5 +752,6 @@ pub fn run_threads(
         .into_iter()
         .map(|h| h.join().map_err(|e| e.to_string()))
         .collect();
-    Ok(report)
+    report.safety_fault = safety.latched();
+    Ok((report, Some(engine)))
 }

@@ -62,12 +62,16 @@ pub mod chain;
 mod engine;
 pub mod frame;
 mod latency;
+pub mod safety;
 pub mod sink;
 pub mod source;
 pub mod testing;
 
 pub use chain::{ChainModel, load_model};
-pub use engine::{Engine, EngineConfig, RunOptions, RunReport, StopReason, run_threads};
+pub use engine::{
+    Engine, EngineConfig, MAX_QUEUE, RunOptions, RunReport, StopReason, run_threads,
+};
+pub use ipnet::IpNet;
 pub use latency::{LatencyStats, LatencySummary};
 
 use serde::Serialize;
@@ -142,6 +146,14 @@ impl StreamError {
     }
 }
 
+/// At most `max` characters of `s`, with `...` when cut: for echoing input in errors.
+pub(crate) fn clip_text(s: &str, max: usize) -> String {
+    match s.char_indices().nth(max) {
+        Some((i, _)) => format!("{}...", &s[..i]),
+        None => s.to_string(),
+    }
+}
+
 /// One multichannel EMG sample: fixed size, `Copy`, no heap.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -206,6 +218,9 @@ pub struct Estimate {
     pub force: Option<f64>,
     /// False until the model's analysis window has filled; outputs are ignored until then.
     pub ready: bool,
+    /// The model found its own output unusable (a non-finite or out-of-range feature, PCA
+    /// score or prediction): the engine latches [`FaultReason::ModelFault`].
+    pub fault: bool,
 }
 
 /// A fitted model run one sample at a time.
@@ -218,6 +233,10 @@ pub trait SampleModel: Send {
     fn channels(&self) -> usize;
     /// Consumes one sample (`emg.len() == self.channels()`) and writes the current estimate.
     fn process(&mut self, emg: &[f64], out: &mut Estimate);
+    /// Forgets all history (called by [`Engine::reset`] after a fault); the next estimates
+    /// are not ready until the model's window refills. The default does nothing (a model
+    /// without history).
+    fn reset(&mut self) {}
 }
 
 /// Why an [`OutputRecord`] was emitted.
@@ -232,6 +251,9 @@ pub enum Event {
     End,
     /// The source disconnected; the controller faulted.
     Disconnected,
+    /// The safety layer latched a fault between samples (a compute overrun, a failed sink,
+    /// a stall seen by the monitor); zero torque.
+    Safety,
 }
 
 /// One line of output: what the engine made of a sample (or of its absence).
@@ -285,7 +307,7 @@ impl OutputRecord {
 /// `null` in JSON.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct OutputLine {
-    /// `sample`, `watchdog`, `end` or `disconnected`.
+    /// `sample`, `watchdog`, `end`, `disconnected` or `safety`.
     pub event: Event,
     /// Sample sequence number.
     pub seq: u64,
@@ -311,7 +333,8 @@ pub struct OutputLine {
     pub torque_nm: f64,
     /// `disabled`, `active` or `fault`.
     pub state: &'static str,
-    /// Fault reason: `non_finite`, `saturated`, `channel_mismatch`, `stalled`, `disconnected`.
+    /// Fault reason: `non_finite`, `saturated`, `channel_mismatch`, `stalled`, `disconnected`,
+    /// `out_of_range`, `bad_timestamps`, `model_fault`, `overrun`, `sink_failed`.
     pub fault: Option<&'static str>,
     /// Processing latency, ns.
     pub latency_ns: u64,

@@ -2,8 +2,11 @@
 //! the engine counts a drop when that queue is full, so a slow terminal, disk or network never
 //! stalls the control loop. Every sink writes the fields of [`crate::OutputLine`].
 
+use crate::safety::{Safety, SinkWatch};
 use crate::{CSV_HEADER, OutputRecord, SinkMsg, StreamError};
 use rtrb::Consumer;
+use std::sync::Arc;
+use wristemg_control::{Command, State};
 use std::io::Write;
 use std::net::UdpSocket;
 use std::path::Path;
@@ -102,6 +105,7 @@ impl<W: Write + Send + 'static> RecordSink for CsvSink<W> {
             crate::Event::Watchdog => "watchdog",
             crate::Event::End => "end",
             crate::Event::Disconnected => "disconnected",
+            crate::Event::Safety => "safety",
         };
         writeln!(
             self.w,
@@ -185,33 +189,88 @@ impl SinkHandle {
     }
 }
 
-/// Runs `sink` on a new thread, writing what arrives on `cons` until [`SinkMsg::End`] or the
-/// engine drops its end of the queue. A write error ends the thread (the engine then counts
-/// drops); the error is returned by [`SinkHandle::join`].
+/// The zero-torque gate every sink applies: once the safety layer has latched a fault, no
+/// record leaves with torque or an active state, whatever the engine computed (a record the
+/// engine made just before it saw the latch, or one from an engine that never sees it).
+pub fn gate(r: &mut OutputRecord, safety: &Safety) {
+    if let Some(reason) = safety.latched()
+        && (r.command.state.fault().is_none() || r.command.torque_nm != 0.0)
+    {
+        r.command = Command {
+            dof: None,
+            direction: None,
+            torque_nm: 0.0,
+            state: State::Fault(reason),
+            ..r.command
+        };
+    }
+}
+
+/// Runs `sink` on a new thread. It writes what the safety monitor sends on `monitor` first
+/// (those records pre-empt the engine's), then what arrives on `cons` through the
+/// zero-torque [`gate`], until [`SinkMsg::End`] on either queue, or until the engine drops its
+/// end of `cons`. Each write is timed on `watch` (a write blocked past the safety deadline
+/// is a fault); a write error marks `watch` failed and ends the thread, returning the error
+/// from [`SinkHandle::join`].
 pub fn spawn_sink(
     mut sink: Box<dyn RecordSink>,
     mut cons: Consumer<SinkMsg>,
+    mut monitor: Consumer<SinkMsg>,
+    watch: Arc<SinkWatch>,
+    safety: Arc<Safety>,
 ) -> Result<SinkHandle, StreamError> {
     let join = std::thread::Builder::new()
         .name("wristemg-sink".into())
         .spawn(move || {
             let mut written = 0u64;
-            loop {
-                match cons.pop() {
-                    Ok(SinkMsg::Record(r)) => {
-                        sink.write(&r)?;
+            let mut write = |sink: &mut Box<dyn RecordSink>, r: &OutputRecord| {
+                watch.begin(safety.now_ns());
+                match sink.write(r) {
+                    Ok(()) => {
+                        watch.end();
                         written += 1;
+                        Ok(())
                     }
-                    Ok(SinkMsg::End) => break,
+                    Err(e) => {
+                        watch.fail();
+                        Err(e)
+                    }
+                }
+            };
+            'run: loop {
+                let mut idle = true;
+                while let Ok(m) = monitor.pop() {
+                    idle = false;
+                    match m {
+                        SinkMsg::Record(r) => write(&mut sink, &r)?,
+                        SinkMsg::End => break 'run,
+                    }
+                }
+                match cons.pop() {
+                    Ok(SinkMsg::Record(mut r)) => {
+                        gate(&mut r, &safety);
+                        write(&mut sink, &r)?;
+                    }
+                    Ok(SinkMsg::End) => {
+                        while let Ok(SinkMsg::Record(r)) = monitor.pop() {
+                            write(&mut sink, &r)?;
+                        }
+                        break;
+                    }
                     Err(_) => {
                         if cons.is_abandoned() {
                             break;
                         }
-                        std::thread::sleep(Duration::from_micros(200));
+                        if idle {
+                            std::thread::sleep(Duration::from_micros(200));
+                        }
                     }
                 }
             }
-            sink.flush()?;
+            if let Err(e) = sink.flush() {
+                watch.fail();
+                return Err(e);
+            }
             Ok(written)
         })
         .map_err(|e| StreamError::io("spawning a sink thread", e))?;

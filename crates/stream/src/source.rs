@@ -28,6 +28,7 @@ pub struct SourceStats {
     pushed: AtomicU64,
     dropped: AtomicU64,
     bad: AtomicU64,
+    rejected: AtomicU64,
 }
 
 /// A snapshot of [`SourceStats`].
@@ -39,6 +40,8 @@ pub struct SourceCounts {
     pub dropped: u64,
     /// Malformed inputs skipped (UDP datagrams).
     pub bad: u64,
+    /// Datagrams from senders outside the allowed list, ignored (UDP).
+    pub rejected: u64,
 }
 
 impl SourceStats {
@@ -47,6 +50,7 @@ impl SourceStats {
             pushed: self.pushed.load(Ordering::Relaxed),
             dropped: self.dropped.load(Ordering::Relaxed),
             bad: self.bad.load(Ordering::Relaxed),
+            rejected: self.rejected.load(Ordering::Relaxed),
         }
     }
 }
@@ -73,9 +77,27 @@ impl Feed {
         }
     }
 
+    /// Pushes a sample, waiting (in this thread) for room in the queue instead of dropping:
+    /// for offline sources (a replay, the simulator at full speed), whose every sample should
+    /// arrive. Returns false if the run was stopped meanwhile (the sample is not pushed).
+    pub fn push_wait(&mut self, s: Sample) -> bool {
+        while self.prod.is_full() {
+            if self.stopped() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_micros(20));
+        }
+        self.push(s)
+    }
+
     /// Counts a malformed input that was skipped.
     pub fn count_bad(&mut self) {
         self.stats.bad.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts an input from a sender that is not allowed.
+    pub fn count_rejected(&mut self) {
+        self.stats.rejected.fetch_add(1, Ordering::Relaxed);
     }
 
     /// True once a stop was requested or the engine has dropped its end of the queue.
@@ -274,21 +296,20 @@ impl Source for ReplaySource {
             if self.speed.is_none() {
                 // As fast as possible, but without flooding the queue: wait (in this thread)
                 // for room rather than drop, so a fast replay is lossless and deterministic.
-                while feed.prod.is_full() {
-                    if feed.stopped() {
-                        return Ok(());
-                    }
-                    std::thread::yield_now();
+                if !feed.push_wait(*s) {
+                    return Ok(());
                 }
+            } else {
+                feed.push(*s);
             }
-            feed.push(*s);
         }
         Ok(())
     }
 }
 
 /// A closure-driven source (e.g. the simulator): the closure returns the next sample, or
-/// `None` at the end of the stream.
+/// `None` at the end of the stream. At full speed (`speed = None`) it is lossless like
+/// [`ReplaySource`]: it waits for room in the queue.
 pub struct FnSource {
     next: Box<dyn FnMut() -> Option<Sample> + Send>,
     speed: Option<f64>,
@@ -311,7 +332,13 @@ impl Source for FnSource {
             if !pacer.wait(s.t_s, feed) {
                 break;
             }
-            feed.push(s);
+            if self.speed.is_none() {
+                if !feed.push_wait(s) {
+                    break;
+                }
+            } else {
+                feed.push(s);
+            }
         }
         Ok(())
     }
@@ -332,6 +359,10 @@ pub enum StreamFormat {
     /// Back-to-back binary frames ([`crate::frame`], `PROTOCOL.md`) until an end frame or EOF.
     Binary,
 }
+
+/// The longest CSV line a [`ReaderSource`] accepts, bytes (a line of 10 numbers needs about
+/// 250).
+pub const MAX_LINE_LEN: usize = 4096;
 
 /// Reads samples from any byte stream (stdin, a file, a pipe).
 ///
@@ -358,7 +389,7 @@ impl<R: BufRead + Send + 'static> ReaderSource<R> {
 
     fn run_csv(&mut self, channels: usize, feed: &mut Feed) -> Result<(), StreamError> {
         let mut pacer = Pacer::new(self.speed);
-        let mut line = String::new();
+        let mut raw = Vec::with_capacity(MAX_LINE_LEN + 1);
         let mut lineno = 0u64;
         let mut seq = 0u64;
         let mut vals = [0.0f64; MAX_CHANNELS + 2];
@@ -366,15 +397,31 @@ impl<R: BufRead + Send + 'static> ReaderSource<R> {
             if feed.stopped() {
                 return Ok(());
             }
-            line.clear();
-            let n = self
-                .reader
-                .read_line(&mut line)
+            raw.clear();
+            let n = <&mut R as std::io::Read>::take(&mut self.reader, MAX_LINE_LEN as u64 + 1)
+                .read_until(b'\n', &mut raw)
                 .map_err(|e| StreamError::io(format!("reading {}", self.origin), e))?;
             if n == 0 {
                 return Ok(());
             }
             lineno += 1;
+            if raw.len() > MAX_LINE_LEN {
+                return Err(StreamError::Csv {
+                    origin: self.origin.clone(),
+                    line: lineno,
+                    message: format!(
+                        "longer than {MAX_LINE_LEN} bytes (a sample line is t, up to \
+                         {MAX_CHANNELS} EMG values and a force)"
+                    ),
+                });
+            }
+            let Ok(line) = std::str::from_utf8(&raw) else {
+                return Err(StreamError::Csv {
+                    origin: self.origin.clone(),
+                    line: lineno,
+                    message: "not UTF-8 text".into(),
+                });
+            };
             let l = line.trim();
             if l.is_empty() || l.starts_with('#') {
                 continue;
@@ -403,7 +450,7 @@ impl<R: BufRead + Send + 'static> ReaderSource<R> {
                         return Err(err(format!(
                             "field {} ('{}') is not a number",
                             i + 1,
-                            field.trim()
+                            crate::clip_text(field.trim(), 40)
                         )));
                     }
                 }
@@ -484,23 +531,38 @@ impl<R: BufRead + Send + 'static> Source for ReaderSource<R> {
 
 /// Receives one binary frame per datagram on a bound UDP socket.
 ///
-/// Malformed datagrams are counted ([`SourceCounts::bad`]) and skipped: UDP is lossy by nature
-/// and one bad packet should not stop the stream. An end frame ends it normally; with
-/// `idle_timeout`, no datagram for that long ends it with a disconnect.
+/// Only datagrams from allowed senders count: by default the loopback addresses
+/// (127.0.0.0/8, ::1), otherwise the networks given to [`UdpSource::allow`]. Anything else
+/// is counted ([`SourceCounts::rejected`]) and ignored, so that no other host can feed
+/// samples or end the run with an end frame. Malformed datagrams from allowed senders are
+/// counted ([`SourceCounts::bad`]) and skipped: UDP is lossy by nature and one bad packet
+/// should not stop the stream. An end frame ends it normally; with `idle_timeout`, no
+/// datagram for that long ends it with a disconnect.
 pub struct UdpSource {
     socket: UdpSocket,
     idle_timeout: Option<Duration>,
+    allowed: Vec<ipnet::IpNet>,
+}
+
+/// Whether `ip` is a loopback address (also as an IPv4-mapped IPv6 address).
+fn is_loopback(ip: std::net::IpAddr) -> bool {
+    match ip {
+        std::net::IpAddr::V4(v4) => v4.is_loopback(),
+        std::net::IpAddr::V6(v6) => {
+            v6.is_loopback() || v6.to_ipv4_mapped().is_some_and(|v4| v4.is_loopback())
+        }
+    }
 }
 
 impl UdpSource {
-    /// Binds `addr` (e.g. `127.0.0.1:9000`).
+    /// Binds `addr` (e.g. `127.0.0.1:9000`), accepting loopback senders only.
     pub fn bind(addr: &str, idle_timeout: Option<Duration>) -> Result<Self, StreamError> {
         let socket =
             UdpSocket::bind(addr).map_err(|e| StreamError::io(format!("binding udp {addr}"), e))?;
         Self::from_socket(socket, idle_timeout)
     }
 
-    /// Uses an already bound socket.
+    /// Uses an already bound socket (loopback senders only).
     pub fn from_socket(
         socket: UdpSocket,
         idle_timeout: Option<Duration>,
@@ -512,7 +574,24 @@ impl UdpSource {
         Ok(Self {
             socket,
             idle_timeout,
+            allowed: Vec::new(),
         })
+    }
+
+    /// Also accepts senders in these networks (an address is a /32 or /128 network).
+    pub fn allow(mut self, nets: impl IntoIterator<Item = ipnet::IpNet>) -> Self {
+        self.allowed.extend(nets);
+        self
+    }
+
+    fn allowed(&self, ip: std::net::IpAddr) -> bool {
+        let ip = match ip {
+            std::net::IpAddr::V6(v6) => v6
+                .to_ipv4_mapped()
+                .map_or(ip, std::net::IpAddr::V4),
+            v4 => v4,
+        };
+        is_loopback(ip) || self.allowed.iter().any(|n| n.contains(&ip))
     }
 
     /// The bound address.
@@ -531,8 +610,12 @@ impl Source for UdpSource {
             if feed.stopped() {
                 return Ok(());
             }
-            match self.socket.recv(&mut buf) {
-                Ok(n) => {
+            match self.socket.recv_from(&mut buf) {
+                Ok((n, from)) => {
+                    if !self.allowed(from.ip()) {
+                        feed.count_rejected();
+                        continue;
+                    }
                     last = Instant::now();
                     match decode_frame(&buf[..n]) {
                         Ok((Frame::End, _)) => return Ok(()),

@@ -175,7 +175,21 @@ pub fn chain_engine(
         ..wristemg_control::ControllerConfig::default()
     })
     .expect("default controller");
-    Engine::new(ecfg, ctl, wrap(gr), wrap(fe)).expect("engine set-up")
+    Engine::new(relaxed(ecfg), ctl, wrap(gr), wrap(fe)).expect("engine set-up")
+}
+
+/// `cfg` with the compute deadline and the hang grace at 2 s: for tests of everything but
+/// the deadline, which must not fail because a loaded test machine preempted the engine
+/// thread for longer than the real-time default (20 ms).
+pub fn relaxed(cfg: EngineConfig) -> EngineConfig {
+    EngineConfig {
+        safety: crate::safety::SafetyConfig {
+            deadline: std::time::Duration::from_secs(2),
+            hang_grace: std::time::Duration::from_secs(2),
+            ..cfg.safety
+        },
+        ..cfg
+    }
 }
 
 /// Real GR and FE models trained on one simulated subject (seed `seed`, both forearms, the

@@ -55,17 +55,17 @@ fn process_sample_allocates_nothing_per_sample() {
 #[test]
 fn run_loop_allocations_do_not_grow_with_samples() {
     let count = |n: usize| {
-        let mut e = engine(3);
+        let e = engine(3);
         let src = ReplaySource::new(synthetic(n, 3, 200.0, 300), None);
         let sink = CollectSink::default();
-        let stop = AtomicBool::new(false);
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
         let opts = RunOptions {
             input_capacity: 256,
             output_capacity: 256,
             enable: false,
         };
         let before = allocs();
-        let rep = run_threads(&mut e, Box::new(src), vec![Box::new(sink)], opts, &stop).unwrap();
+        let (rep, _) = run_threads(e, Box::new(src), vec![Box::new(sink)], opts, stop).unwrap();
         let a = allocs() - before;
         assert_eq!(rep.samples, n as u64);
         a

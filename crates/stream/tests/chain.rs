@@ -218,18 +218,18 @@ fn assert_latched(e: &mut Engine, m: &Models, from: usize, reason: FaultReason) 
     assert_eq!(r.command.state, State::Active);
 }
 
-fn run_src(e: &mut Engine, src: Box<dyn Source>) -> (Vec<OutputRecord>, RunReport) {
+fn run_src(e: Engine, src: Box<dyn Source>) -> (Vec<OutputRecord>, RunReport, Engine) {
     let sink = CollectSink::default();
     let recs = sink.records.clone();
-    let stop = AtomicBool::new(false);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
     let opts = RunOptions {
         input_capacity: 4096,
         output_capacity: 100_000,
         enable: false,
     };
-    let rep = run_threads(e, src, vec![Box::new(sink)], opts, &stop).unwrap();
+    let (rep, e) = run_threads(e, src, vec![Box::new(sink)], opts, stop).unwrap();
     let v = recs.lock().unwrap().clone();
-    (v, rep)
+    (v, rep, e.expect("the engine came back"))
 }
 
 #[test]
@@ -292,8 +292,8 @@ fn recording_channel_mismatch_faults_on_the_sink_from_the_first_sample() {
         .iter()
         .map(|s| Sample::new(s.t_s, s.seq, &s.emg[..3], None).unwrap())
         .collect();
-    let mut e = self_arming(&m);
-    let (recs, rep) = run_src(&mut e, Box::new(ReplaySource::new(three, None)));
+    let e = self_arming(&m);
+    let (recs, rep, _) = run_src(e, Box::new(ReplaySource::new(three, None)));
     assert_eq!(rep.samples, 300);
     let samples: Vec<_> = recs.iter().filter(|r| r.event == Event::Sample).collect();
     assert_eq!(samples.len(), 300);
@@ -309,7 +309,7 @@ fn recording_channel_mismatch_faults_on_the_sink_from_the_first_sample() {
 fn stalled_and_disconnected_sources_with_real_models() {
     let m = models();
     // Stalled: the source stops for 400 ms (watchdog 100 ms) in the middle of the flexion.
-    let mut e = self_arming(&m);
+    let e = self_arming(&m);
     let owned: Vec<Sample> = m.samples[..1100].to_vec(); // moved into the source thread
     let mut it = owned.into_iter();
     let mut n = 0;
@@ -323,7 +323,7 @@ fn stalled_and_disconnected_sources_with_real_models() {
         },
         None,
     );
-    let (recs, rep) = run_src(&mut e, Box::new(src));
+    let (recs, rep, mut e) = run_src(e, Box::new(src));
     let wd = recs
         .iter()
         .position(|r| r.event == Event::Watchdog)
@@ -355,8 +355,8 @@ fn stalled_and_disconnected_sources_with_real_models() {
         "cut.csv",
         None,
     );
-    let mut e = self_arming(&m);
-    let (recs, rep) = run_src(&mut e, Box::new(src));
+    let e = self_arming(&m);
+    let (recs, rep, mut e) = run_src(e, Box::new(src));
     assert_eq!(rep.stop, StopReason::Disconnected);
     assert_eq!(rep.samples, 950);
     assert!(recs.iter().any(|r| r.command.torque_nm != 0.0));

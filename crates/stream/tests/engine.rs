@@ -2,12 +2,13 @@
 //! threaded run gives the same records as a synchronous replay.
 
 use std::io::Cursor;
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 use wristemg_control::{Controller, ControllerConfig, FaultReason, State};
 use wristemg_stream::frame::{MAX_FRAME_LEN, SampleEncoding, encode_end, encode_frame};
 use wristemg_stream::source::{FnSource, ReaderSource, ReplaySource, StreamFormat, UdpSource};
-use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
+use wristemg_stream::testing::{CollectSink, MockModel, relaxed, synthetic};
 use wristemg_stream::{
     Engine, EngineConfig, Event, OutputRecord, RunOptions, Sample, StopReason, run_threads,
 };
@@ -15,7 +16,7 @@ use wristemg_stream::{
 fn engine_with(cfg: ControllerConfig, ecfg: EngineConfig) -> Engine {
     let ctl = Controller::new(cfg).unwrap();
     Engine::new(
-        ecfg,
+        relaxed(ecfg),
         ctl,
         Some(Box::new(MockModel::new(3, 20))),
         Some(Box::new(MockModel::new(3, 20))),
@@ -36,7 +37,7 @@ fn opts(enable: bool, input_capacity: usize) -> RunOptions {
 }
 
 fn run(
-    e: &mut Engine,
+    e: Engine,
     src: Box<dyn wristemg_stream::source::Source>,
     enable: bool,
 ) -> (Vec<OutputRecord>, wristemg_stream::RunReport) {
@@ -44,15 +45,15 @@ fn run(
 }
 
 fn run_cap(
-    e: &mut Engine,
+    e: Engine,
     src: Box<dyn wristemg_stream::source::Source>,
     enable: bool,
     cap: usize,
 ) -> (Vec<OutputRecord>, wristemg_stream::RunReport) {
     let sink = CollectSink::default();
     let recs = sink.records.clone();
-    let stop = AtomicBool::new(false);
-    let rep = run_threads(e, src, vec![Box::new(sink)], opts(enable, cap), &stop).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (rep, _) = run_threads(e, src, vec![Box::new(sink)], opts(enable, cap), stop).unwrap();
     let v = recs.lock().unwrap().clone();
     (v, rep)
 }
@@ -66,9 +67,9 @@ fn threaded_replay_equals_synchronous_replay() {
     assert!(expect.iter().any(|r| r.command.torque_nm > 0.0));
     assert!(expect.iter().any(|r| r.command.torque_nm < 0.0));
 
-    let mut threaded = engine();
+    let threaded = engine();
     let (got, rep) = run(
-        &mut threaded,
+        threaded,
         Box::new(ReplaySource::new(samples, None)),
         true,
     );
@@ -94,25 +95,25 @@ fn threaded_replay_equals_synchronous_replay() {
 #[test]
 fn slow_sink_counts_drops_instead_of_stalling() {
     let samples = synthetic(400, 3, 200.0, 100);
-    let mut e = engine();
+    let e = engine();
     let sink = CollectSink {
         delay: Some(Duration::from_millis(2)),
         ..CollectSink::default()
     };
     let recs = sink.records.clone();
-    let stop = AtomicBool::new(false);
+    let stop = Arc::new(AtomicBool::new(false));
     let o = RunOptions {
         input_capacity: 1024,
         output_capacity: 8,
         enable: false,
     };
     let t0 = std::time::Instant::now();
-    let rep = run_threads(
-        &mut e,
+    let (rep, _) = run_threads(
+        e,
         Box::new(ReplaySource::new(samples, None)),
         vec![Box::new(sink)],
         o,
-        &stop,
+        stop,
     )
     .unwrap();
     assert_eq!(rep.samples, 400, "the engine processed every sample");
@@ -133,7 +134,7 @@ fn stalled_source_trips_the_watchdog_and_reaches_the_sink() {
         watchdog_ms: 50.0,
         ..ControllerConfig::default()
     };
-    let mut e = engine_with(cfg, EngineConfig::default());
+    let e = engine_with(cfg, EngineConfig::default());
     let samples = synthetic(100, 3, 200.0, 50);
     let mut it = samples.into_iter();
     let mut n = 0;
@@ -147,7 +148,7 @@ fn stalled_source_trips_the_watchdog_and_reaches_the_sink() {
         },
         None,
     );
-    let (recs, rep) = run(&mut e, Box::new(src), true);
+    let (recs, rep) = run(e, Box::new(src), true);
     let wd: Vec<_> = recs.iter().filter(|r| r.event == Event::Watchdog).collect();
     assert_eq!(wd.len(), 1, "one watchdog report");
     assert_eq!(wd[0].command.state, State::Fault(FaultReason::Stalled));
@@ -180,8 +181,8 @@ fn disconnect_faults_and_reaches_the_sink() {
         "test.csv",
         None,
     );
-    let mut e = engine();
-    let (recs, rep) = run(&mut e, Box::new(src), true);
+    let e = engine();
+    let (recs, rep) = run(e, Box::new(src), true);
     assert_eq!(rep.stop, StopReason::Disconnected);
     assert_eq!(rep.samples, 38);
     let err = rep.source_error.unwrap();
@@ -271,8 +272,8 @@ fn csv_line_with_other_channel_count_faults_the_controller() {
         "x",
         None,
     );
-    let mut e = engine();
-    let (recs, rep) = run(&mut e, Box::new(src), true);
+    let e = engine();
+    let (recs, rep) = run(e, Box::new(src), true);
     // 3 EMG + force = 5 fields is fine; 5 values + t = 6 fields is a 5-channel sample.
     assert_eq!(rep.samples, 3);
     assert_eq!(
@@ -323,7 +324,7 @@ fn binary_stream_and_udp_sources_deliver_frames() {
     }
     let n = encode_end(300, &mut buf);
     bytes.extend_from_slice(&buf[..n]);
-    let mut e = engine();
+    let e = engine();
     // A reader source drops on a full queue like a live device: give it room for all.
     let src = ReaderSource::new(
         Cursor::new(bytes.clone()),
@@ -331,13 +332,13 @@ fn binary_stream_and_udp_sources_deliver_frames() {
         "bin",
         None,
     );
-    let (recs, rep) = run_cap(&mut e, Box::new(src), false, 1024);
+    let (recs, rep) = run_cap(e, Box::new(src), false, 1024);
     assert_eq!(rep.stop, StopReason::End);
     assert_eq!(rep.samples, 300);
     // With a small queue the reader drops, and says how many.
-    let mut e2 = engine();
+    let e2 = engine();
     let src = ReaderSource::new(Cursor::new(bytes), StreamFormat::Binary, "bin", None);
-    let (_, rep2) = run_cap(&mut e2, Box::new(src), false, 4);
+    let (_, rep2) = run_cap(e2, Box::new(src), false, 4);
     assert_eq!(rep2.samples + rep2.source.dropped, 300);
     let mut sync = engine();
     for (s, r) in samples.iter().zip(&recs) {
@@ -364,8 +365,8 @@ fn binary_stream_and_udp_sources_deliver_frames() {
         std::thread::sleep(Duration::from_millis(20));
         sock.send_to(&buf[..n], addr).unwrap();
     });
-    let mut e = engine();
-    let (recs, rep) = run(&mut e, Box::new(udp), false);
+    let e = engine();
+    let (recs, rep) = run(e, Box::new(udp), false);
     sender.join().unwrap();
     assert_eq!(rep.stop, StopReason::End);
     assert_eq!(rep.source.bad, 1);
@@ -471,10 +472,10 @@ fn udp_sink_sends_json_datagrams() {
 #[test]
 fn paced_replay_takes_real_time() {
     let samples = synthetic(40, 3, 200.0, 10); // 0.2 s of data
-    let mut e = engine();
+    let e = engine();
     let t0 = std::time::Instant::now();
     let (_, rep) = run(
-        &mut e,
+        e,
         Box::new(ReplaySource::new(samples, Some(1.0))),
         false,
     );

@@ -8,6 +8,7 @@
 use super::common::ReadArgs;
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::Hand;
@@ -17,7 +18,8 @@ use wristemg_stream::source::{
     FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
 };
 use wristemg_stream::{
-    ChainModel, Engine, EngineConfig, RunOptions, RunReport, Sample, SampleModel, run_threads,
+    ChainModel, Engine, EngineConfig, IpNet, MAX_QUEUE, RunOptions, RunReport, Sample,
+    SampleModel, StopReason, run_threads,
 };
 
 /// Arguments of `wristemg run`.
@@ -31,9 +33,11 @@ pub struct Args {
     #[arg(long, value_name = "MODEL")]
     pub fe_model: Option<PathBuf>,
     /// Where samples come from: `replay:FILE` (any recording wristemg reads), `stdin` (CSV
-    /// lines `t,emg1..emgK[,force]`), `stdin:binary` (binary frames, see the stream crate's
-    /// PROTOCOL.md), `udp:HOST:PORT` (one binary frame per datagram, bound here), `sim` or
-    /// `sim:SEED` (the simulator, live: one subject's right-forearm protocol, endlessly).
+    /// lines `t,emg1..emgK[,force]`, at most 4096 bytes each), `stdin:binary` (binary frames,
+    /// see the stream crate's PROTOCOL.md), `udp:PORT` (bound on 127.0.0.1) or
+    /// `udp:HOST:PORT` (one binary frame per datagram; only loopback senders and those of
+    /// `--allow-from` count), `sim` or `sim:SEED` (the simulator, live: one subject's
+    /// right-forearm protocol, endlessly).
     #[arg(long, value_name = "SRC")]
     pub source: String,
     /// Where records go (repeatable): `stdout` (JSON lines), `udp:HOST:PORT` (one JSON object
@@ -72,11 +76,31 @@ pub struct Args {
     /// Stop after this many samples (`replay:` and `sim` only).
     #[arg(long, value_name = "N")]
     pub samples: Option<u64>,
-    /// Source and sink queue capacity, samples (a full queue drops and counts).
-    #[arg(long, default_value_t = 1024, value_name = "N")]
-    pub queue: usize,
+    /// Source and sink queue capacity, samples, 1 to 1048576 (a full queue drops and counts
+    /// for live sources; replay and sim at `--speed max` wait instead, losing nothing).
+    #[arg(long, default_value_t = 1024, value_name = "N",
+          value_parser = clap::value_parser!(u64).range(1..=MAX_QUEUE as u64))]
+    pub queue: u64,
+    /// Also accept UDP datagrams from this address or network (`192.168.1.20`,
+    /// `10.0.0.0/24`; repeatable). By default only loopback senders count; datagrams from
+    /// anyone else are counted and ignored.
+    #[arg(long, value_name = "ADDR[/PREFIX]", value_parser = parse_net)]
+    pub allow_from: Vec<IpNet>,
+    /// Compute deadline per sample, ms (1 to 1000): a sample whose models and controller take
+    /// longer latches an `overrun` fault with zero torque (detected by a separate monitor,
+    /// so a stuck model is caught too).
+    #[arg(long, default_value_t = 20, value_name = "MS",
+          value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub deadline_ms: u64,
     #[command(flatten)]
     pub read: ReadArgs,
+}
+
+/// `--allow-from`: a network `ADDR/PREFIX`, or one address.
+fn parse_net(s: &str) -> Result<IpNet, String> {
+    s.parse::<IpNet>()
+        .or_else(|_| s.parse::<std::net::IpAddr>().map(IpNet::from))
+        .map_err(|_| format!("'{s}': expected an IP address or network (10.0.0.0/24)"))
 }
 
 /// Parsed `--speed`: `None` = as fast as possible.
@@ -131,6 +155,8 @@ struct SourceSpec {
     rate_hz: f64,
     channels: Option<usize>,
     what: String,
+    /// An offline source at full speed: back-pressure instead of drops.
+    lossless: bool,
 }
 
 fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
@@ -147,6 +173,7 @@ fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
             replay = ReplaySource::new(v, speed);
         }
         return Ok(SourceSpec {
+            lossless: speed.is_none(),
             source: Box::new(replay),
             rate_hz: rec.rate_hz,
             channels: Some(rec.channels()),
@@ -185,6 +212,7 @@ fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
             Sample::new(f.time_s, f.index, &f.emg, Some(f.force_n)).ok()
         };
         return Ok(SourceSpec {
+            lossless: speed.is_none(),
             source: Box::new(FnSource::new(next, speed)),
             rate_hz: rate,
             channels: Some(wristemg_sim::CHANNELS),
@@ -208,12 +236,14 @@ fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
     };
     match src {
         "stdin" | "stdin:csv" => Ok(SourceSpec {
+            lossless: false,
             source: stdin_source(StreamFormat::Csv { channels }),
             rate_hz: rate,
             channels: None,
             what: format!("CSV lines on stdin ({channels} channels, {rate} Hz)"),
         }),
         "stdin:binary" => Ok(SourceSpec {
+            lossless: false,
             source: stdin_source(StreamFormat::Binary),
             rate_hz: rate,
             channels: None,
@@ -221,17 +251,37 @@ fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
         }),
         _ => match src.strip_prefix("udp:") {
             Some(addr) => {
-                let udp = UdpSource::bind(addr, None)?;
+                // A bare port binds loopback only.
+                let addr = if addr.parse::<u16>().is_ok() {
+                    format!("127.0.0.1:{addr}")
+                } else {
+                    addr.to_string()
+                };
+                let udp = UdpSource::bind(&addr, None)?.allow(args.allow_from.iter().copied());
                 let local = udp.local_addr()?;
+                let senders = if args.allow_from.is_empty() {
+                    "loopback senders only".to_string()
+                } else {
+                    format!(
+                        "loopback and {}",
+                        args.allow_from
+                            .iter()
+                            .map(|n| n.to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                };
                 Ok(SourceSpec {
+                    lossless: false,
                     source: Box::new(udp),
                     rate_hz: rate,
                     channels: None,
-                    what: format!("binary frames on udp {local} ({rate} Hz)"),
+                    what: format!("binary frames on udp {local}, {senders} ({rate} Hz)"),
                 })
             }
             None => bail!(
-                "--source {src}: expected replay:FILE, stdin, stdin:binary, udp:HOST:PORT or sim"
+                "--source {src}: expected replay:FILE, stdin, stdin:binary, udp:PORT, \
+                 udp:HOST:PORT or sim"
             ),
         },
     }
@@ -318,6 +368,8 @@ pub fn run(args: Args) -> Result<()> {
              {model_channels}: every sample will fault the controller (channel_mismatch)"
         );
     }
+    // The device's range: |x| beyond the full scale of the models' EMG unit is impossible.
+    let input_limit = None;
     let (gr, fe) = chain_models(gr, fe, spec.rate_hz, args.force_scale)?;
     let ctl = Controller::new(controller_config(&args, spec.rate_hz)?)?;
     let ecfg = EngineConfig {
@@ -325,47 +377,137 @@ pub fn run(args: Args) -> Result<()> {
         clip_level: args.clip_level,
         clip_consecutive: args.clip_consecutive,
         auto_enable: args.enable,
+        input_limit,
+        lossless: spec.lossless,
+        safety: wristemg_stream::safety::SafetyConfig {
+            deadline: std::time::Duration::from_millis(args.deadline_ms),
+            ..Default::default()
+        },
         ..EngineConfig::default()
     };
-    let mut engine = Engine::new(ecfg, ctl, gr, fe)?;
+    let engine = Engine::new(ecfg, ctl, gr, fe)?;
     let sinks = build_sinks(&args.sink)?;
     eprintln!("wristemg run: {}", spec.what);
-    let stop = AtomicBool::new(false);
+    let stop = Arc::new(AtomicBool::new(false));
+    let queue = usize::try_from(args.queue).unwrap_or(MAX_QUEUE);
     let opts = RunOptions {
-        input_capacity: args.queue.max(1),
-        output_capacity: args.queue.max(1),
+        input_capacity: queue,
+        output_capacity: queue,
         enable: false,
     };
-    let report = run_threads(&mut engine, spec.source, sinks, opts, &stop)?;
+    let (report, _engine) = run_threads(engine, spec.source, sinks, opts, stop)?;
     print_report(&report);
-    if let Some(e) = &report.source_error {
-        eprintln!("wristemg run: the source failed: {e}");
+    let failure = outcome(&report, &args.sink);
+    match failure {
+        None => Ok(()),
+        Some(f) => Err(f.into()),
     }
-    for (i, r) in report.sink_results.iter().enumerate() {
-        if let Err(e) = r {
-            // A closed stdout (piped into `head`) is not worth an error exit.
-            if e.contains("Broken pipe") {
-                continue;
-            }
-            bail!("sink {}: {e}", args.sink.get(i).map_or("stdout", |s| s));
-        }
+}
+
+/// How `wristemg run` ended, when not cleanly: the message and the exit code (see the
+/// README's safety contract).
+#[derive(Debug)]
+pub struct RunFailure {
+    /// The process exit code.
+    pub code: i32,
+    /// What happened, for a person.
+    pub message: String,
+}
+
+impl std::fmt::Display for RunFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
     }
-    Ok(())
+}
+
+impl std::error::Error for RunFailure {}
+
+/// Exit code: a fault was latched during the run (torque went to zero and stayed there).
+pub const EXIT_FAULT: i32 = 3;
+/// Exit code: the source failed or disconnected.
+pub const EXIT_SOURCE: i32 = 4;
+/// Exit code: a sink failed, closed or blocked.
+pub const EXIT_SINK: i32 = 5;
+/// Exit code: the engine missed its deadline and never came back.
+pub const EXIT_HUNG: i32 = 6;
+
+/// The most serious way the run went wrong, if any.
+fn outcome(r: &RunReport, sinks: &[String]) -> Option<RunFailure> {
+    let sink_name = |i: usize| sinks.get(i).map_or("stdout", |s| s.as_str()).to_string();
+    if r.stop == StopReason::EngineHung {
+        return Some(RunFailure {
+            code: EXIT_HUNG,
+            message: format!(
+                "the engine missed its compute deadline and did not recover; zero torque was \
+                 sent to every sink after {} samples",
+                r.samples
+            ),
+        });
+    }
+    let sink_err = r
+        .sink_results
+        .iter()
+        .enumerate()
+        .find_map(|(i, res)| res.as_ref().err().map(|e| (i, e.clone())));
+    if r.stop == StopReason::SinkFailed || sink_err.is_some() {
+        let what = match sink_err {
+            Some((i, e)) => format!("sink {}: {e}", sink_name(i)),
+            None => "a sink stopped accepting records".into(),
+        };
+        return Some(RunFailure {
+            code: EXIT_SINK,
+            message: format!("{what}; the controller was faulted (zero torque) and the run ended"),
+        });
+    }
+    if r.stop == StopReason::Disconnected || r.source_error.is_some() {
+        return Some(RunFailure {
+            code: EXIT_SOURCE,
+            message: format!(
+                "the source failed{}; the controller was faulted (zero torque)",
+                r.source_error
+                    .as_ref()
+                    .map(|e| format!(": {e}"))
+                    .unwrap_or_default()
+            ),
+        });
+    }
+    if let Some(f) = r.final_state.fault().or(r.safety_fault) {
+        return Some(RunFailure {
+            code: EXIT_FAULT,
+            message: format!(
+                "a fault was latched during the run ({f}): torque went to zero and stayed there \
+                 (see the records with state \"fault\")"
+            ),
+        });
+    }
+    None
 }
 
 fn print_report(r: &RunReport) {
     let l = &r.latency;
     eprintln!(
-        "wristemg run: {} samples, stop: {:?}, final state: {}, latency p50 {:.1} µs, p99 {:.1} \
-         µs, max {:.1} µs; source dropped {}, bad {}; sink drops {:?}",
+        "wristemg run: {} samples, stop: {:?}, final state: {}{}, latency p50 {:.1} µs, p99 \
+         {:.1} µs, max {:.1} µs; source dropped {}, bad {}, rejected {}; sink drops {:?}; \
+         timestamps: {} frozen, {} backwards, {} jumps, {} absurd, {} reordered, {} lost",
         r.samples,
         r.stop,
         r.final_state.name(),
+        r.final_state
+            .fault()
+            .map(|f| format!(" ({f})"))
+            .unwrap_or_default(),
         l.p50_us,
         l.p99_us,
         l.max_us,
         r.source.dropped,
         r.source.bad,
-        r.sink_drops
+        r.source.rejected,
+        r.sink_drops,
+        r.time.frozen,
+        r.time.backwards,
+        r.time.jumps,
+        r.time.absurd,
+        r.time.reordered,
+        r.time.lost
     );
 }
