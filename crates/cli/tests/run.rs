@@ -255,11 +255,10 @@ fn run_reports_a_channel_mismatch_on_the_sink_and_bench_prints_figures() {
         .write_all(csv_in.as_bytes())
         .unwrap();
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // The stream ended normally but a fault was latched: exit code 3 (the safety contract).
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("channel_mismatch"), "{stderr}");
     let recs = parse(&out.stdout);
     let samples: Vec<&Value> = recs.iter().filter(|r| r["event"] == "sample").collect();
     assert_eq!(samples.len(), 200);

@@ -123,7 +123,7 @@ impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
             watchdog: Duration::from_millis(100),
-            deadline: Duration::from_millis(20),
+            deadline: Duration::from_millis(100),
             sink_timeout: Duration::from_secs(1),
             poll: Duration::from_millis(1),
             hang_grace: Duration::from_secs(1),

@@ -16,7 +16,7 @@ use wristemg_stream::{Engine, EngineConfig, RunOptions, run_threads};
 fn engine(channels: usize) -> Engine {
     let ctl = Controller::new(ControllerConfig::default()).unwrap();
     let mut e = Engine::new(
-        EngineConfig::default(),
+        wristemg_stream::testing::relaxed(EngineConfig::default()),
         ctl,
         Some(Box::new(MockModel::new(channels, 40))),
         Some(Box::new(MockModel::new(channels, 40))),

@@ -324,9 +324,11 @@ fn stalled_and_disconnected_sources_with_real_models() {
         None,
     );
     let (recs, rep, mut e) = run_src(e, Box::new(src));
+    // The engine's own watchdog (a `watchdog` record) or the safety monitor (a `safety`
+    // record), whichever looks first: both measure the same 100 ms on the same clock.
     let wd = recs
         .iter()
-        .position(|r| r.event == Event::Watchdog)
+        .position(|r| matches!(r.event, Event::Watchdog | Event::Safety))
         .expect("a watchdog record");
     assert_eq!(recs[wd].command.state, State::Fault(FaultReason::Stalled));
     assert!(

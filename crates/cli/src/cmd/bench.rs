@@ -206,8 +206,9 @@ fn latency(args: LatencyArgs) -> Result<()> {
     for pass in 0..=args.repeat {
         for (i, s) in samples.iter().enumerate() {
             let mut s = *s;
-            // One continuous clock across passes keeps the watchdog quiet.
+            // One continuous clock and sequence across passes keep the timestamp check quiet.
             s.t_s += pass as f64 * span;
+            s.seq += (pass * n) as u64;
             let r = engine.process_sample(&s);
             if pass == 0 {
                 continue;
@@ -223,7 +224,11 @@ fn latency(args: LatencyArgs) -> Result<()> {
         bail!(
             "the controller faulted during the replay ({}): the figures would not be the \
              whole chain's",
-            engine.controller().state().name()
+            engine
+                .controller()
+                .state()
+                .fault()
+                .map_or("?", |f| f.name())
         );
     }
     outln!(
