@@ -219,7 +219,10 @@ impl FaultReason {
 
     /// A small non-zero code (1-based position in [`FaultReason::ALL`]), for lock-free flags.
     pub fn code(self) -> u8 {
-        Self::ALL.iter().position(|&r| r == self).map_or(u8::MAX, |i| i as u8 + 1)
+        Self::ALL
+            .iter()
+            .position(|&r| r == self)
+            .map_or(u8::MAX, |i| i as u8 + 1)
     }
 
     /// The reason with this [`FaultReason::code`]; `None` for 0 or an unknown code.

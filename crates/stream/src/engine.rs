@@ -193,10 +193,7 @@ impl Engine {
                 cfg.clip_level, cfg.clip_consecutive
             )));
         }
-        if cfg
-            .input_limit
-            .is_some_and(|l| !(l.is_finite() && l > 0.0))
-        {
+        if cfg.input_limit.is_some_and(|l| !(l.is_finite() && l > 0.0)) {
             return Err(StreamError::Setup(format!(
                 "input_limit {:?}: expected a finite limit > 0",
                 cfg.input_limit
@@ -273,7 +270,8 @@ impl Engine {
         }
         self.controller.enable(self.now_s())?;
         self.safety.input(self.safety.now_ns());
-        self.safety.set_active(self.controller.state() == State::Active);
+        self.safety
+            .set_active(self.controller.state() == State::Active);
         Ok(())
     }
 
@@ -378,11 +376,18 @@ impl Engine {
             && (self.gr.is_some() && bad_output(&self.gr_est, self.cfg.force_limit)
                 || self.fe.is_some() && bad_output(&self.fe_est, self.cfg.force_limit));
         // The most fundamental first: the controller keeps the first reason it latches.
-        if let Some(r) = health.fault() {
+        // An impossible value outranks clipping: it says the data is not the device's.
+        let input_fault = if mismatch {
+            Some(FaultReason::ChannelMismatch)
+        } else if non_finite {
+            Some(FaultReason::NonFinite)
+        } else if out_of_range {
+            Some(FaultReason::OutOfRange)
+        } else {
+            health.fault()
+        };
+        if let Some(r) = input_fault {
             self.fault(r);
-        }
-        if out_of_range {
-            self.fault(FaultReason::OutOfRange);
         }
         if bad_time {
             self.fault(FaultReason::BadTimestamps);
@@ -621,6 +626,11 @@ impl Default for RunOptions {
     }
 }
 
+/// How long [`run_threads`] waits for a source or sink thread to finish at the end of a run.
+/// A thread still blocked then (a read from a terminal that never comes, a write to a
+/// stalled pipe) is left behind and reported, rather than hanging the run's end.
+pub const JOIN_WAIT: Duration = Duration::from_secs(2);
+
 /// The largest queue [`run_threads`] accepts, slots (about 87 minutes at 200 Hz; each slot
 /// holds one sample or record, about 130 bytes).
 pub const MAX_QUEUE: usize = 1 << 20;
@@ -718,10 +728,10 @@ pub fn run_threads(
             let _ = m.push(SinkMsg::End);
         }
         src.stop();
-        let (counts, res) = src.join();
+        let (counts, res) = src.join_within(JOIN_WAIT);
         let sink_results = handles
             .into_iter()
-            .map(|h| h.join().map_err(|e| e.to_string()))
+            .map(|h| h.join_within(JOIN_WAIT).map_err(|e| e.to_string()))
             .collect();
         let report = RunReport {
             samples: safety.processed(),
@@ -744,13 +754,13 @@ pub fn run_threads(
     drop(monitors);
     src.stop();
     drop(cons);
-    let (counts, res) = src.join();
+    let (counts, res) = src.join_within(JOIN_WAIT);
     report.source = counts;
     report.source_error = res.err().map(|e| e.to_string());
     drop(producers);
     report.sink_results = handles
         .into_iter()
-        .map(|h| h.join().map_err(|e| e.to_string()))
+        .map(|h| h.join_within(JOIN_WAIT).map_err(|e| e.to_string()))
         .collect();
     report.safety_fault = safety.latched();
     Ok((report, Some(engine)))

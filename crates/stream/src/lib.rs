@@ -68,9 +68,7 @@ pub mod source;
 pub mod testing;
 
 pub use chain::{ChainModel, load_model};
-pub use engine::{
-    Engine, EngineConfig, MAX_QUEUE, RunOptions, RunReport, StopReason, run_threads,
-};
+pub use engine::{Engine, EngineConfig, MAX_QUEUE, RunOptions, RunReport, StopReason, run_threads};
 pub use ipnet::IpNet;
 pub use latency::{LatencyStats, LatencySummary};
 
@@ -135,6 +133,14 @@ pub enum StreamError {
     /// A source or sink thread panicked.
     #[error("{0} thread panicked")]
     Panicked(&'static str),
+    /// A source or sink thread was still blocked (in a read or a write) at the end of the run.
+    #[error("the {what} thread was still blocked {waited:?} after the run ended (left behind)")]
+    Stuck {
+        /// `source` or `sink`.
+        what: &'static str,
+        /// How long it was waited for.
+        waited: std::time::Duration,
+    },
 }
 
 impl StreamError {

@@ -104,10 +104,12 @@ pub struct SafetyConfig {
     /// No sample received for this long while active: [`FaultReason::Stalled`]. The engine
     /// sets it from the controller's `watchdog_ms`.
     pub watchdog: Duration,
-    /// One sample's processing longer than this: [`FaultReason::Overrun`]. Default 20 ms,
-    /// two periods of the chain's 100 Hz (the README's measured p99 is under 0.1 ms; the
-    /// margin covers a shared machine's scheduler, which was seen to delay a thread by up to
-    /// 12 ms).
+    /// One sample's processing longer than this: [`FaultReason::Overrun`]. Default 100 ms,
+    /// the controller's default watchdog: a computation may take as long as the source may
+    /// stay silent. The measured p99 is under 0.1 ms (README), but a loaded 2-core machine
+    /// was seen to preempt the engine thread for 32 ms in a debug build, and a false overrun
+    /// stops the exoskeleton; tighten it (`wristemg run --deadline-ms`) on a dedicated
+    /// controller.
     pub deadline: Duration,
     /// A sink write blocked for longer than this: [`FaultReason::SinkFailed`]. Default 1 s.
     pub sink_timeout: Duration,
@@ -510,7 +512,11 @@ mod tests {
         assert_eq!(s.check(&[]), None, "back-pressure is not a stall");
         clock.advance(Duration::from_secs(5));
         s.set_blocked(false);
-        assert_eq!(s.check(&[]), None, "leaving back-pressure restarts the watchdog");
+        assert_eq!(
+            s.check(&[]),
+            None,
+            "leaving back-pressure restarts the watchdog"
+        );
     }
 
     #[test]

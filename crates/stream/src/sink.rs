@@ -5,13 +5,13 @@
 use crate::safety::{Safety, SinkWatch};
 use crate::{CSV_HEADER, OutputRecord, SinkMsg, StreamError};
 use rtrb::Consumer;
-use std::sync::Arc;
-use wristemg_control::{Command, State};
 use std::io::Write;
 use std::net::UdpSocket;
 use std::path::Path;
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+use wristemg_control::{Command, State};
 
 /// A destination for output records (runs on a sink thread, may block).
 pub trait RecordSink: Send + 'static {
@@ -181,6 +181,22 @@ pub struct SinkHandle {
 }
 
 impl SinkHandle {
+    /// Waits at most `wait` for the sink (a write to a stalled pipe may never return); a
+    /// thread still running then is left behind and reported as an error.
+    pub fn join_within(self, wait: Duration) -> Result<u64, StreamError> {
+        let deadline = std::time::Instant::now() + wait;
+        while !self.join.is_finished() {
+            if std::time::Instant::now() >= deadline {
+                return Err(StreamError::Stuck {
+                    what: "sink",
+                    waited: wait,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        self.join()
+    }
+
     /// Waits for the sink to finish; returns the number of records written.
     pub fn join(self) -> Result<u64, StreamError> {
         self.join

@@ -144,6 +144,25 @@ impl SourceHandle {
         self.stop.clone()
     }
 
+    /// Waits at most `wait` for the thread (a source blocked in a read may never return);
+    /// a thread still running then is left behind and reported as an error.
+    pub fn join_within(self, wait: Duration) -> (SourceCounts, Result<(), StreamError>) {
+        let deadline = Instant::now() + wait;
+        while !self.join.is_finished() {
+            if Instant::now() >= deadline {
+                return (
+                    self.stats.snapshot(),
+                    Err(StreamError::Stuck {
+                        what: "source",
+                        waited: wait,
+                    }),
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        self.join()
+    }
+
     /// Waits for the thread; returns the counters and the source's own result.
     pub fn join(self) -> (SourceCounts, Result<(), StreamError>) {
         let r = self
@@ -586,9 +605,7 @@ impl UdpSource {
 
     fn allowed(&self, ip: std::net::IpAddr) -> bool {
         let ip = match ip {
-            std::net::IpAddr::V6(v6) => v6
-                .to_ipv4_mapped()
-                .map_or(ip, std::net::IpAddr::V4),
+            std::net::IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(ip, std::net::IpAddr::V4),
             v4 => v4,
         };
         is_loopback(ip) || self.allowed.iter().any(|n| n.contains(&ip))

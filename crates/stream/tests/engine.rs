@@ -68,11 +68,7 @@ fn threaded_replay_equals_synchronous_replay() {
     assert!(expect.iter().any(|r| r.command.torque_nm < 0.0));
 
     let threaded = engine();
-    let (got, rep) = run(
-        threaded,
-        Box::new(ReplaySource::new(samples, None)),
-        true,
-    );
+    let (got, rep) = run(threaded, Box::new(ReplaySource::new(samples, None)), true);
     assert_eq!(rep.stop, StopReason::End);
     assert_eq!(rep.samples, 6000);
     assert_eq!(rep.sink_drops, vec![0]);
@@ -474,11 +470,7 @@ fn paced_replay_takes_real_time() {
     let samples = synthetic(40, 3, 200.0, 10); // 0.2 s of data
     let e = engine();
     let t0 = std::time::Instant::now();
-    let (_, rep) = run(
-        e,
-        Box::new(ReplaySource::new(samples, Some(1.0))),
-        false,
-    );
+    let (_, rep) = run(e, Box::new(ReplaySource::new(samples, Some(1.0))), false);
     let dt = t0.elapsed();
     assert_eq!(rep.samples, 40);
     assert!(dt >= Duration::from_millis(190), "{dt:?}");

@@ -18,8 +18,8 @@ use wristemg_stream::source::{
     FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
 };
 use wristemg_stream::{
-    ChainModel, Engine, EngineConfig, IpNet, MAX_QUEUE, RunOptions, RunReport, Sample,
-    SampleModel, StopReason, run_threads,
+    ChainModel, Engine, EngineConfig, IpNet, MAX_QUEUE, RunOptions, RunReport, Sample, SampleModel,
+    StopReason, run_threads,
 };
 
 /// Arguments of `wristemg run`.
@@ -89,7 +89,7 @@ pub struct Args {
     /// Compute deadline per sample, ms (1 to 1000): a sample whose models and controller take
     /// longer latches an `overrun` fault with zero torque (detected by a separate monitor,
     /// so a stuck model is caught too).
-    #[arg(long, default_value_t = 20, value_name = "MS",
+    #[arg(long, default_value_t = 100, value_name = "MS",
           value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub deadline_ms: u64,
     #[command(flatten)]
