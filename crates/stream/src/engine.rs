@@ -85,6 +85,9 @@ pub enum StopReason {
     /// The engine missed its compute deadline and did not come back within the grace period
     /// ([`SafetyConfig::hang_grace`]); the monitor ended the run without it.
     EngineHung,
+    /// The engine panicked (a bug in a model or the controller): zero torque was sent and
+    /// the engine dropped.
+    EngineFailed,
 }
 
 /// What a run did.
@@ -686,8 +689,45 @@ pub fn run_threads(
     let eng = std::thread::Builder::new()
         .name("wristemg-engine".into())
         .spawn(move || {
-            let report = engine.run(&mut cons, &mut producers, &engine_stop);
-            (report, engine, cons, producers)
+            let safety = engine.safety().clone();
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                engine.run(&mut cons, &mut producers, &engine_stop)
+            }));
+            match run {
+                Ok(report) => (Ok(report), Some(engine), cons, producers),
+                Err(_) => {
+                    // A bug in a model or the controller: nothing computed may reach the
+                    // actuator. Latch, send zero torque and the end through the engine's own
+                    // queues (still alive here), and drop the engine, whose state is unknown.
+                    safety.latch(FaultReason::ModelFault);
+                    let (t_s, seq) = safety.last_sample();
+                    let rec = OutputRecord {
+                        event: Event::Safety,
+                        seq,
+                        t_s,
+                        gesture: None,
+                        vote_share: 0.0,
+                        force_est: None,
+                        force_meas: None,
+                        command: Command::idle(State::Fault(FaultReason::ModelFault)),
+                        latency_ns: 0,
+                    };
+                    for p in producers.iter_mut() {
+                        for msg in [SinkMsg::Record(rec), SinkMsg::End] {
+                            let t0 = Instant::now();
+                            let mut m = msg;
+                            while let Err(rtrb::PushError::Full(back)) = p.push(m) {
+                                if p.is_abandoned() || t0.elapsed() > Duration::from_secs(1) {
+                                    break;
+                                }
+                                m = back;
+                                std::thread::sleep(Duration::from_micros(200));
+                            }
+                        }
+                    }
+                    (Err(()), None, cons, producers)
+                }
+            }
         })
         .map_err(|e| StreamError::io("spawning the engine thread", e))?;
 
@@ -747,8 +787,20 @@ pub fn run_threads(
         };
         return Ok((report, None));
     }
-    let (mut report, engine, cons, producers) =
+    let (report, engine, cons, producers) =
         eng.join().map_err(|_| StreamError::Panicked("engine"))?;
+    let mut report = report.unwrap_or_else(|()| RunReport {
+        samples: safety.processed(),
+        sink_drops: vec![0; watches.len()],
+        source: SourceCounts::default(),
+        stop: StopReason::EngineFailed,
+        final_state: State::Fault(FaultReason::ModelFault),
+        latency: LatencySummary::default(),
+        source_error: None,
+        sink_results: Vec::new(),
+        safety_fault: safety.latched(),
+        time: TimeCounts::default(),
+    });
     // The engine has sent its own end to every sink, after its last record; the monitor's
     // queues only close (an end on them would cut the records still queued).
     drop(monitors);
@@ -763,5 +815,5 @@ pub fn run_threads(
         .map(|h| h.join_within(JOIN_WAIT).map_err(|e| e.to_string()))
         .collect();
     report.safety_fault = safety.latched();
-    Ok((report, Some(engine)))
+    Ok((report, engine))
 }

@@ -603,7 +603,8 @@ impl UdpSource {
         self
     }
 
-    fn allowed(&self, ip: std::net::IpAddr) -> bool {
+    /// Whether a datagram from `ip` counts: loopback, or inside an allowed network.
+    pub fn accepts(&self, ip: std::net::IpAddr) -> bool {
         let ip = match ip {
             std::net::IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(ip, std::net::IpAddr::V4),
             v4 => v4,
@@ -629,7 +630,7 @@ impl Source for UdpSource {
             }
             match self.socket.recv_from(&mut buf) {
                 Ok((n, from)) => {
-                    if !self.allowed(from.ip()) {
+                    if !self.accepts(from.ip()) {
                         feed.count_rejected();
                         continue;
                     }

@@ -618,3 +618,64 @@ fn bursts_and_long_runs_stay_healthy_and_allocation_free_of_faults() {
         );
     }
 }
+
+#[test]
+fn udp_accepts_loopback_and_allowed_networks_only() {
+    use wristemg_stream::IpNet;
+    use wristemg_stream::source::UdpSource;
+    let ip = |s: &str| s.parse::<std::net::IpAddr>().unwrap();
+    let src = UdpSource::bind("127.0.0.1:0", None).unwrap();
+    for ok in ["127.0.0.1", "127.3.2.1", "::1", "::ffff:127.0.0.1"] {
+        assert!(src.accepts(ip(ok)), "{ok}");
+    }
+    for no in [
+        "10.0.0.5",
+        "192.168.1.20",
+        "8.8.8.8",
+        "fe80::1",
+        "::ffff:10.0.0.5",
+    ] {
+        assert!(!src.accepts(ip(no)), "{no}");
+    }
+    let src = src.allow(["10.0.0.0/24".parse::<IpNet>().unwrap()]);
+    assert!(src.accepts(ip("10.0.0.5")));
+    assert!(src.accepts(ip("::ffff:10.0.0.5")), "IPv4-mapped");
+    assert!(!src.accepts(ip("10.0.1.5")));
+
+    // End to end on loopback: a source that allows nobody but loopback still takes
+    // loopback frames; the counts say what was rejected (none here).
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = sock.local_addr().unwrap();
+    let src = UdpSource::from_socket(sock, Some(Duration::from_millis(300))).unwrap();
+    let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let sender = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        for s in synthetic(100, 3, RATE, 100) {
+            let mut buf = [0u8; wristemg_stream::frame::MAX_FRAME_LEN];
+            let n = wristemg_stream::frame::encode_frame(
+                &s,
+                wristemg_stream::frame::SampleEncoding::I16,
+                &mut buf,
+            );
+            tx.send_to(&buf[..n], addr).unwrap();
+        }
+        let mut buf = [0u8; wristemg_stream::frame::MAX_FRAME_LEN];
+        let n = wristemg_stream::frame::encode_end(100, &mut buf);
+        tx.send_to(&buf[..n], addr).unwrap();
+    });
+    let sink = CollectSink::default();
+    let recs = sink.records.clone();
+    let (rep, _) = run_threads(
+        build(EngineConfig::default(), Arc::new(ManualClock::new())),
+        Box::new(src),
+        vec![Box::new(sink)],
+        opts(),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    sender.join().unwrap();
+    assert_eq!(rep.stop, StopReason::End);
+    assert_eq!(rep.source.rejected, 0);
+    assert_eq!(rep.samples, 100);
+    assert_eq!(records(&recs).len(), 101);
+}

@@ -428,7 +428,7 @@ pub const EXIT_FAULT: i32 = 3;
 pub const EXIT_SOURCE: i32 = 4;
 /// Exit code: a sink failed, closed or blocked.
 pub const EXIT_SINK: i32 = 5;
-/// Exit code: the engine missed its deadline and never came back.
+/// Exit code: the engine missed its deadline and never came back, or failed (panicked).
 pub const EXIT_HUNG: i32 = 6;
 
 /// The most serious way the run went wrong, if any.
@@ -440,6 +440,16 @@ fn outcome(r: &RunReport, sinks: &[String]) -> Option<RunFailure> {
             message: format!(
                 "the engine missed its compute deadline and did not recover; zero torque was \
                  sent to every sink after {} samples",
+                r.samples
+            ),
+        });
+    }
+    if r.stop == StopReason::EngineFailed {
+        return Some(RunFailure {
+            code: EXIT_HUNG,
+            message: format!(
+                "the engine failed (panicked) after {} samples; zero torque was sent to every \
+                 sink",
                 r.samples
             ),
         });
