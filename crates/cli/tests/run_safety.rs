@@ -274,13 +274,7 @@ fn a_closed_stdout_stops_the_run_with_exit_5() {
 fn queue_sizes_and_deadlines_are_range_checked() {
     for bad in ["0", "1e11", "2000000", "-3"] {
         let out = Command::new(bin())
-            .args([
-                "run",
-                "--gr-model",
-                "m.json",
-                "--source",
-                "sim",
-            ])
+            .args(["run", "--gr-model", "m.json", "--source", "sim"])
             .arg(format!("--queue={bad}"))
             .output()
             .unwrap();
@@ -315,4 +309,24 @@ fn queue_sizes_and_deadlines_are_range_checked() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected an IP address"));
+}
+
+#[test]
+fn a_short_soak_matches_the_offline_chain_without_faults() {
+    // 36 s of 200 Hz streaming through the threaded engine; `bench soak` itself fails unless
+    // the outputs equal the offline chain's and no fault or early stop happened.
+    let out = Command::new(bin())
+        .args(["bench", "soak", "--hours", "0.01", "--channels", "3"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("7200 samples"), "{text}");
+    assert!(text.contains("identical (7200 records)"), "{text}");
+    assert!(text.contains("safety fault: none"), "{text}");
+    assert!(text.contains("sink drops [0]"), "{text}");
 }
