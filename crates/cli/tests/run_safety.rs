@@ -105,7 +105,7 @@ fn run_stdin(
 #[test]
 fn a_huge_finite_sample_faults_instead_of_panicking() {
     let mut input = lines(300, 0.0);
-    input += &format!("3.0,{}\n", vec!["1e160"; 8].join(","));
+    input += &format!("3.0,{}\n", ["1e160"; 8].join(","));
     input += &lines(50, 3.01);
     let (code, recs, err) = run_stdin(&[], input.as_bytes(), Duration::ZERO);
     assert_eq!(code, Some(3), "a latched fault, not a panic (101): {err}");

@@ -532,9 +532,12 @@ mod tests {
         let w = Arc::new(SinkWatch::default());
         w.begin(clock.now_ns());
         clock.advance(Duration::from_millis(1001));
-        assert_eq!(s.check(&[w.clone()]), Some(FaultReason::SinkFailed));
+        assert_eq!(
+            s.check(std::slice::from_ref(&w)),
+            Some(FaultReason::SinkFailed)
+        );
         w.end();
-        assert_eq!(s.check(&[w.clone()]), None);
+        assert_eq!(s.check(std::slice::from_ref(&w)), None);
         w.fail();
         assert_eq!(s.check(&[w]), Some(FaultReason::SinkFailed));
     }
