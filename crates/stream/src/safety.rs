@@ -523,7 +523,7 @@ mod tests {
     fn overrun_and_sinks() {
         let (clock, s) = safety();
         s.begin(clock.now_ns());
-        clock.advance(Duration::from_millis(20));
+        clock.advance(s.config().deadline);
         assert_eq!(s.check(&[]), None);
         clock.advance(Duration::from_micros(1));
         assert_eq!(s.check(&[]), Some(FaultReason::Overrun));
