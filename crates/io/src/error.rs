@@ -199,6 +199,53 @@ pub enum IoError {
         /// What was wrong and what was expected.
         message: String,
     },
+    /// A sampling rate outside the accepted range (see [`crate::limits`]).
+    #[error(
+        "{}: sampling rate {rate_hz} Hz from {origin} is impossible (expected {}..={} Hz)",
+        .path.display(), crate::limits::MIN_RATE_HZ, crate::limits::MAX_RATE_HZ
+    )]
+    Rate {
+        /// The file.
+        path: PathBuf,
+        /// The rate found.
+        rate_hz: f64,
+        /// Where it came from (a metadata field, a MAT variable, the timestamps, an option).
+        origin: String,
+    },
+    /// A size claimed by the file, or the file itself, beyond a documented limit
+    /// (see [`crate::limits`]).
+    #[error("{}: {what} is beyond the limit ({limit})", .path.display())]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// What is too large, with its size and where it is (line, field, element).
+        what: String,
+        /// The limit.
+        limit: String,
+    },
+    /// A buffer that the machine could not provide.
+    #[error("{}: out of memory allocating {bytes} bytes for {what}", .path.display())]
+    OutOfMemory {
+        /// The file.
+        path: PathBuf,
+        /// What was being allocated.
+        what: String,
+        /// Its size in bytes.
+        bytes: u64,
+    },
+    /// A path that is neither a regular file nor a folder (a device, FIFO or socket), or that
+    /// is not what the caller needs.
+    #[error(
+        "{}: is a {kind}, not a regular file (devices, FIFOs and sockets are refused; \
+         give '-' to read standard input)",
+        .path.display()
+    )]
+    NotRegular {
+        /// The path.
+        path: PathBuf,
+        /// What it is (`character device`, `FIFO`, ...).
+        kind: &'static str,
+    },
 }
 
 impl IoError {

@@ -12,7 +12,10 @@
 //! Keys: `time` (timestamp column, seconds), `emg` (channel columns, in the order given; a
 //! pattern expands in header order), `force` (force columns), `force_unit` (their unit;
 //! default `unknown`), `label` (gesture names or codes, parsed by `Gesture::from_str`; empty =
-//! unlabelled), `phase` (`rest`/`hold`/`relax`/`step<N>`), `rate` (nominal rate in Hz).
+//! unlabelled), `phase` (`rest`/`hold`/`relax`/`step<N>`), `rate` (nominal rate in Hz,
+//! 1..=100000), `unit` (the EMG's stored unit: `counts` / `myo_counts` kept as they are,
+//! `fraction` of full scale multiplied by 128 to Myo counts, `unknown`; without it the
+//! recording's `meta.emg_unit` is `Unknown`).
 //!
 //! Without a mapping (or for keys it leaves out) the defaults are: time = a column named
 //! `time` or `time_s`; emg = every column whose name starts with `emg` or `ch`; force = every
@@ -25,12 +28,15 @@
 //! stem; hand and session are unknown. Labels, when a label or phase column exists, have
 //! `LabelSource::Stored`.
 
+use crate::limits::{
+    MAX_CHANNELS, MAX_RATE_HZ, MAX_SAMPLES, MIN_RATE_HZ, check_count, check_rate, clip,
+};
 use crate::text::{csv_reader, next_record, parse_num};
 use crate::{IoError, ReadOptions};
 use std::path::Path;
 use std::str::FromStr;
 use wristemg_core::{
-    ForceChannel, Gesture, LabelSource, Labels, Meta, Phase, Quirk, Recording, Signals,
+    EmgUnit, ForceChannel, Gesture, LabelSource, Labels, Meta, Phase, Quirk, Recording, Signals,
 };
 
 /// Which columns of a generic CSV hold what. Empty / `None` fields use the defaults (see the
@@ -51,6 +57,20 @@ pub struct ColumnMap {
     pub phase: Option<String>,
     /// The nominal sampling rate, Hz.
     pub rate_hz: Option<f64>,
+    /// The unit the EMG columns are stored in (`unit=`); without it the recording's
+    /// [`EmgUnit`] is `Unknown` and values are kept as stored.
+    pub emg_unit: Option<StoredUnit>,
+}
+
+/// The EMG unit a generic CSV declares with `unit=`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StoredUnit {
+    /// Myo counts (`unit=counts` or `unit=myo_counts`): kept as they are.
+    MyoCounts,
+    /// Fractions of full scale in [-1, 1] (`unit=fraction`): multiplied by 128 to Myo counts.
+    Fraction,
+    /// Not known (`unit=unknown`, the default): kept as stored.
+    Unknown,
 }
 
 impl FromStr for ColumnMap {
@@ -72,10 +92,10 @@ impl FromStr for ColumnMap {
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let (k, v) = part
                 .split_once('=')
-                .ok_or_else(|| bad(format!("'{part}' is not key=value")))?;
+                .ok_or_else(|| bad(format!("'{}' is not key=value", clip(part))))?;
             let v = v.trim();
             if v.is_empty() {
-                return Err(bad(format!("'{k}' has an empty value")));
+                return Err(bad(format!("'{}' has an empty value", clip(k))));
             }
             let list = || {
                 v.split(';')
@@ -93,16 +113,33 @@ impl FromStr for ColumnMap {
                 "rate" | "rate_hz" => {
                     let r: f64 = v
                         .parse()
-                        .map_err(|_| bad(format!("rate '{v}' is not a number")))?;
-                    if !(r.is_finite() && r > 0.0) {
-                        return Err(bad(format!("rate '{v}' must be a positive number of Hz")));
+                        .map_err(|_| bad(format!("rate '{}' is not a number", clip(v))))?;
+                    if !(r.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&r)) {
+                        return Err(bad(format!(
+                            "rate '{}' must be a number of Hz in {MIN_RATE_HZ}..={MAX_RATE_HZ}",
+                            clip(v)
+                        )));
                     }
                     m.rate_hz = Some(r);
                 }
+                "unit" | "emg_unit" => {
+                    m.emg_unit = Some(match v.to_ascii_lowercase().as_str() {
+                        "counts" | "myo_counts" => StoredUnit::MyoCounts,
+                        "fraction" => StoredUnit::Fraction,
+                        "unknown" => StoredUnit::Unknown,
+                        _ => {
+                            return Err(bad(format!(
+                                "unit '{}' (expected counts, myo_counts, fraction or unknown)",
+                                clip(v)
+                            )));
+                        }
+                    });
+                }
                 other => {
                     return Err(bad(format!(
-                        "unknown key '{other}' (expected time, emg, force, force_unit, label, \
-                         phase, rate)"
+                        "unknown key '{}' (expected time, emg, force, force_unit, label, \
+                         phase, rate, unit)",
+                        clip(other)
                     )));
                 }
             }
@@ -143,16 +180,16 @@ fn resolve_list(
             if found.is_empty() {
                 return Err(IoError::Missing {
                     path: path.to_path_buf(),
-                    what: format!("{what} columns matching '{p}'"),
-                    expected: format!("a header column starting with '{prefix}'"),
+                    what: format!("{what} columns matching '{}'", clip(p)),
+                    expected: format!("a header column starting with '{}'", clip(prefix)),
                 });
             }
             out.extend(found);
         } else {
             out.push(resolve_one(header, p).ok_or_else(|| IoError::Missing {
                 path: path.to_path_buf(),
-                what: format!("{what} column '{p}'"),
-                expected: format!("one of the header's columns: {}", header.join(", ")),
+                what: format!("{what} column '{}'", clip(p)),
+                expected: format!("one of the header's columns: {}", clip(&header.join(", "))),
             })?);
         }
     }
@@ -160,19 +197,21 @@ fn resolve_list(
 }
 
 fn resolve(header: &[String], map: &ColumnMap, path: &Path) -> Result<Resolved, IoError> {
-    let named =
-        |opt: &Option<String>, defaults: &[&str], what: &str| -> Result<Option<usize>, IoError> {
-            match opt {
-                Some(n) => resolve_one(header, n)
-                    .map(Some)
-                    .ok_or_else(|| IoError::Missing {
-                        path: path.to_path_buf(),
-                        what: format!("{what} column '{n}'"),
-                        expected: format!("one of the header's columns: {}", header.join(", ")),
-                    }),
-                None => Ok(defaults.iter().find_map(|d| resolve_one(header, d))),
-            }
-        };
+    let named = |opt: &Option<String>,
+                 defaults: &[&str],
+                 what: &str|
+     -> Result<Option<usize>, IoError> {
+        match opt {
+            Some(n) => resolve_one(header, n)
+                .map(Some)
+                .ok_or_else(|| IoError::Missing {
+                    path: path.to_path_buf(),
+                    what: format!("{what} column '{}'", clip(n)),
+                    expected: format!("one of the header's columns: {}", clip(&header.join(", "))),
+                }),
+            None => Ok(defaults.iter().find_map(|d| resolve_one(header, d))),
+        }
+    };
     let time = named(&map.time, &["time", "time_s"], "time")?;
     let label = named(&map.label, &["label", "gesture"], "label")?;
     let phase = named(&map.phase, &["phase"], "phase")?;
@@ -240,11 +279,14 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
     let cols = resolve(&header, map, path)?;
     let width = header.len();
     let ch = cols.emg.len();
+    check_count(path, "EMG columns", ch, MAX_CHANNELS)?;
+    check_count(path, "force columns", cols.force.len(), MAX_CHANNELS)?;
     let mut time = Vec::new();
     let mut emg = Vec::new();
     let mut force: Vec<Vec<f64>> = vec![Vec::new(); cols.force.len()];
     let mut gestures = Vec::new();
     let mut phases = Vec::new();
+    let mut rows = 0usize;
     while let Some(line) = next_record(&mut rdr, &mut rec, path)? {
         if rec.len() != width {
             return Err(IoError::ColumnCount {
@@ -255,6 +297,14 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
                 context: format!("the header on line {header_line}"),
             });
         }
+        if rows >= MAX_SAMPLES {
+            return Err(IoError::TooLarge {
+                path: path.to_path_buf(),
+                what: format!("line {line}: more than {MAX_SAMPLES} data rows"),
+                limit: format!("at most {MAX_SAMPLES} samples per recording"),
+            });
+        }
+        rows += 1;
         let num = |c: usize| parse_num(&rec[c], path, line, &header[c], opts.allow_non_finite);
         if let Some(t) = cols.time {
             time.push(num(t)?);
@@ -273,7 +323,7 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
                 Some(Gesture::from_str(f).map_err(|e| IoError::Syntax {
                     path: path.to_path_buf(),
                     line,
-                    message: format!("column '{}': {e}", header[c]),
+                    message: format!("column '{}': {}", clip(&header[c]), clip(&e.to_string())),
                 })?)
             });
         }
@@ -285,7 +335,7 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
                 Some(Phase::from_str(f).map_err(|e| IoError::Syntax {
                     path: path.to_path_buf(),
                     line,
-                    message: format!("column '{}': {e}", header[c]),
+                    message: format!("column '{}': {}", clip(&header[c]), clip(&e.to_string())),
                 })?)
             });
         }
@@ -317,8 +367,8 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
         });
     }
     let rate = match (map.rate_hz, cols.time) {
-        (Some(r), _) => r,
-        (None, Some(_)) => {
+        (Some(r), _) => check_rate(path, r, "the column mapping's rate=")?,
+        (None, Some(t)) => {
             let mut d: Vec<f64> = time
                 .windows(2)
                 .map(|w| w[1] - w[0])
@@ -326,7 +376,14 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
                 .collect();
             d.sort_by(f64::total_cmp);
             match d.get(d.len() / 2) {
-                Some(&m) if m.is_finite() && m > 0.0 => 1.0 / m,
+                Some(&m) if m.is_finite() && m > 0.0 => check_rate(
+                    path,
+                    1.0 / m,
+                    &format!(
+                        "the median interval ({m} s) of the time column '{}' (set rate=<Hz>)",
+                        clip(&header[t])
+                    ),
+                )?,
                 _ => {
                     quirks.push(Quirk {
                         kind: "assumed_rate".into(),
@@ -344,9 +401,6 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
             200.0
         }
     };
-    if cols.time.is_some() {
-        crate::pilot::timestamp_quirks(&time, rate, &mut quirks);
-    }
     let meta = Meta {
         subject: path
             .parent()
@@ -361,6 +415,27 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
         format: crate::Format::GenericCsv.name().into(),
         ..Meta::default()
     };
+    let mut meta = meta;
+    match map.emg_unit.unwrap_or(StoredUnit::Unknown) {
+        StoredUnit::MyoCounts => crate::set_emg_unit(
+            &mut meta,
+            EmgUnit::MyoCounts,
+            "Myo counts (declared with unit=)",
+            "none",
+        ),
+        StoredUnit::Fraction => crate::fraction_to_counts(
+            &mut meta,
+            &mut emg,
+            "fractions of full scale (declared with unit=)",
+            &mut quirks,
+        ),
+        StoredUnit::Unknown => crate::set_emg_unit(
+            &mut meta,
+            EmgUnit::Unknown,
+            "not declared (set unit= in the column mapping)",
+            "none",
+        ),
+    }
     let signals = Signals::new(ch, emg).map_err(|e| IoError::invalid(path, e.to_string()))?;
     let mut out = Recording::new(meta, rate, signals);
     if cols.time.is_some() {

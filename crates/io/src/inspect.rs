@@ -9,6 +9,8 @@
 //!   "n_recordings": 36,
 //!   "total_samples": 56317, "total_duration_s": 612.3,
 //!   "channels": [8],                  // distinct EMG channel counts
+//!   "emg_units": {"myo_counts": 36},  // recordings per EMG unit (after reading)
+//!   "emg_converted": 0,               // recordings converted to Myo counts on reading
 //!   "tasks": [...], "hands": [...], "sessions": [...],   // sorted, distinct
 //!   "label_counts": {"neutral": 123, ...},                // labelled samples per gesture
 //!   "repeated_rows": 0.22,            // over all samples
@@ -16,13 +18,16 @@
 //!   "quirk_counts": {"repeated_rows": 36, ...},           // recordings having each kind
 //!   "recordings": [{
 //!     "path", "subject", "hand", "session", "task", "cycle" (null or n),
+//!     "emg_unit"           "myo_counts" (canonical) or "unknown",
+//!     "emg_stored_unit"    how the file stored it (null when the reader did not say),
+//!     "emg_conversion"     "none" or the conversion applied (null when not said),
 //!     "samples", "channels", "duration_s",
 //!     "rate_hz"            nominal,
 //!     "effective_rate_hz"  from the timestamps, else = rate_hz,
 //!     "has_force", "force_unit" (null or unit of the first force channel),
 //!     "repeated_rows"      fraction of samples whose EMG equals the previous sample's,
 //!     "clipped"            fraction of EMG values at the int8 limits -128 / 127 (0 when the
-//!                          EMG unit is "fraction"),
+//!                          EMG was converted from fractions of full scale),
 //!     "gaps"               timestamp intervals longer than 3x the median interval,
 //!     "nan"                non-finite values kept (EMG, force, IMU, time),
 //!     "labels"             {gesture name: samples},
@@ -51,6 +56,12 @@ pub struct RecordingSummary {
     pub task: String,
     /// Cycle, where known.
     pub cycle: Option<u32>,
+    /// The EMG unit after reading (`myo_counts`, `unknown`), see `wristemg_core::EmgUnit`.
+    pub emg_unit: String,
+    /// How the file stored the EMG (`meta.extra["emg_stored_unit"]`), when the reader said.
+    pub emg_stored_unit: Option<String>,
+    /// The conversion applied to reach `emg_unit` (`none`, `multiplied by 128 ...`).
+    pub emg_conversion: Option<String>,
     /// Samples.
     pub samples: usize,
     /// EMG channels.
@@ -96,6 +107,10 @@ pub struct Summary {
     pub total_duration_s: f64,
     /// Distinct EMG channel counts.
     pub channels: Vec<usize>,
+    /// Recordings per EMG unit (`myo_counts`, `unknown`).
+    pub emg_units: BTreeMap<String, usize>,
+    /// Recordings whose EMG was converted to the canonical unit on reading.
+    pub emg_converted: usize,
     /// Sorted distinct tasks.
     pub tasks: Vec<String>,
     /// Sorted distinct hands.
@@ -136,12 +151,10 @@ pub fn gaps(time_s: &[f64]) -> usize {
 
 fn summarize_one(rec: &Recording) -> RecordingSummary {
     let n = rec.len();
-    let fraction_unit = rec
-        .meta
-        .extra
-        .get("emg_unit")
-        .is_some_and(|u| u == "fraction");
-    let clipped = if fraction_unit || rec.emg.data.is_empty() {
+    let conversion = rec.meta.extra.get("emg_conversion").cloned();
+    // Clipping at the int8 limits means something only for values stored as counts.
+    let converted = conversion.as_deref().is_some_and(|c| c != "none");
+    let clipped = if converted || rec.emg.data.is_empty() {
         0.0
     } else {
         let c = rec
@@ -175,6 +188,9 @@ fn summarize_one(rec: &Recording) -> RecordingSummary {
         session: rec.meta.session.clone(),
         task: rec.meta.task.clone(),
         cycle: rec.meta.cycle,
+        emg_unit: rec.meta.emg_unit.name().into(),
+        emg_stored_unit: rec.meta.extra.get("emg_stored_unit").cloned(),
+        emg_conversion: conversion,
         samples: n,
         channels: rec.channels(),
         duration_s: if rec.rate_hz > 0.0 || rec.time_s.is_some() {
@@ -231,6 +247,14 @@ pub fn summarize(ds: &Dataset) -> Summary {
             *quirk_counts.entry(k.to_string()).or_insert(0) += 1;
         }
     }
+    let mut emg_units = BTreeMap::new();
+    for r in &recordings {
+        *emg_units.entry(r.emg_unit.clone()).or_insert(0) += 1;
+    }
+    let emg_converted = recordings
+        .iter()
+        .filter(|r| r.emg_conversion.as_deref().is_some_and(|c| c != "none"))
+        .count();
     let total_samples: usize = recordings.iter().map(|r| r.samples).sum();
     let rep: f64 = recordings
         .iter()
@@ -249,6 +273,8 @@ pub fn summarize(ds: &Dataset) -> Summary {
             .collect::<BTreeSet<_>>()
             .into_iter()
             .collect(),
+        emg_units,
+        emg_converted,
         tasks: set(&|r| r.task.clone()),
         hands: set(&|r| r.hand.clone()),
         sessions: set(&|r| r.session.clone()),
@@ -324,6 +350,24 @@ impl fmt::Display for Summary {
                 .map(|c| c.to_string())
                 .collect::<Vec<_>>()
                 .join(", ")
+        )?;
+        writeln!(
+            f,
+            "EMG unit: {}{}",
+            self.emg_units
+                .iter()
+                .map(|(u, k)| format!("{u} ({k})"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            if self.emg_converted > 0 {
+                format!(
+                    "; {} recording{} converted to Myo counts on reading",
+                    self.emg_converted,
+                    if self.emg_converted == 1 { "" } else { "s" }
+                )
+            } else {
+                String::new()
+            }
         )?;
         writeln!(f)?;
         if n <= PER_RECORDING_MAX {

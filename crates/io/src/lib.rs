@@ -45,6 +45,7 @@
 mod error;
 pub mod generic;
 pub mod inspect;
+pub mod limits;
 pub mod mat;
 pub mod myo;
 pub mod pilot;
@@ -54,10 +55,11 @@ pub mod wemg;
 pub use error::IoError;
 pub use generic::ColumnMap;
 
-use std::collections::{BTreeSet, HashMap};
+use limits::{QuirkLog, check_rate, clip};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
-use wristemg_core::{Dataset, Quirk, Recording};
+use wristemg_core::{Dataset, EmgUnit, Meta, Quirk, Recording};
 
 /// The recording formats this crate reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -213,6 +215,24 @@ pub fn detect_format(path: &Path, bytes: &[u8]) -> Option<Format> {
     None
 }
 
+/// Recognises a format from the content alone (standard input has no name).
+fn detect_content(bytes: &[u8]) -> Option<Format> {
+    if wemg::sniff(bytes) {
+        return Some(Format::Wemg);
+    }
+    if mat::sniff(bytes) {
+        return Some(Format::Mat);
+    }
+    let line = first_line(bytes);
+    if pilot::sniff(&line) {
+        Some(Format::PilotCsv)
+    } else if generic::sniff(&line) {
+        Some(Format::GenericCsv)
+    } else {
+        None
+    }
+}
+
 fn parse_as(
     format: Format,
     path: &Path,
@@ -240,12 +260,186 @@ fn parse_as(
             Ok(rec)
         }
     }
+    .and_then(|mut rec| {
+        check_recording(path, &mut rec)?;
+        Ok(rec)
+    })
+}
+
+/// Multiplier from a fraction of full scale (-1..1) to Myo counts (-128..128).
+pub const FRACTION_TO_COUNTS: f64 = 128.0;
+
+/// Records the stored EMG unit and the conversion applied (`meta.extra["emg_stored_unit"]`,
+/// `["emg_conversion"]`) and sets `meta.emg_unit`.
+pub(crate) fn set_emg_unit(meta: &mut Meta, unit: EmgUnit, stored: &str, conversion: &str) {
+    meta.emg_unit = unit;
+    meta.extra.insert("emg_stored_unit".into(), stored.into());
+    meta.extra
+        .insert("emg_conversion".into(), conversion.into());
+}
+
+/// Converts EMG stored as fractions of full scale to Myo counts, in place, with a quirk.
+pub(crate) fn fraction_to_counts(
+    rec_meta: &mut Meta,
+    data: &mut [f64],
+    stored: &str,
+    quirks: &mut Vec<Quirk>,
+) {
+    for v in data.iter_mut() {
+        *v *= FRACTION_TO_COUNTS;
+    }
+    set_emg_unit(
+        rec_meta,
+        EmgUnit::MyoCounts,
+        stored,
+        "multiplied by 128 (fraction of full scale to Myo counts)",
+    );
+    quirks.push(Quirk {
+        kind: "emg_unit_converted".into(),
+        detail: format!(
+            "EMG stored as {stored}; multiplied by 128 to Myo counts (the canonical unit)"
+        ),
+    });
+}
+
+/// The checks every recording passes after its reader: a possible nominal rate, quirks for
+/// decreasing / repeated / uneven timestamps and for EMG beyond the device's range, and one
+/// quirk per kind.
+fn check_recording(path: &Path, rec: &mut Recording) -> Result<(), IoError> {
+    check_rate(path, rec.rate_hz, "the format's nominal rate")?;
+    let mut log = QuirkLog::default();
+    for q in std::mem::take(&mut rec.quirks) {
+        log.push_quirk(q);
+    }
+    let mut found = Vec::new();
+    if let Some(t) = &rec.time_s {
+        timestamp_quirks(t, rec.rate_hz, &mut found);
+    }
+    range_quirk(rec, &mut found);
+    // A .wemg file carries the quirks of its first reading; those are not repeated.
+    for q in found {
+        if !log.has(&q.kind) {
+            log.push_quirk(q);
+        }
+    }
+    rec.quirks = log.into_vec();
+    Ok(())
+}
+
+/// An `out_of_range` quirk when EMG in Myo counts goes beyond what the device can produce.
+fn range_quirk(rec: &Recording, quirks: &mut Vec<Quirk>) {
+    let Some(fs) = rec.meta.emg_unit.full_scale() else {
+        return;
+    };
+    let ch = rec.channels().max(1);
+    let mut n = 0usize;
+    let mut worst = 0.0f64;
+    let mut first = None;
+    for (k, &v) in rec.emg.data.iter().enumerate() {
+        if v.is_finite() && v.abs() > fs {
+            n += 1;
+            worst = worst.max(v.abs());
+            first.get_or_insert(k);
+        }
+    }
+    if let Some(k) = first {
+        quirks.push(Quirk {
+            kind: "out_of_range".into(),
+            detail: format!(
+                "{n} EMG values beyond +-{fs} Myo counts, which the armband cannot produce \
+                 (largest |x| {worst:e}; first at sample {}, channel {})",
+                k / ch,
+                k % ch + 1
+            ),
+        });
+    }
+}
+
+/// Reports decreasing (reordered), repeated and uneven timestamps, and an effective rate far
+/// from the nominal.
+pub(crate) fn timestamp_quirks(t: &[f64], nominal_hz: f64, quirks: &mut Vec<Quirk>) {
+    if t.len() < 2 {
+        return;
+    }
+    let mut back = 0usize;
+    let mut first_back = None;
+    let mut same = 0usize;
+    for (i, w) in t.windows(2).enumerate() {
+        let d = w[1] - w[0];
+        if d < 0.0 {
+            back += 1;
+            first_back.get_or_insert((i + 1, w[0], w[1]));
+        } else if d == 0.0 {
+            same += 1;
+        }
+    }
+    if let Some((i, a, b)) = first_back {
+        quirks.push(Quirk {
+            kind: "decreasing_timestamps".into(),
+            detail: format!(
+                "{back} timestamps are earlier than the one before (first at sample {i}: {a} s \
+                 then {b} s); samples may be out of order; kept as logged"
+            ),
+        });
+    }
+    if same > 0 {
+        quirks.push(Quirk {
+            kind: "repeated_timestamps".into(),
+            detail: format!("{same} timestamp intervals are zero (kept as logged)"),
+        });
+    }
+    if t.len() < 3 {
+        return;
+    }
+    let mut d: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|x| x.is_finite())
+        .collect();
+    if d.is_empty() {
+        return;
+    }
+    d.sort_by(f64::total_cmp);
+    let (lo, med, hi) = (d[0], d[d.len() / 2], d[d.len() - 1]);
+    // More than 10% between the shortest and the longest interval: the samples are not on a
+    // regular grid, so anything assuming one (filters, windows in samples) is approximate.
+    if med > 0.0 && hi > 1.1 * lo {
+        quirks.push(Quirk {
+            kind: "uneven_timestamps".into(),
+            detail: format!(
+                "sample intervals range {:.2}..{:.2} ms (median {:.2} ms)",
+                lo * 1e3,
+                hi * 1e3,
+                med * 1e3
+            ),
+        });
+    }
+    let span = t[t.len() - 1] - t[0];
+    if span.is_finite() && span > 0.0 && nominal_hz > 0.0 {
+        let eff = (t.len() - 1) as f64 / span;
+        if (eff / nominal_hz - 1.0).abs() > 0.05 {
+            quirks.push(Quirk {
+                kind: "rate_mismatch".into(),
+                detail: format!(
+                    "effective rate {eff:.2} Hz differs from the nominal {nominal_hz} Hz by more than 5%"
+                ),
+            });
+        }
+    }
 }
 
 /// Reads one recording file, recognising its format unless `opts.format` names one.
+///
+/// `-` (or `/dev/stdin`) reads standard input, bounded like a file; its format is recognised
+/// from the content when `opts.format` does not name it. Devices, FIFOs and sockets are refused.
 pub fn read_recording(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
     let bytes = text::read_bytes(path)?;
-    let format = match opts.format.or_else(|| detect_format(path, &bytes)) {
+    let detected = if text::is_stdin(path) {
+        detect_content(&bytes)
+    } else {
+        detect_format(path, &bytes)
+    };
+    let format = match opts.format.or(detected) {
         Some(f) => f,
         None => {
             return Err(IoError::UnknownFormat {
@@ -258,29 +452,123 @@ pub fn read_recording(path: &Path, opts: &ReadOptions) -> Result<Recording, IoEr
     parse_as(format, path, &bytes, opts)
 }
 
-fn walk(dir: &Path, depth: u32, out: &mut Vec<PathBuf>) -> Result<(), IoError> {
-    // A depth limit guards against symbolic-link loops.
-    if depth > 32 {
-        return Ok(());
-    }
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| IoError::io(dir, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            !p.file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-        })
-        .collect();
-    entries.sort();
-    for p in entries {
-        let md = std::fs::metadata(&p).map_err(|e| IoError::io(&p, e))?;
-        if md.is_dir() {
-            walk(&p, depth + 1, out)?;
-        } else if md.is_file() {
-            out.push(p);
+/// What a folder walk found, and what it skipped (as data-set quirks).
+#[derive(Default)]
+struct Walk {
+    files: Vec<PathBuf>,
+    /// Canonical paths of the folders visited: none is visited twice, so links to a parent
+    /// (loops) or to a sibling end there.
+    folders: HashSet<PathBuf>,
+    /// Canonical path of each file taken -> the path it was first reached by.
+    seen: HashMap<PathBuf, PathBuf>,
+    warnings: QuirkLog,
+}
+
+fn walk(dir: &Path, depth: u32, w: &mut Walk) {
+    let rd = match std::fs::read_dir(dir) {
+        Ok(rd) => rd,
+        Err(e) => {
+            w.warnings.push(
+                "unreadable",
+                format!("folder {} skipped: {e}", dir.display()),
+            );
+            return;
+        }
+    };
+    let mut entries = Vec::new();
+    for e in rd {
+        match e {
+            Ok(e) => {
+                let p = e.path();
+                if !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+                {
+                    entries.push(p);
+                }
+            }
+            Err(e) => w.warnings.push(
+                "unreadable",
+                format!("an entry of {} skipped: {e}", dir.display()),
+            ),
         }
     }
-    Ok(())
+    entries.sort();
+    for p in entries {
+        let md = match std::fs::metadata(&p) {
+            Ok(md) => md,
+            Err(e) => {
+                w.warnings.push(
+                    "unreadable",
+                    format!("{} skipped (a dangling link?): {e}", p.display()),
+                );
+                continue;
+            }
+        };
+        let canon = match std::fs::canonicalize(&p) {
+            Ok(c) => c,
+            Err(e) => {
+                w.warnings
+                    .push("unreadable", format!("{} skipped: {e}", p.display()));
+                continue;
+            }
+        };
+        if md.is_dir() {
+            if w.folders.contains(&canon) {
+                let here = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+                let kind = if here.starts_with(&canon) {
+                    "symlink_loop"
+                } else {
+                    "revisited_folder"
+                };
+                w.warnings.push(
+                    kind,
+                    format!(
+                        "{} leads to {}, already visited; skipped",
+                        p.display(),
+                        canon.display()
+                    ),
+                );
+                continue;
+            }
+            if depth + 1 > limits::MAX_DEPTH {
+                w.warnings.push(
+                    "too_deep",
+                    format!(
+                        "folder {} is more than {} levels down; skipped",
+                        p.display(),
+                        limits::MAX_DEPTH
+                    ),
+                );
+                continue;
+            }
+            w.folders.insert(canon);
+            walk(&p, depth + 1, w);
+        } else if md.is_file() {
+            if let Some(first) = w.seen.get(&canon) {
+                w.warnings.push(
+                    "linked_file",
+                    format!(
+                        "{} is {} reached by another path; read once",
+                        p.display(),
+                        first.display()
+                    ),
+                );
+                continue;
+            }
+            w.seen.insert(canon, p.clone());
+            w.files.push(p);
+        } else {
+            w.warnings.push(
+                "not_regular_file",
+                format!(
+                    "{} is a {}; skipped",
+                    p.display(),
+                    text::kind_of(&md.file_type())
+                ),
+            );
+        }
+    }
 }
 
 fn hash_bytes(b: &[u8]) -> u64 {
@@ -295,13 +583,31 @@ fn hash_bytes(b: &[u8]) -> u64 {
 /// data-set quirk `ignored_files`); a folder with no recording at all is an error. All
 /// recordings must have the same EMG channel count. Byte-identical files are reported as a
 /// data-set quirk `duplicate_file` (and on the later copy); both copies are kept.
+///
+/// The walk never visits a folder twice (canonical paths): links back to a parent, links to a
+/// folder already read, files reached twice, folders deeper than [`limits::MAX_DEPTH`],
+/// unreadable entries and non-regular files (FIFOs, devices) are skipped and each reported
+/// as a data-set quirk (`symlink_loop`, `revisited_folder`, `linked_file`, `too_deep`,
+/// `unreadable`, `not_regular_file`). A path that is itself a device, FIFO or socket is an
+/// error; `-` reads one recording from standard input.
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
-    let md = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
     let mut ds = Dataset {
         root: path.to_path_buf(),
         ..Dataset::default()
     };
-    if md.is_file() {
+    let md = if text::is_stdin(path) {
+        None
+    } else {
+        let md = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
+        if !md.is_file() && !md.is_dir() {
+            return Err(IoError::NotRegular {
+                path: path.to_path_buf(),
+                kind: text::kind_of(&md.file_type()),
+            });
+        }
+        Some(md)
+    };
+    if md.as_ref().is_none_or(|m| m.is_file()) {
         let rec = read_recording(path, opts)?;
         ds.format = opts
             .format
@@ -310,8 +616,11 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
         ds.recordings.push(rec);
         return Ok(ds);
     }
-    let mut files = Vec::new();
-    walk(path, 0, &mut files)?;
+    let mut w = Walk::default();
+    w.folders
+        .insert(std::fs::canonicalize(path).map_err(|e| IoError::io(path, e))?);
+    walk(path, 0, &mut w);
+    let files = std::mem::take(&mut w.files);
     let mut formats = BTreeSet::new();
     let mut ignored = Vec::new();
     let mut seen: HashMap<(usize, u64), PathBuf> = HashMap::new();
@@ -332,8 +641,14 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
             None => {
                 // Detection needs only the start of the file; read it whole only if it is a
                 // recording.
-                let head = read_head(f)?;
-                detect_format(f, &head)
+                match text::read_head(f, 8192) {
+                    Ok(head) => detect_format(f, &head),
+                    Err(e) => {
+                        w.warnings
+                            .push("unreadable", format!("skipped: {}", clip(&e.to_string())));
+                        continue;
+                    }
+                }
             }
         };
         let Some(format) = format else {
@@ -346,7 +661,7 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
         let mut rec = parse_as(format, f, &bytes, opts)?;
         let key = (bytes.len(), hash_bytes(&bytes));
         if let Some(first) = seen.get(&key) {
-            let same = std::fs::read(first).map(|b| b == bytes).unwrap_or(false);
+            let same = text::read_bytes(first).map(|b| b == bytes).unwrap_or(false);
             if same {
                 let q = Quirk {
                     kind: "duplicate_file".into(),
@@ -365,17 +680,25 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
         formats.insert(format);
         ds.recordings.push(rec);
     }
+    let warnings = w.warnings.into_vec();
     if ds.recordings.is_empty() {
+        let skipped: Vec<String> = warnings.iter().map(|q| q.kind.clone()).collect();
         return Err(IoError::NoRecordings {
             path: path.to_path_buf(),
             detail: format!(
-                "{} files looked at{}; expected .wemg, .mat, classe_<i>.dat, logger or generic CSV",
+                "{} files looked at{}{}; expected .wemg, .mat, classe_<i>.dat, logger or generic CSV",
                 files.len(),
                 opts.format
-                    .map_or(String::new(), |f| format!(" for format {f}"))
+                    .map_or(String::new(), |f| format!(" for format {f}")),
+                if skipped.is_empty() {
+                    String::new()
+                } else {
+                    format!(", entries skipped: {}", skipped.join(", "))
+                }
             ),
         });
     }
+    ds.quirks.extend(warnings);
     if !ignored.is_empty() {
         let shown: Vec<String> = ignored
             .iter()
@@ -426,15 +749,6 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
             detail: format!("the folder holds several formats: {}", ds.format),
         });
     }
+    ds.quirks = limits::merge_quirks(std::mem::take(&mut ds.quirks));
     Ok(ds)
-}
-
-fn read_head(path: &Path) -> Result<Vec<u8>, IoError> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-    let mut buf = Vec::with_capacity(8192);
-    f.take(8192)
-        .read_to_end(&mut buf)
-        .map_err(|e| IoError::io(path, e))?;
-    Ok(buf)
 }

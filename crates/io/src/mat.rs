@@ -24,18 +24,18 @@
 //! Not supported: v4 files (no text header) and v7.3 files (HDF5); both give an error.
 //! int64/uint64 values beyond 2^53 lose precision in the f64 conversion.
 
+use crate::limits::{
+    MAX_CHANNELS, MAX_DEFLATE_RATIO, MAX_ELEMENT_BYTES, MAX_SAMPLES, MAX_VALUES, QuirkLog,
+    check_count, check_rate, clip, try_vec,
+};
 use crate::{IoError, ReadOptions};
 use flate2::read::ZlibDecoder;
 use std::io::Read;
 use std::path::Path;
-use wristemg_core::{ForceChannel, Hand, Meta, Quirk, Recording, Signals};
+use wristemg_core::{EmgUnit, ForceChannel, Hand, Meta, Quirk, Recording, Signals};
 
 /// The nominal rate of the grip-force recordings (Hz), used when `Ts` is absent.
 pub const NOMINAL_RATE_HZ: f64 = 200.0;
-
-/// Decompressed size above which a compressed element is refused (a corrupt or hostile
-/// stream could otherwise claim any size).
-const MAX_DECOMPRESSED: u64 = 1 << 31;
 
 /// The numeric class of a MAT array.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -178,6 +178,8 @@ struct Parser<'a> {
     path: &'a Path,
     be: bool,
     out: MatFile,
+    /// Skipped elements and other oddities, one entry per kind.
+    log: QuirkLog,
 }
 
 /// One element's tag and data.
@@ -191,7 +193,7 @@ impl<'a> Parser<'a> {
     fn err(&self, element: &str, offset: usize, message: impl Into<String>) -> IoError {
         IoError::Mat {
             path: self.path.to_path_buf(),
-            element: element.to_string(),
+            element: clip(element),
             offset,
             message: message.into(),
         }
@@ -291,18 +293,7 @@ impl<'a> Parser<'a> {
                     if depth >= 3 {
                         return Err(self.err(&label, pos, "compressed elements nested too deeply"));
                     }
-                    let mut dec = ZlibDecoder::new(el.data).take(MAX_DECOMPRESSED + 1);
-                    let mut inner = Vec::new();
-                    dec.read_to_end(&mut inner).map_err(|e| {
-                        self.err(
-                            &label,
-                            pos,
-                            format!("corrupt or truncated zlib stream ({e})"),
-                        )
-                    })?;
-                    if inner.len() as u64 > MAX_DECOMPRESSED {
-                        return Err(self.err(&label, pos, "decompresses to more than 2 GiB"));
-                    }
+                    let inner = self.inflate(el.data, &label, pos)?;
                     self.stream(&inner, 0, depth + 1).map_err(|e| match e {
                         IoError::Mat {
                             path,
@@ -325,16 +316,101 @@ impl<'a> Parser<'a> {
                     pos = el.next;
                 }
                 t => {
-                    self.out.skipped.push(Quirk {
-                        kind: "skipped_element".into(),
-                        detail: format!("top-level element {label} of data type {t} (expected miMATRIX or miCOMPRESSED)"),
-                    });
+                    self.skip(format!(
+                        "top-level element {label} of data type {t} (expected miMATRIX or \
+                         miCOMPRESSED)"
+                    ));
                     pos = el.next;
                 }
             }
             index += 1;
         }
         Ok(())
+    }
+
+    /// Decompresses one miCOMPRESSED element. The stream starts with the tag of the element
+    /// it holds; the byte count that tag declares is checked (against
+    /// [`MAX_ELEMENT_BYTES`] and against what the compressed bytes can expand to) before the
+    /// buffer is allocated, and decompression stops there: anything after the declared
+    /// element is ignored with a quirk.
+    fn inflate(&mut self, data: &[u8], label: &str, pos: usize) -> Result<Vec<u8>, IoError> {
+        let mut dec = ZlibDecoder::new(data);
+        let mut tag = [0u8; 8];
+        let mut got = 0;
+        while got < 8 {
+            match dec.read(&mut tag[got..]) {
+                Ok(0) => break,
+                Ok(k) => got += k,
+                Err(e) => {
+                    return Err(self.err(
+                        label,
+                        pos,
+                        format!("corrupt or truncated zlib stream ({e})"),
+                    ));
+                }
+            }
+        }
+        if got < 8 {
+            return Err(self.err(
+                label,
+                pos,
+                format!("decompresses to {got} bytes, expected at least an 8-byte element tag"),
+            ));
+        }
+        let first = self.u32_at(&tag, 0).unwrap_or(0);
+        let declared: u64 = if first >> 16 != 0 {
+            8
+        } else {
+            8 + u64::from(self.u32_at(&tag, 4).unwrap_or(0))
+        };
+        let ceiling = (data.len() as u64)
+            .saturating_mul(MAX_DEFLATE_RATIO)
+            .saturating_add(64);
+        if declared > MAX_ELEMENT_BYTES {
+            return Err(self.err(
+                label,
+                pos,
+                format!(
+                    "the compressed element declares {declared} bytes (at most \
+                     {MAX_ELEMENT_BYTES} are read)"
+                ),
+            ));
+        }
+        if declared > ceiling {
+            return Err(self.err(
+                label,
+                pos,
+                format!(
+                    "the compressed element declares {declared} bytes, more than {} compressed \
+                     bytes can hold (zlib expands at most {MAX_DEFLATE_RATIO}:1)",
+                    data.len()
+                ),
+            ));
+        }
+        let mut inner = try_vec(declared as usize, self.path, "a decompressed MAT element")?;
+        inner.extend_from_slice(&tag);
+        (&mut dec)
+            .take(declared - 8)
+            .read_to_end(&mut inner)
+            .map_err(|e| {
+                self.err(
+                    label,
+                    pos,
+                    format!("corrupt or truncated zlib stream ({e})"),
+                )
+            })?;
+        // Anything after the declared element is not read (it would be unbounded).
+        let mut probe = [0u8; 1];
+        if matches!(dec.read(&mut probe), Ok(n) if n > 0) {
+            self.log.push(
+                "trailing_data",
+                format!(
+                    "compressed element {label} holds more than the {declared} bytes its element \
+                     declares; the rest was ignored"
+                ),
+            );
+        }
+        Ok(inner)
     }
 
     /// Parses the content of one miMATRIX element.
@@ -361,12 +437,12 @@ impl<'a> Parser<'a> {
         if class == 17 {
             // Opaque: flags, name, type system ("MCOS"), class name, then the object data.
             let name = self.element(b, flags.next, label, true)?;
-            let vname = String::from_utf8_lossy(name.data).into_owned();
+            let vname = clip(&String::from_utf8_lossy(name.data));
             let cls = self
                 .element(b, name.next, label, true)
                 .ok()
                 .and_then(|ts| self.element(b, ts.next, label, true).ok())
-                .map(|c| String::from_utf8_lossy(c.data).into_owned())
+                .map(|c| clip(&String::from_utf8_lossy(c.data)))
                 .unwrap_or_default();
             self.skip(format!(
                 "'{vname}': a MATLAB class object (opaque element, class '{cls}') cannot be decoded"
@@ -394,7 +470,9 @@ impl<'a> Parser<'a> {
             dims.push(d as usize);
         }
         let name_el = self.element(b, dims_el.next, label, true)?;
-        let name = String::from_utf8_lossy(name_el.data).into_owned();
+        let full_name = String::from_utf8_lossy(name_el.data);
+        // MATLAB names have at most 63 characters; a longer one is kept short.
+        let name = clip(&full_name);
         let Some(mclass) = MatClass::from_code(class) else {
             self.skip(format!(
                 "'{name}' of class {} cannot be read as a numeric array",
@@ -412,27 +490,27 @@ impl<'a> Parser<'a> {
         let count = dims
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
-            .ok_or_else(|| self.err(&name, offset, "dimensions overflow"))?;
+            .filter(|&c| c <= MAX_VALUES)
+            .ok_or_else(|| {
+                self.err(
+                    &name,
+                    offset,
+                    format!(
+                        "dimensions {:?} hold more than {MAX_VALUES} values (the limit)",
+                        &dims[..dims.len().min(8)]
+                    ),
+                )
+            })?;
         let real_el = self.element(b, name_el.next, &name, true)?;
+        self.check_len(real_el.dtype, real_el.data, count, &dims, &name, offset)?;
         let (real, stored_as) = self.numbers(real_el.dtype, real_el.data, &name, offset)?;
-        if real.len() != count {
-            return Err(self.err(
-                &name,
-                offset,
-                format!(
-                    "real part holds {} values, the dimensions {:?} need {count}",
-                    real.len(),
-                    dims
-                ),
-            ));
-        }
         if complex {
             let im = self.element(b, real_el.next, &name, true)?;
-            let _ = self.numbers(im.dtype, im.data, &name, offset)?;
-            self.out.skipped.push(Quirk {
-                kind: "imaginary_part".into(),
-                detail: format!("'{name}' is complex; its imaginary part was ignored"),
-            });
+            self.check_len(im.dtype, im.data, count, &dims, &name, offset)?;
+            self.log.push(
+                "imaginary_part",
+                format!("'{name}' is complex; its imaginary part was ignored"),
+            );
         }
         self.out.arrays.push(MatArray {
             name,
@@ -445,10 +523,39 @@ impl<'a> Parser<'a> {
     }
 
     fn skip(&mut self, detail: String) {
-        self.out.skipped.push(Quirk {
-            kind: "skipped_element".into(),
-            detail,
-        });
+        self.log.push("skipped_element", detail);
+    }
+
+    /// Checks that a numeric data element holds exactly `count` values, before converting.
+    fn check_len(
+        &self,
+        dtype: u32,
+        d: &[u8],
+        count: usize,
+        dims: &[usize],
+        name: &str,
+        offset: usize,
+    ) -> Result<(), IoError> {
+        let width = match dtype {
+            1 | 2 => 1,
+            3 | 4 => 2,
+            5..=7 => 4,
+            9 | 12 | 13 => 8,
+            // Not numeric: `numbers` names the problem.
+            _ => return Ok(()),
+        };
+        if d.len() % width == 0 && d.len() / width != count {
+            return Err(self.err(
+                name,
+                offset,
+                format!(
+                    "the data holds {} values, the dimensions {:?} need {count}",
+                    d.len() / width,
+                    &dims[..dims.len().min(8)]
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Converts a numeric data element to f64.
@@ -475,17 +582,15 @@ impl<'a> Parser<'a> {
                         ),
                     ));
                 }
-                let v = d
-                    .chunks_exact($n)
-                    .map(|c| {
-                        let a: [u8; $n] = c.try_into().unwrap_or([0; $n]);
-                        (if be {
-                            <$t>::from_be_bytes(a)
-                        } else {
-                            <$t>::from_le_bytes(a)
-                        }) as f64
-                    })
-                    .collect();
+                let mut v = try_vec(d.len() / width, self.path, "a MAT array's values")?;
+                v.extend(d.chunks_exact($n).map(|c| {
+                    let a: [u8; $n] = c.try_into().unwrap_or([0; $n]);
+                    (if be {
+                        <$t>::from_be_bytes(a)
+                    } else {
+                        <$t>::from_le_bytes(a)
+                    }) as f64
+                }));
                 Ok((v, $label))
             }};
         }
@@ -555,13 +660,16 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<MatFile, IoError> {
         path,
         be,
         out: MatFile {
-            header_text: text,
+            header_text: clip(&text),
             big_endian: be,
             ..MatFile::default()
         },
+        log: QuirkLog::default(),
     };
     p.stream(bytes, 128, 0)?;
-    Ok(p.out)
+    let mut out = p.out;
+    out.skipped = p.log.into_vec();
+    Ok(out)
 }
 
 /// `recording_force_v3_2.mat` -> (`v3`, `2`); no suffix -> session `1`.
@@ -608,11 +716,13 @@ pub fn parse_recording(
         what: "variable 'emg'".into(),
         expected: format!(
             "a numeric 'emg' array (samples x 8); found: {}",
-            mat.arrays
-                .iter()
-                .map(|a| a.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
+            clip(
+                &mat.arrays
+                    .iter()
+                    .map(|a| a.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         ),
     })?;
     let (rows, cols) = (emg.rows(), emg.cols());
@@ -623,6 +733,8 @@ pub fn parse_recording(
     } else {
         (rows, cols)
     };
+    check_count(path, "samples of 'emg'", n, MAX_SAMPLES)?;
+    check_count(path, "channels of 'emg'", ch, MAX_CHANNELS)?;
     if ch == 0 || n == 0 {
         return Err(IoError::invalid(
             path,
@@ -637,7 +749,7 @@ pub fn parse_recording(
             ),
         });
     }
-    let mut data = Vec::with_capacity(n * ch);
+    let mut data = try_vec(n * ch, path, "the EMG samples")?;
     for i in 0..n {
         for c in 0..ch {
             let v = if transposed {
@@ -674,18 +786,32 @@ pub fn parse_recording(
         format: crate::Format::Mat.name().into(),
         ..Meta::default()
     };
-    meta.extra.insert("emg_unit".into(), emg_unit.into());
-    meta.extra.insert(
-        "emg_stored_as".into(),
-        format!("{} as {}", emg.class.name(), emg.stored_as),
-    );
+    let stored_as = format!("{} as {}", emg.class.name(), emg.stored_as);
+    if emg_unit == "fraction" {
+        crate::fraction_to_counts(
+            &mut meta,
+            &mut data,
+            &format!("fractions of full scale in [-1, 1] ({stored_as})"),
+            &mut quirks,
+        );
+    } else {
+        crate::set_emg_unit(
+            &mut meta,
+            EmgUnit::MyoCounts,
+            &format!("Myo counts ({stored_as})"),
+            "none",
+        );
+    }
+    meta.extra.insert("emg_stored_as".into(), stored_as);
     meta.extra.insert(
         "mat_variables".into(),
-        mat.arrays
-            .iter()
-            .map(|a| a.name.as_str())
-            .collect::<Vec<_>>()
-            .join(","),
+        clip(
+            &mat.arrays
+                .iter()
+                .map(|a| a.name.as_str())
+                .collect::<Vec<_>>()
+                .join(","),
+        ),
     );
     if !mat.header_text.is_empty() {
         meta.extra
@@ -695,15 +821,27 @@ pub fn parse_recording(
     let mut rate = NOMINAL_RATE_HZ;
     if let Some(ts) = mat.get("Ts") {
         match ts.real.as_slice() {
-            [t] if t.is_finite() && *t > 1e-6 && *t < 1.0 => {
-                let r = 1.0 / t;
+            [t] => {
+                let r = check_rate(
+                    path,
+                    1.0 / t,
+                    &format!("the sample period in variable 'Ts' ({t} s)"),
+                )?;
                 // 1/0.005 is 200 up to rounding; keep the round number when it is that close.
-                rate = if (r - r.round()).abs() < 1e-6 * r { r.round() } else { r };
+                rate = if (r - r.round()).abs() < 1e-6 * r {
+                    r.round()
+                } else {
+                    r
+                };
                 meta.extra.insert("Ts".into(), format!("{t}"));
             }
             _ => quirks.push(Quirk {
                 kind: "ignored_variable".into(),
-                detail: format!("'Ts' is not a plausible sample period ({:?}); rate {NOMINAL_RATE_HZ} Hz assumed", &ts.real[..ts.real.len().min(4)]),
+                detail: format!(
+                    "'Ts' is not a scalar sample period (dimensions {:?}); rate \
+                     {NOMINAL_RATE_HZ} Hz assumed",
+                    &ts.dims[..ts.dims.len().min(8)]
+                ),
             }),
         }
     }
@@ -770,6 +908,6 @@ pub fn parse_recording(
     if opts.allow_non_finite {
         crate::non_finite_quirk(&rec, &mut quirks);
     }
-    rec.quirks = quirks;
+    rec.quirks = crate::limits::merge_quirks(quirks);
     Ok(rec)
 }

@@ -11,7 +11,7 @@
 
 use crate::{IoError, ReadOptions};
 use std::path::Path;
-use wristemg_core::{Gesture, Hand, LabelSource, Meta, Quirk, Recording, Signals};
+use wristemg_core::{EmgUnit, Gesture, Hand, LabelSource, Meta, Quirk, Recording, Signals};
 
 /// The data set's sampling rate (Hz).
 pub const RATE_HZ: f64 = 200.0;
@@ -45,7 +45,7 @@ pub fn parse_experiment(text: &str) -> (Vec<(String, String)>, Vec<String>) {
         let key = fields.next().unwrap_or("").to_ascii_lowercase();
         let values: Vec<&str> = fields.filter(|f| !f.is_empty()).collect();
         if key.is_empty() || values.is_empty() {
-            odd.push(format!("line {}: '{line}'", i + 1));
+            odd.push(format!("line {}: '{}'", i + 1, crate::limits::clip(line)));
             continue;
         }
         kv.push((key, values.join(",")));
@@ -90,10 +90,14 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, IoError> {
             expected: "8 channels of little-endian int16",
         });
     }
-    let data: Vec<f64> = bytes
-        .chunks_exact(2)
-        .map(|b| f64::from(i16::from_le_bytes([b[0], b[1]])))
-        .collect();
+    let samples = bytes.len() / frame;
+    crate::limits::check_count(path, "samples", samples, crate::limits::MAX_SAMPLES)?;
+    let mut data = crate::limits::try_vec(bytes.len() / 2, path, "the EMG samples")?;
+    data.extend(
+        bytes
+            .chunks_exact(2)
+            .map(|b| f64::from(i16::from_le_bytes([b[0], b[1]]))),
+    );
     // Gesture::from_code cannot fail for a value below 7.
     let gesture = Gesture::from_code((index % 7) as u8).unwrap_or(Gesture::Neutral);
     let session_dir = path.parent();
@@ -116,27 +120,43 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, IoError> {
         format: crate::Format::MyoDat.name().into(),
         ..Meta::default()
     };
-    meta.extra.insert("emg_unit".into(), "counts".into());
+    crate::set_emg_unit(
+        &mut meta,
+        EmgUnit::MyoCounts,
+        "Myo counts (int8 range, stored as little-endian int16)",
+        "none",
+    );
     meta.extra.insert("class_index".into(), index.to_string());
     let mut quirks = Vec::new();
     if let Some(dir) = subject_dir {
         let exp = dir.join("experiment.csv");
-        match std::fs::read(&exp) {
+        match crate::text::read_bytes(&exp) {
             Ok(b) => {
                 let (kv, odd) = parse_experiment(&String::from_utf8_lossy(&b));
                 for (k, v) in kv {
                     meta.extra.insert(k, v);
                 }
                 if !odd.is_empty() {
+                    let shown = odd.len().min(crate::limits::QUIRK_EXAMPLES);
                     quirks.push(Quirk {
                         kind: "odd_metadata_row".into(),
-                        detail: format!("{}: skipped {}", exp.display(), odd.join("; ")),
+                        detail: format!(
+                            "{}: skipped {} rows: {}{}",
+                            exp.display(),
+                            odd.len(),
+                            odd[..shown].join("; "),
+                            if odd.len() > shown { "; ..." } else { "" }
+                        ),
                     });
                 }
             }
-            Err(_) => quirks.push(Quirk {
+            Err(e) => quirks.push(Quirk {
                 kind: "no_metadata".into(),
-                detail: format!("{} not found", exp.display()),
+                detail: format!(
+                    "{} not read: {}",
+                    exp.display(),
+                    crate::limits::clip(&e.to_string())
+                ),
             }),
         }
     }

@@ -16,11 +16,12 @@
 //! `n*k/m .. n*(k+1)/m` (integer division). This is the authors' convention and only an
 //! approximation: the `dynamic` files last 27.5-35.9 s, not 25 s.
 
+use crate::limits::MAX_SAMPLES;
 use crate::text::{csv_reader, next_record, parse_num};
 use crate::{IoError, ReadOptions};
 use std::path::Path;
 use wristemg_core::{
-    Gesture, Hand, Imu, LabelSource, Labels, Meta, Phase, Quirk, Recording, Signals,
+    EmgUnit, Gesture, Hand, Imu, LabelSource, Labels, Meta, Phase, Quirk, Recording, Signals,
 };
 
 /// The logger's nominal rate (Hz). The effective rate comes from the timestamps.
@@ -235,6 +236,13 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
             empty_row_line = Some(line);
             continue;
         }
+        if time.len() >= MAX_SAMPLES {
+            return Err(IoError::TooLarge {
+                path: path.to_path_buf(),
+                what: format!("line {line}: more than {MAX_SAMPLES} data rows"),
+                limit: format!("at most {MAX_SAMPLES} samples per recording"),
+            });
+        }
         let num =
             |col: usize| parse_num(&rec[col], path, line, &header[col], opts.allow_non_finite);
         time.push(num(t_col)?);
@@ -301,7 +309,6 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
             ),
         });
     }
-    timestamp_quirks(&time, NOMINAL_RATE_HZ, &mut quirks);
 
     let name = path
         .file_name()
@@ -318,7 +325,12 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
         format: crate::Format::PilotCsv.name().into(),
         ..Meta::default()
     };
-    meta.extra.insert("emg_unit".into(), "counts".into());
+    crate::set_emg_unit(
+        &mut meta,
+        EmgUnit::MyoCounts,
+        "Myo counts (int8 range, written as decimal text)",
+        "none",
+    );
     match start_time_from_file_name(&name) {
         Some((t, irregular)) => {
             meta.extra.insert("start_time".into(), t);
@@ -365,50 +377,6 @@ pub fn parse(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Recording,
     }
     out.quirks = quirks;
     Ok(out)
-}
-
-/// Reports uneven or non-increasing timestamps, and an effective rate far from the nominal.
-pub(crate) fn timestamp_quirks(t: &[f64], nominal_hz: f64, quirks: &mut Vec<Quirk>) {
-    if t.len() < 3 {
-        return;
-    }
-    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
-    let backwards = d.iter().filter(|&&x| x <= 0.0).count();
-    if backwards > 0 {
-        quirks.push(Quirk {
-            kind: "non_increasing_timestamps".into(),
-            detail: format!(
-                "{backwards} timestamp intervals are zero or negative (kept as logged)"
-            ),
-        });
-    }
-    d.sort_by(f64::total_cmp);
-    let (lo, med, hi) = (d[0], d[d.len() / 2], d[d.len() - 1]);
-    // More than 10% between the shortest and the longest interval: the samples are not on a
-    // regular grid, so anything assuming one (filters, windows in samples) is approximate.
-    if med > 0.0 && hi > 1.1 * lo {
-        quirks.push(Quirk {
-            kind: "uneven_timestamps".into(),
-            detail: format!(
-                "sample intervals range {:.2}..{:.2} ms (median {:.2} ms)",
-                lo * 1e3,
-                hi * 1e3,
-                med * 1e3
-            ),
-        });
-    }
-    let span = t[t.len() - 1] - t[0];
-    if span > 0.0 && nominal_hz > 0.0 {
-        let eff = (t.len() - 1) as f64 / span;
-        if (eff / nominal_hz - 1.0).abs() > 0.05 {
-            quirks.push(Quirk {
-                kind: "rate_mismatch".into(),
-                detail: format!(
-                    "effective rate {eff:.2} Hz differs from the nominal {nominal_hz} Hz by more than 5%"
-                ),
-            });
-        }
-    }
 }
 
 #[cfg(test)]

@@ -2,11 +2,94 @@
 //! line numbers, parsing numbers with a precise error.
 
 use crate::IoError;
+use crate::limits::{MAX_FIELD_BYTES, MAX_FILE_BYTES, MAX_LINE_BYTES, clip, try_vec};
+use std::io::Read;
 use std::path::Path;
 
-/// Reads a whole file, mapping the error to [`IoError::Io`].
+/// True for the paths that name standard input (`-`, `/dev/stdin`).
+pub(crate) fn is_stdin(path: &Path) -> bool {
+    path == Path::new("-") || path == Path::new("/dev/stdin")
+}
+
+/// What a non-regular file is, for [`IoError::NotRegular`].
+pub(crate) fn kind_of(ft: &std::fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if ft.is_char_device() {
+            return "character device";
+        }
+        if ft.is_block_device() {
+            return "block device";
+        }
+        if ft.is_fifo() {
+            return "FIFO";
+        }
+        if ft.is_socket() {
+            return "socket";
+        }
+    }
+    if ft.is_dir() {
+        return "folder";
+    }
+    "special file"
+}
+
+/// Refuses anything but a regular file (checked before opening: opening a FIFO would block).
+pub(crate) fn check_regular(path: &Path) -> Result<std::fs::Metadata, IoError> {
+    let md = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
+    if !md.is_file() {
+        return Err(IoError::NotRegular {
+            path: path.to_path_buf(),
+            kind: kind_of(&md.file_type()),
+        });
+    }
+    Ok(md)
+}
+
+/// Reads at most `limit + 1` bytes; more than `limit` is [`IoError::TooLarge`].
+fn read_limited(r: impl Read, path: &Path, size_hint: u64, limit: u64) -> Result<Vec<u8>, IoError> {
+    let mut buf = try_vec(size_hint.min(limit) as usize, path, "the file's bytes")?;
+    r.take(limit + 1)
+        .read_to_end(&mut buf)
+        .map_err(|e| IoError::io(path, e))?;
+    if buf.len() as u64 > limit {
+        return Err(IoError::TooLarge {
+            path: path.to_path_buf(),
+            what: "the file's size".into(),
+            limit: format!("at most {limit} bytes"),
+        });
+    }
+    Ok(buf)
+}
+
+/// Reads a whole recording file: a regular file of at most [`MAX_FILE_BYTES`] (or standard
+/// input for `-` / `/dev/stdin`, equally bounded). Devices, FIFOs and sockets are refused.
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
-    std::fs::read(path).map_err(|e| IoError::io(path, e))
+    if is_stdin(path) {
+        return read_limited(std::io::stdin().lock(), path, 0, MAX_FILE_BYTES);
+    }
+    let md = check_regular(path)?;
+    if md.len() > MAX_FILE_BYTES {
+        return Err(IoError::TooLarge {
+            path: path.to_path_buf(),
+            what: format!("the file's size, {} bytes,", md.len()),
+            limit: format!("at most {MAX_FILE_BYTES} bytes"),
+        });
+    }
+    let f = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    read_limited(f, path, md.len(), MAX_FILE_BYTES)
+}
+
+/// The first `n` bytes of a regular file (for format detection).
+pub(crate) fn read_head(path: &Path, n: u64) -> Result<Vec<u8>, IoError> {
+    check_regular(path)?;
+    let f = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut buf = Vec::with_capacity(n as usize);
+    f.take(n)
+        .read_to_end(&mut buf)
+        .map_err(|e| IoError::io(path, e))?;
+    Ok(buf)
 }
 
 /// A CSV reader that does not interpret a header and accepts rows of any length, so that the
@@ -26,7 +109,34 @@ pub(crate) fn next_record(
     path: &Path,
 ) -> Result<Option<u64>, IoError> {
     match rdr.read_record(rec) {
-        Ok(true) => Ok(Some(rec.position().map(|p| p.line()).unwrap_or(0))),
+        Ok(true) => {
+            let line = rec.position().map(|p| p.line()).unwrap_or(0);
+            let bytes = rec.as_slice().len();
+            if bytes > MAX_LINE_BYTES {
+                return Err(IoError::TooLarge {
+                    path: path.to_path_buf(),
+                    what: format!("line {line}: {bytes} bytes of fields"),
+                    limit: format!("at most {MAX_LINE_BYTES} bytes per line"),
+                });
+            }
+            if let Some((k, f)) = rec
+                .iter()
+                .enumerate()
+                .find(|(_, f)| f.len() > MAX_FIELD_BYTES)
+            {
+                return Err(IoError::TooLarge {
+                    path: path.to_path_buf(),
+                    what: format!(
+                        "line {line}, field {}: {} bytes ('{}')",
+                        k + 1,
+                        f.len(),
+                        clip(f)
+                    ),
+                    limit: format!("at most {MAX_FIELD_BYTES} bytes per field"),
+                });
+            }
+            Ok(Some(line))
+        }
         Ok(false) => Ok(None),
         Err(e) => {
             let line = e.position().map(|p| p.line()).unwrap_or(0);
@@ -60,14 +170,14 @@ pub(crate) fn parse_num(
         Ok(_) => Err(IoError::NonFinite {
             path: path.to_path_buf(),
             line,
-            column: column.to_string(),
-            value: t.to_string(),
+            column: clip(column),
+            value: clip(t),
         }),
         Err(_) => Err(IoError::NotNumeric {
             path: path.to_path_buf(),
             line,
-            column: column.to_string(),
-            value: t.to_string(),
+            column: clip(column),
+            value: clip(t),
         }),
     }
 }

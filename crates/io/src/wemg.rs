@@ -32,6 +32,10 @@
 //! (`float_precision="round_trip"` makes pandas parse the last digit exactly as written; the
 //! default parser can differ in the last bit.) The full description is in `crates/io/FORMAT.md`.
 
+use crate::limits::{
+    MAX_CHANNELS, MAX_RATE_HZ, MAX_SAMPLES, MAX_VALUES, MIN_RATE_HZ, check_count, check_rate, clip,
+    try_vec,
+};
 use crate::text::{csv_reader, next_record, parse_num, read_bytes};
 use crate::{IoError, ReadOptions};
 use serde::{Deserialize, Serialize};
@@ -40,7 +44,8 @@ use std::io::Write as _;
 use std::path::Path;
 use std::str::FromStr;
 use wristemg_core::{
-    ForceChannel, Gesture, Imu, LabelSource, Labels, Meta, Phase, Quirk, Recording, Signals,
+    EmgUnit, ForceChannel, Gesture, Imu, LabelSource, Labels, Meta, Phase, Quirk, Recording,
+    Signals,
 };
 
 /// The first line of every `.wemg` file.
@@ -114,8 +119,11 @@ pub fn write(path: &Path, rec: &Recording) -> Result<(), IoError> {
 pub fn to_bytes(rec: &Recording) -> Result<Vec<u8>, String> {
     rec.validate()
         .map_err(|e| format!("cannot write an inconsistent recording: {e}"))?;
-    if !(rec.rate_hz.is_finite() && rec.rate_hz > 0.0) {
-        return Err(format!("rate {} Hz is not a positive number", rec.rate_hz));
+    if !(rec.rate_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rec.rate_hz)) {
+        return Err(format!(
+            "rate {} Hz is outside {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz",
+            rec.rate_hz
+        ));
     }
     let n = rec.len();
     let header = Header {
@@ -226,7 +234,7 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
     if l1.trim_end() != MAGIC {
         return Err(syntax(
             1,
-            format!("'{}' (expected '{MAGIC}')", l1.trim_end()),
+            format!("'{}' (expected '{MAGIC}')", clip(l1.trim_end())),
         ));
     }
     let l2 = lines
@@ -239,14 +247,45 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
         .ok_or_else(|| syntax(2, format!("expected a line starting with '{META_PREFIX}'")))?;
     let h: Header =
         serde_json::from_str(json).map_err(|e| syntax(2, format!("metadata JSON: {e}")))?;
+    let mut h = h;
     let rate: f64 = h
         .rate_hz
         .parse()
-        .map_err(|_| syntax(2, format!("rate_hz '{}' is not a number", h.rate_hz)))?;
+        .map_err(|_| syntax(2, format!("rate_hz '{}' is not a number", clip(&h.rate_hz))))?;
+    let rate = check_rate(path, rate, "field 'rate_hz' of the metadata (line 2)")?;
     if h.channels == 0 {
         return Err(syntax(2, "channels is 0 (expected at least 1)".into()));
     }
     let body = lines.next().unwrap_or_default();
+    // Every size the metadata claims is checked against the limits and the file's real size
+    // before anything of that size is built.
+    let field = |f: &str| format!("field '{f}' of the metadata (line 2)");
+    check_count(path, &field("channels"), h.channels, MAX_CHANNELS)?;
+    check_count(path, &field("force"), h.force.len(), MAX_CHANNELS)?;
+    let ni = h.imu.as_ref().map_or(0, |v| v.len());
+    check_count(path, &field("imu"), ni, MAX_CHANNELS)?;
+    check_count(path, &field("samples"), h.samples, MAX_SAMPLES)?;
+    check_count(
+        path,
+        &format!("{} (samples x channels)", field("samples")),
+        h.samples.saturating_mul(h.channels.max(ni)),
+        MAX_VALUES,
+    )?;
+    // A row holds at least its separators and its line end: one byte per column.
+    let width = 3 + h.channels + h.force.len() + ni;
+    let least = h.samples.saturating_mul(width);
+    if least > body.len() {
+        return Err(IoError::Invalid {
+            path: path.to_path_buf(),
+            message: format!(
+                "the metadata (line 2) announces {} rows of {width} columns, at least {least} \
+                 bytes, but only {} bytes follow; the file is truncated or was edited",
+                h.samples,
+                body.len()
+            ),
+        });
+    }
+    let legacy_factor = legacy_unit(&mut h, path)?;
     // csv counts lines from 1 in `body`, which starts on line 3 of the file.
     let line_of = |l: u64| l + 2;
     let mut rdr = csv_reader(body, true);
@@ -260,27 +299,40 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
             line_of(hl),
             format!(
                 "header '{}' (expected '{}')",
-                got.join(","),
-                expected.join(",")
+                clip(&got.join(",")),
+                clip(&expected.join(","))
             ),
         ));
     }
     let width = expected.len();
     let nf = h.force.len();
-    let ni = h.imu.as_ref().map_or(0, |v| v.len());
     let n = h.samples;
-    // The sample count is checked below; cap the preallocation so a corrupt header cannot
-    // request an absurd amount of memory.
-    let cap = n.min(bytes.len() / 2 + 1);
-    let mut time = Vec::with_capacity(cap);
-    let mut emg = Vec::with_capacity(cap.saturating_mul(h.channels).min(bytes.len()));
-    let mut force = vec![Vec::new(); nf];
-    let mut imu = Vec::new();
-    let mut gest = Vec::with_capacity(cap);
-    let mut phase = Vec::with_capacity(cap);
+    // The sizes were checked against the limits and the file's size above.
+    let mut time = try_vec(
+        if h.real_timestamps { n } else { 0 },
+        path,
+        "the timestamps",
+    )?;
+    let mut emg = try_vec(n * h.channels, path, "the EMG samples")?;
+    let mut force = Vec::new();
+    for _ in 0..nf {
+        force.push(try_vec(n, path, "a force channel")?);
+    }
+    let mut imu = try_vec(n * ni, path, "the IMU samples")?;
+    let mut gest = try_vec(n, path, "the gesture labels")?;
+    let mut phase = try_vec(n, path, "the phase labels")?;
     let mut rows = 0usize;
     while let Some(l) = next_record(&mut rdr, &mut rec, path)? {
         let line = line_of(l);
+        if rows == n {
+            return Err(IoError::Invalid {
+                path: path.to_path_buf(),
+                message: format!(
+                    "line {line}: more data rows than the {n} the metadata announces; the file \
+                     was edited"
+                ),
+            });
+        }
         if rec.len() != width {
             return Err(IoError::ColumnCount {
                 path: path.to_path_buf(),
@@ -313,15 +365,20 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
             None
         } else {
             Some(
-                Gesture::from_str(gf)
-                    .map_err(|e| syntax(line, format!("column 'gesture': {e}")))?,
+                Gesture::from_str(gf).map_err(|e| {
+                    syntax(line, format!("column 'gesture': {}", clip(&e.to_string())))
+                })?,
             )
         });
         let pf = rec[width - 1].trim();
         phase.push(if pf.is_empty() {
             None
         } else {
-            Some(Phase::from_str(pf).map_err(|e| syntax(line, format!("column 'phase': {e}")))?)
+            Some(
+                Phase::from_str(pf).map_err(|e| {
+                    syntax(line, format!("column 'phase': {}", clip(&e.to_string())))
+                })?,
+            )
         });
         rows += 1;
     }
@@ -366,5 +423,53 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
         source: h.label_source,
     };
     out.quirks = h.quirks;
+    if let Some(factor) = legacy_factor {
+        for v in &mut out.emg.data {
+            *v *= factor;
+        }
+    }
     Ok(out)
+}
+
+/// Files written before `meta.emg_unit` existed keep the unit in `meta.extra["emg_unit"]`
+/// (`counts` or `fraction`): they are brought to the canonical unit on reading, with a quirk.
+fn legacy_unit(h: &mut Header, path: &Path) -> Result<Option<f64>, IoError> {
+    if h.meta.emg_unit != EmgUnit::Unknown {
+        return Ok(None);
+    }
+    let Some(old) = h.meta.extra.get("emg_unit").cloned() else {
+        return Ok(None);
+    };
+    let stored = format!("{old} (a .wemg file from before meta.emg_unit)");
+    let factor = match old.as_str() {
+        "counts" => {
+            crate::set_emg_unit(&mut h.meta, EmgUnit::MyoCounts, &stored, "none");
+            None
+        }
+        "fraction" => {
+            crate::set_emg_unit(
+                &mut h.meta,
+                EmgUnit::MyoCounts,
+                &stored,
+                "multiplied by 128 (fraction of full scale to Myo counts)",
+            );
+            h.quirks.push(Quirk {
+                kind: "emg_unit_converted".into(),
+                detail: format!("EMG stored as {stored}; multiplied by 128 to Myo counts"),
+            });
+            Some(crate::FRACTION_TO_COUNTS)
+        }
+        _ => {
+            return Err(IoError::Syntax {
+                path: path.to_path_buf(),
+                line: 2,
+                message: format!(
+                    "meta.extra.emg_unit '{}' (expected counts or fraction)",
+                    clip(&old)
+                ),
+            });
+        }
+    };
+    h.meta.extra.remove("emg_unit");
+    Ok(factor)
 }

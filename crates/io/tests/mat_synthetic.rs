@@ -4,6 +4,7 @@
 use flate2::{Compression, write::ZlibEncoder};
 use std::io::Write;
 use std::path::Path;
+use wristemg_core::EmgUnit;
 use wristemg_io::{Format, IoError, ReadOptions, mat, read_path, read_recording};
 
 /// Builds level-5 MAT-files, in either byte order.
@@ -184,14 +185,21 @@ fn reads_double_stored_as_int16_with_force_and_skips_objects() {
         );
         assert_eq!(rec.force[0].values, vec![0.0, 5.0, 200.0, 255.0]);
         assert_eq!(rec.force[0].unit, "counts");
-        assert_eq!(rec.meta.extra["emg_unit"], "counts");
+        assert_eq!(rec.meta.emg_unit, EmgUnit::MyoCounts);
+        assert_eq!(rec.meta.extra["emg_conversion"], "none");
         assert_eq!(rec.rate_hz, 200.0);
         let kinds: Vec<&str> = rec.quirks.iter().map(|q| q.kind.as_str()).collect();
-        assert_eq!(
-            kinds.iter().filter(|k| **k == "skipped_element").count(),
-            3,
+        // One entry per kind, counting its occurrences.
+        let skipped: Vec<_> = rec
+            .quirks
+            .iter()
+            .filter(|q| q.kind == "skipped_element")
+            .collect();
+        assert_eq!(skipped.len(), 1, "{:?}", rec.quirks);
+        assert!(
+            skipped[0].detail.starts_with("3 occurrences: "),
             "{:?}",
-            rec.quirks
+            skipped
         );
         assert!(kinds.contains(&"imaginary_part"));
         let all = format!("{:?}", rec.quirks);
@@ -228,8 +236,11 @@ fn every_storage_type_and_the_transposed_orientation() {
         let p = write(dir.path(), "recording_force_v1.mat", &m.bytes);
         let rec = read_recording(&p, &ReadOptions::default()).unwrap();
         assert_eq!(rec.len(), 3);
-        assert_eq!(rec.emg.row(1)[2], 10.0 / 64.0);
-        assert_eq!(rec.meta.extra["emg_unit"], "fraction");
+        // Fractions of full scale come out as Myo counts (x128).
+        assert_eq!(rec.emg.row(1)[2], 10.0 / 64.0 * 128.0);
+        assert_eq!(rec.meta.emg_unit, EmgUnit::MyoCounts);
+        assert!(rec.meta.extra["emg_stored_unit"].starts_with("fractions of full scale"));
+        assert!(rec.quirks.iter().any(|q| q.kind == "emg_unit_converted"));
         assert_eq!(rec.meta.session, "1");
         assert!(rec.quirks.iter().any(|q| q.kind == "no_force"));
     }

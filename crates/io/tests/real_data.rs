@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 use wristemg_core::testing::data_path;
-use wristemg_core::{Gesture, Hand, LabelSource, Phase};
+use wristemg_core::{EmgUnit, Gesture, Hand, LabelSource, Phase};
 use wristemg_io::{ReadOptions, inspect, read_path};
 
 #[test]
@@ -192,16 +192,20 @@ fn grip_force_eight_files_all_with_force() {
         assert_eq!(r.force[0].values.len(), r.len());
         assert_eq!(r.meta.task, "grip");
         assert_eq!(r.rate_hz, 200.0);
-        let unit = &r.meta.extra["emg_unit"];
         let fractional =
             ["v1", "v3", "v4"].contains(&r.meta.subject.as_str()) && r.meta.session == "1";
+        // Every file comes out in Myo counts; those stored as fractions were scaled by 128.
+        assert_eq!(r.meta.emg_unit, EmgUnit::MyoCounts);
         assert_eq!(
-            unit,
-            if fractional { "fraction" } else { "counts" },
+            r.meta.extra["emg_conversion"] != "none",
+            fractional,
             "{}",
             r.meta.source.display()
         );
-        assert_eq!(r.force[0].unit, *unit);
+        assert_eq!(
+            r.force[0].unit,
+            if fractional { "fraction" } else { "counts" }
+        );
         skipped += r
             .quirks
             .iter()
@@ -233,7 +237,8 @@ fn grip_force_eight_files_all_with_force() {
         .unwrap();
     assert_eq!(v1.len(), 8803);
     // MATLAB is column-major: the first values stored are channel 1's first samples.
-    assert_eq!(&v1.emg.channel_vec(0)[..2], &[0.0, -0.0390625]);
+    // Stored as -0.0390625 = -5/128 of full scale: -5 Myo counts.
+    assert_eq!(&v1.emg.channel_vec(0)[..2], &[0.0, -5.0]);
     assert_eq!(v1.emg.row(0)[0], 0.0);
     assert!(v1.quirks.iter().any(|q| q.detail.contains("datalogs")));
     let s = inspect::summarize(&ds);

@@ -309,6 +309,7 @@ fn record(
         session: "sim".into(),
         task: task.name().into(),
         format: "sim".into(),
+        emg_unit: wristemg_core::EmgUnit::MyoCounts,
         ..Meta::default()
     };
     let extra = [
