@@ -111,14 +111,6 @@ pub(crate) fn next_record(
     match rdr.read_record(rec) {
         Ok(true) => {
             let line = rec.position().map(|p| p.line()).unwrap_or(0);
-            let bytes = rec.as_slice().len();
-            if bytes > MAX_LINE_BYTES {
-                return Err(IoError::TooLarge {
-                    path: path.to_path_buf(),
-                    what: format!("line {line}: {bytes} bytes of fields"),
-                    limit: format!("at most {MAX_LINE_BYTES} bytes per line"),
-                });
-            }
             if let Some((k, f)) = rec
                 .iter()
                 .enumerate()
@@ -133,6 +125,14 @@ pub(crate) fn next_record(
                         clip(f)
                     ),
                     limit: format!("at most {MAX_FIELD_BYTES} bytes per field"),
+                });
+            }
+            let bytes = rec.as_slice().len();
+            if bytes > MAX_LINE_BYTES {
+                return Err(IoError::TooLarge {
+                    path: path.to_path_buf(),
+                    what: format!("line {line}: {bytes} bytes of fields"),
+                    limit: format!("at most {MAX_LINE_BYTES} bytes per line"),
                 });
             }
             Ok(Some(line))
