@@ -17,17 +17,40 @@
 //! `Dataset` (sorted, checked) -> dsp / features / learn, or `inspect`, or `wemg::write`.
 //!
 //! # Conventions
-//! - Values are kept exactly as stored: Myo counts stay counts (-128..127), a MAT-file's
-//!   normalised EMG stays a fraction of full scale; `meta.extra["emg_unit"]` says which
-//!   (`counts` / `fraction`). Nothing is rescaled, filtered or resampled silently; the only
-//!   resampling (a MAT force vector of another length, held onto the EMG samples) is reported
-//!   as a quirk.
+//! - EMG comes out in one canonical unit, Myo counts ([`wristemg_core::EmgUnit::MyoCounts`],
+//!   -128..127), wherever the reader knows the stored unit: the logger CSV, the Myo `.dat` and
+//!   MAT-files holding int8/int16 counts are kept as they are; a MAT-file holding fractions of
+//!   full scale in [-1, 1] (grip-force v1, v3, v4) is multiplied by 128 ([`FRACTION_TO_COUNTS`]),
+//!   with an `emg_unit_converted` quirk. `meta.emg_unit` holds the unit,
+//!   `meta.extra["emg_stored_unit"]` what the file held and `meta.extra["emg_conversion"]`
+//!   what was done (`none` or the factor). A generic CSV is `Unknown` (values as stored)
+//!   unless its column mapping declares `unit=counts` or `unit=fraction`; a `.wemg` file keeps
+//!   the unit in its metadata. Nothing else is rescaled, filtered or resampled silently; the
+//!   only resampling (a MAT force vector of another length, held onto the EMG samples) is
+//!   reported as a quirk. Force keeps its stored unit ([`wristemg_core::ForceChannel::unit`]).
 //! - Timestamps are kept as logged (not shifted to start at zero); `rate_hz` is the nominal
 //!   rate, the effective rate comes from the timestamps ([`Recording::effective_rate_hz`]).
 //! - NaN / infinity in a signal is an error by default (naming line and column);
 //!   [`ReadOptions::allow_non_finite`] keeps them and reports a `nan` quirk.
 //! - Anything unusual but usable becomes a [`wristemg_core::Quirk`] on the recording (or the
-//!   data set), never a message on stderr.
+//!   data set), never a message on stderr. Quirks are aggregated: one entry per kind, its
+//!   detail giving the number of occurrences and the first few. Every recording is checked
+//!   after its reader: timestamps going backwards (`decreasing_timestamps`), repeated
+//!   (`repeated_timestamps`), uneven or at odds with the nominal rate; EMG in Myo counts
+//!   beyond +-128 (`out_of_range`, the armband cannot produce it).
+//!
+//! # Limits (untrusted input)
+//! Every file is untrusted. Every size a file claims is checked against the file's real size
+//! and against the documented limits of [`limits`] before anything is allocated (files of at
+//! most 256 MiB, 2^22 samples and 1024 channels per recording, 2^25 values per array, CSV
+//! fields of 1 KiB and lines of 1 MiB, a MAT element inflated only up to the size its tag
+//! declares, never more than 256 MiB nor more than zlib's 1032:1); large buffers use
+//! `try_reserve` and fail with [`IoError::OutOfMemory`] naming what was being allocated.
+//! Errors quote at most 80 characters of file content. Sampling rates must lie in
+//! 1..=100 000 Hz ([`IoError::Rate`] names the file and where the rate came from). Devices,
+//! FIFOs and sockets are refused ([`IoError::NotRegular`]); `-` reads standard input, equally
+//! bounded. Folder walks visit each folder once (canonical paths), stop 32 levels down and
+//! report every skipped entry as a data-set quirk (see [`read_path`]).
 //! - Channels are numbered from 0 in code, from 1 in files people read (`emg1..emgK`).
 //!
 //! # Example

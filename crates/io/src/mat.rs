@@ -21,6 +21,16 @@
 //! Imaginary parts are dropped with a quirk; cell, struct, object, char, sparse, function and
 //! opaque arrays, unnamed elements and unknown classes or data types are skipped with a quirk.
 //!
+//! Bounds: a compressed element's stream starts with the tag of the element it holds; its
+//! declared byte count is checked (at most [`crate::limits::MAX_ELEMENT_BYTES`], and at most
+//! 1032 times the compressed size, zlib's maximum expansion) before the buffer is allocated,
+//! and inflating stops at that count (anything after it is ignored with a `trailing_data`
+//! quirk). An array's dimensions are checked against [`crate::limits::MAX_VALUES`] and
+//! against its data's length before any value is converted. Quirks are kept one per kind.
+//!
+//! Units: `emg` holding fractions of full scale (every value in [-1, 1], some not whole) is
+//! multiplied by 128 to Myo counts; counts are kept. `Ts` must give a rate in 1..=100 000 Hz.
+//!
 //! Not supported: v4 files (no text header) and v7.3 files (HDF5); both give an error.
 //! int64/uint64 values beyond 2^53 lose precision in the f64 conversion.
 

@@ -123,7 +123,9 @@ fn mat_array_dimensions_beyond_the_value_limit_are_refused_before_converting() {
     // dims 2^20 x 64 = 2^26 values, data 8 bytes: refused from the dimensions alone.
     let mut b = mat_header();
     b.extend(matrix("emg", 6, &[1 << 20, 64], 9, &[0u8; 8]));
-    let e = mat::parse(Path::new("dims.mat"), &b).unwrap_err().to_string();
+    let e = mat::parse(Path::new("dims.mat"), &b)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("dims.mat") && e.contains("emg") && e.contains("33554432"),
         "{e}"
@@ -139,7 +141,9 @@ fn mat_compressed_element_declaring_huge_sizes_is_refused_before_allocating() {
     inner.extend([0u8; 64]);
     let mut b = mat_header();
     b.extend(compressed(&inner));
-    let e = mat::parse(Path::new("huge.mat"), &b).unwrap_err().to_string();
+    let e = mat::parse(Path::new("huge.mat"), &b)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("huge.mat") && e.contains("#0") && e.contains("declares 4294967288 bytes"),
         "{e}"
@@ -152,7 +156,9 @@ fn mat_compressed_element_declaring_huge_sizes_is_refused_before_allocating() {
     inner.extend([0u8; 64]);
     let mut b = mat_header();
     b.extend(compressed(&inner));
-    let e = mat::parse(Path::new("ratio.mat"), &b).unwrap_err().to_string();
+    let e = mat::parse(Path::new("ratio.mat"), &b)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("zlib expands at most 1032:1"), "{e}");
 }
 
@@ -203,7 +209,10 @@ fn wemg_claiming_ten_billion_channels_is_refused() {
     let e = read_recording(&p, &ReadOptions::default()).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, IoError::TooLarge { .. }), "{msg}");
-    assert!(msg.contains("big.wemg") && msg.contains("'channels'"), "{msg}");
+    assert!(
+        msg.contains("big.wemg") && msg.contains("'channels'"),
+        "{msg}"
+    );
     // Samples claimed beyond what the file's bytes can hold.
     let text = small_wemg().replace("\"samples\":3", "\"samples\":4000000");
     let p = put(dir.path(), "rows.wemg", text.as_bytes());
@@ -225,7 +234,10 @@ fn wemg_impossible_rates_are_errors_naming_file_and_field() {
         let e = read_recording(&p, &ReadOptions::default()).unwrap_err();
         let msg = e.to_string();
         assert!(matches!(e, IoError::Rate { .. }), "{bad}: {msg}");
-        assert!(msg.contains("rate.wemg") && msg.contains("'rate_hz'"), "{msg}");
+        assert!(
+            msg.contains("rate.wemg") && msg.contains("'rate_hz'"),
+            "{msg}"
+        );
         assert!(wemg::read(&p).is_err(), "{bad}");
     }
 }
@@ -241,7 +253,10 @@ fn wemg_keeps_the_unit_and_upgrades_old_files() {
     let old = text
         .replace("\"emg_unit\":\"myo_counts\",", "")
         .replace("\"extra\":{}", "\"extra\":{\"emg_unit\":\"fraction\"}");
-    assert!(old.contains("\"extra\":{\"emg_unit\":\"fraction\"}"), "{old}");
+    assert!(
+        old.contains("\"extra\":{\"emg_unit\":\"fraction\"}"),
+        "{old}"
+    );
     let p = put(dir.path(), "old.wemg", old.as_bytes());
     let r = wemg::read(&p).unwrap();
     assert_eq!(r.meta.emg_unit, EmgUnit::MyoCounts);
@@ -446,7 +461,11 @@ fn a_recording_below_the_depth_limit_is_reported() {
     assert!(q.detail.contains("d32"), "{}", q.detail);
     // One level less is read.
     let ok: PathBuf = (0..limits::MAX_DEPTH).map(|i| format!("e{i}")).collect();
-    put(&dir.path().join(&ok), "ok.csv", b"time,emg1\n0,1\n0.005,2\n");
+    put(
+        &dir.path().join(&ok),
+        "ok.csv",
+        b"time,emg1\n0,1\n0.005,2\n",
+    );
     let ds = read_path(dir.path(), &ReadOptions::default()).unwrap();
     assert_eq!(ds.recordings.len(), 3);
 }
@@ -455,7 +474,8 @@ fn a_recording_below_the_depth_limit_is_reported() {
 
 #[test]
 fn pilot_emg_beyond_int8_is_a_quirk() {
-    let header = "TimeStamp,myo_emg0,myo_emg1,myo_emg2,myo_emg3,myo_emg4,myo_emg5,myo_emg6,myo_emg7,";
+    let header =
+        "TimeStamp,myo_emg0,myo_emg1,myo_emg2,myo_emg3,myo_emg4,myo_emg5,myo_emg6,myo_emg7,";
     let mut text = format!("{header}\n");
     for i in 0..4 {
         let v = if i == 2 { "1e300" } else { "3" };

@@ -17,7 +17,12 @@ fn grip_force_v3_and_v3_2_come_out_in_the_same_unit_and_range() {
     let v3 = read_recording(&data_path("grip-force/recording_force_v3.mat"), &opts).unwrap();
     let v32 = read_recording(&data_path("grip-force/recording_force_v3_2.mat"), &opts).unwrap();
     for r in [&v3, &v32] {
-        assert_eq!(r.meta.emg_unit, EmgUnit::MyoCounts, "{}", r.meta.source.display());
+        assert_eq!(
+            r.meta.emg_unit,
+            EmgUnit::MyoCounts,
+            "{}",
+            r.meta.source.display()
+        );
         let max = abs_quantile(r, 1.0);
         assert!(max <= 128.0, "{}: max |x| {max}", r.meta.source.display());
         // Whole numbers of counts (fractions of 1/128 scaled back exactly).
@@ -32,7 +37,10 @@ fn grip_force_v3_and_v3_2_come_out_in_the_same_unit_and_range() {
     // conversion v3 was 128 times smaller).
     let (a, b) = (abs_quantile(&v3, 0.95), abs_quantile(&v32, 0.95));
     eprintln!("95th percentile |x|: v3 {a}, v3_2 {b}");
-    assert!(a > 1.0 && b > 1.0 && a / b < 3.0 && b / a < 3.0, "{a} vs {b}");
+    assert!(
+        a > 1.0 && b > 1.0 && a / b < 3.0 && b / a < 3.0,
+        "{a} vs {b}"
+    );
 }
 
 #[test]

@@ -16,8 +16,10 @@ pub struct ReadArgs {
     /// previous row's). They are kept by default and reported by `inspect`.
     #[arg(long)]
     pub drop_repeated: bool,
-    /// Column mapping for generic CSV files, e.g. `time=t,emg=ch*,force=F,label=gesture,rate=200`
-    /// (time in seconds, rate in Hz).
+    /// Column mapping for generic CSV files, e.g.
+    /// `time=t,emg=ch*,force=F,label=gesture,rate=200,unit=counts` (time in seconds, rate in
+    /// Hz within 1..=100000; `unit` is the EMG's stored unit: `counts` kept as Myo counts,
+    /// `fraction` of full scale multiplied by 128, `unknown` by default).
     #[arg(long, value_name = "MAP")]
     pub columns: Option<String>,
     /// Labels of the pilot logger's `dynamic` and `mvc*` recordings: `protocol` (equal
