@@ -2,8 +2,10 @@
 
 /// Everything that can go wrong when fitting a model or building folds.
 ///
-/// Validation happens once, when a model is fitted or a scheme is run; prediction on a fitted
-/// model cannot fail (its preconditions are `debug_assert!`s).
+/// Validation happens once, when a model is fitted, read or checked (`check` on each fitted
+/// type) or a scheme is run. Prediction never fails or panics: a query of the wrong length
+/// or with non-finite values gives the documented "no answer" (NaN from the tree, a
+/// [`crate::KnnPrediction`] with share 0 from the KNN), never an index out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum LearnError {
@@ -47,6 +49,14 @@ pub enum LearnError {
         /// What is accepted.
         expected: &'static str,
     },
+    /// A stored (deserialised) object whose fields are inconsistent or out of range.
+    #[error("{field}: {reason}")]
+    Invalid {
+        /// The field, as a path below the object (`nodes[3].left`, `scale[2]`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A cross-validation scheme that cannot be applied to the instances given.
     #[error("cross-validation scheme {scheme}: {reason}")]
     Scheme {
@@ -55,4 +65,25 @@ pub enum LearnError {
         /// Why it failed.
         reason: String,
     },
+}
+
+impl LearnError {
+    /// An [`LearnError::Invalid`] for `field`.
+    pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        LearnError::Invalid {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// The first non-finite value of `v`, as an [`LearnError::Invalid`] naming `field[i]`.
+pub(crate) fn check_finite_slice(field: &str, v: &[f64]) -> Result<(), LearnError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(LearnError::invalid(
+            format!("{field}[{i}]"),
+            format!("{} is not a finite number", v[i]),
+        )),
+    }
 }

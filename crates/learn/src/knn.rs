@@ -61,13 +61,33 @@ impl Default for KnnParams {
 }
 
 /// One prediction: the winning class and its share of the k votes.
+///
+/// A query with no answer (a NaN or infinite coordinate, the wrong length, or a scratch from
+/// another model) gives class 0 with share 0: check [`KnnPrediction::is_answer`] before
+/// using the class.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct KnnPrediction {
     /// The class code.
     pub class: u8,
-    /// Votes for `class` divided by k, in `(0, 1]`.
+    /// Votes for `class` divided by k, in `(0, 1]`; 0 when there is no answer.
     pub share: f64,
 }
+
+impl KnnPrediction {
+    /// The "no answer" prediction.
+    pub const NONE: KnnPrediction = KnnPrediction {
+        class: 0,
+        share: 0.0,
+    };
+
+    /// True when neighbours were found and voted (share above 0).
+    pub fn is_answer(&self) -> bool {
+        self.share > 0.0
+    }
+}
+
+/// Largest `n_classes` a classifier can hold: labels are `u8` codes.
+const MAX_CLASSES: usize = 256;
 
 /// Per-caller scratch for allocation-free prediction, made by [`Knn::scratch`].
 ///
@@ -204,11 +224,56 @@ impl TryFrom<KnnFile> for Knn {
     type Error = LearnError;
     fn try_from(f: KnnFile) -> Result<Self, LearnError> {
         if f.train.cols != f.dims {
-            return Err(LearnError::Shape {
-                what: "knn training set columns (dims)",
-                expected: f.dims,
-                got: f.train.cols,
-            });
+            return Err(LearnError::invalid(
+                "train.cols",
+                format!("{} columns, but dims is {}", f.train.cols, f.dims),
+            ));
+        }
+        if f.n_classes == 0 || f.n_classes > MAX_CLASSES {
+            return Err(LearnError::invalid(
+                "n_classes",
+                format!("{} classes (expected 1 to {MAX_CLASSES})", f.n_classes),
+            ));
+        }
+        if f.k == 0 || f.k > f.train.rows {
+            return Err(LearnError::invalid(
+                "k",
+                format!(
+                    "{} neighbours, but the training set has {} instances",
+                    f.k, f.train.rows
+                ),
+            ));
+        }
+        if f.labels.len() != f.train.rows {
+            return Err(LearnError::invalid(
+                "labels",
+                format!(
+                    "{} labels for {} training instances",
+                    f.labels.len(),
+                    f.train.rows
+                ),
+            ));
+        }
+        if let Some(i) = f.labels.iter().position(|&l| l as usize >= f.n_classes) {
+            return Err(LearnError::invalid(
+                format!("labels[{i}]"),
+                format!(
+                    "class {} is not below n_classes = {}",
+                    f.labels[i], f.n_classes
+                ),
+            ));
+        }
+        if let Some(p) = f.train.data.iter().position(|v| !v.is_finite()) {
+            let c = f.train.cols.max(1);
+            return Err(LearnError::invalid(
+                format!("train.data[{p}]"),
+                format!(
+                    "{} is not a finite number (row {}, column {})",
+                    f.train.data[p],
+                    p / c,
+                    p % c
+                ),
+            ));
         }
         let knn = Knn::fit_owned(
             f.train,
@@ -535,6 +600,11 @@ impl Knn {
         self.train.rows
     }
 
+    /// The class code of each training instance.
+    pub fn labels(&self) -> &[u8] {
+        &self.labels
+    }
+
     /// True when a kd-tree is used.
     pub fn uses_kdtree(&self) -> bool {
         matches!(self.index, Index::KdTree(_))
@@ -573,10 +643,22 @@ impl Knn {
     }
 
     /// Finds the k nearest neighbours of `x` into `scratch`; no allocation.
+    ///
+    /// Never panics: a query of the wrong length or with a NaN or infinite coordinate, or a
+    /// scratch not made by this model's [`Knn::scratch`], finds no neighbour (every entry is
+    /// the `(inf, u32::MAX)` sentinel). Huge finite queries are searched as usual (their
+    /// distances may overflow to infinity; ties then go by index).
     pub fn neighbours_into<'s>(&self, x: &[f64], scratch: &'s mut KnnScratch) -> &'s [(f64, u32)] {
-        debug_assert_eq!(x.len(), self.dims);
-        debug_assert_eq!(scratch.best.len(), self.k);
         scratch.best.fill((f64::INFINITY, u32::MAX));
+        if x.len() != self.dims
+            || scratch.best.len() != self.k
+            || scratch.offsets.len() != self.dims
+            || scratch.votes.len() < self.n_classes
+            || !x.iter().all(|v| v.is_finite())
+        {
+            scratch.warm.fill(u32::MAX);
+            return &scratch.best;
+        }
         let d = self.dims;
         for &i in &scratch.warm {
             if (i as usize) < self.labels.len() {
@@ -674,11 +756,23 @@ impl Knn {
         all
     }
 
-    /// Majority vote over neighbour indices (ties -> smallest class code).
+    /// Majority vote over neighbour indices (ties -> smallest class code). Sentinel or
+    /// out-of-range entries get no vote; no vote at all gives [`KnnPrediction::NONE`].
     fn vote(&self, neighbours: &[(f64, u32)], votes: &mut [u32]) -> KnnPrediction {
         votes.fill(0);
+        let mut cast = 0;
         for &(_, i) in neighbours {
-            votes[self.labels[i as usize] as usize] += 1;
+            let slot = self
+                .labels
+                .get(i as usize)
+                .and_then(|&l| votes.get_mut(l as usize));
+            if let Some(v) = slot {
+                *v += 1;
+                cast += 1;
+            }
+        }
+        if cast == 0 || self.k == 0 {
+            return KnnPrediction::NONE;
         }
         let mut class = 0;
         for (c, &v) in votes.iter().enumerate() {
@@ -694,8 +788,8 @@ impl Knn {
 
     /// Predicts one instance; no allocation (the real-time path).
     ///
-    /// `x` must have `dims()` values and `scratch` must come from this model's
-    /// [`Knn::scratch`] (checked by `debug_assert!`).
+    /// `x` should have `dims()` finite values and `scratch` come from this model's
+    /// [`Knn::scratch`]; otherwise the result is [`KnnPrediction::NONE`] (never a panic).
     pub fn predict_into(&self, x: &[f64], scratch: &mut KnnScratch) -> KnnPrediction {
         self.neighbours_into(x, scratch);
         let KnnScratch { best, votes, .. } = scratch;
@@ -711,6 +805,9 @@ impl Knn {
     /// assert_eq!(knn.predict_exhaustive(&[0.0]).class, 1); // 2-2 tie -> smaller code
     /// ```
     pub fn predict_exhaustive(&self, x: &[f64]) -> KnnPrediction {
+        if x.len() != self.dims || !x.iter().all(|v| v.is_finite()) {
+            return KnnPrediction::NONE;
+        }
         let nb = self.neighbours_exhaustive(x);
         let mut votes = vec![0; self.n_classes.max(1)];
         self.vote(&nb, &mut votes)

@@ -7,6 +7,9 @@ use serde::{Deserialize, Serialize};
 ///
 /// Rows are instances and columns are features throughout this crate.
 ///
+/// Deserialising checks the shape: `data` must hold exactly `rows * cols` values (a stored
+/// matrix shorter or longer than its stated size is refused, nothing is indexed past it).
+///
 /// ```
 /// use wristemg_learn::Matrix;
 /// let m = Matrix::from_rows(&[[1.0, 2.0], [3.0, 4.0]]).unwrap();
@@ -14,6 +17,7 @@ use serde::{Deserialize, Serialize};
 /// assert_eq!(m.column(0), vec![1.0, 3.0]);
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(try_from = "MatrixFile")]
 pub struct Matrix {
     /// Number of rows (instances).
     pub rows: usize,
@@ -21,6 +25,33 @@ pub struct Matrix {
     pub cols: usize,
     /// The values, row-major.
     pub data: Vec<f64>,
+}
+
+/// [`Matrix`] as stored, before its shape is checked.
+#[derive(Deserialize)]
+struct MatrixFile {
+    rows: usize,
+    cols: usize,
+    data: Vec<f64>,
+}
+
+impl TryFrom<MatrixFile> for Matrix {
+    type Error = String;
+    fn try_from(f: MatrixFile) -> Result<Self, String> {
+        match f.rows.checked_mul(f.cols) {
+            Some(n) if n == f.data.len() => Ok(Self {
+                rows: f.rows,
+                cols: f.cols,
+                data: f.data,
+            }),
+            _ => Err(format!(
+                "matrix of {} rows x {} columns holds {} values (data is not rows x cols long)",
+                f.rows,
+                f.cols,
+                f.data.len()
+            )),
+        }
+    }
 }
 
 impl Matrix {

@@ -232,7 +232,57 @@ impl Pca {
         &self.components
     }
 
-    /// Projects one row into `out` (`n_components()` values); does not allocate.
+    /// Checks a stored PCA: `components` is `dims x n_components` with at least one
+    /// component, the explained-variance lists have matching lengths, every value is finite.
+    /// The error names the field.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 1.0], [1.0, 0.0]]).unwrap();
+    /// assert!(Pca::fit(&x, 0.9).unwrap().check().is_ok());
+    /// ```
+    pub fn check(&self) -> Result<(), LearnError> {
+        let (d, k) = (self.components.rows, self.components.cols);
+        if self.mean.is_empty() {
+            return Err(LearnError::invalid("mean", "no input dimensions"));
+        }
+        if d != self.mean.len() {
+            return Err(LearnError::invalid(
+                "components.rows",
+                format!("{d} rows for {} input dimensions (mean)", self.mean.len()),
+            ));
+        }
+        if k == 0 || k > d {
+            return Err(LearnError::invalid(
+                "components.cols",
+                format!("{k} components for {d} input dimensions (expected 1 to {d})"),
+            ));
+        }
+        for (name, v, want) in [
+            ("explained_variance", &self.explained_variance, k),
+            (
+                "explained_variance_ratio",
+                &self.explained_variance_ratio,
+                k,
+            ),
+            ("all_ratios", &self.all_ratios, d),
+        ] {
+            if v.len() != want {
+                return Err(LearnError::invalid(
+                    name,
+                    format!("{} values, expected {want}", v.len()),
+                ));
+            }
+            crate::error::check_finite_slice(name, v)?;
+        }
+        crate::error::check_finite_slice("mean", &self.mean)?;
+        crate::error::check_finite_slice("components.data", &self.components.data)?;
+        Ok(())
+    }
+
+    /// Projects one row into `out` (`n_components()` values); does not allocate. Never
+    /// panics: input values past [`dims`](Self::dims) and outputs past `n_components()` are
+    /// ignored; a non-finite input gives non-finite scores.
     ///
     /// ```
     /// # use wristemg_learn::{Matrix, Pca};
@@ -243,13 +293,18 @@ impl Pca {
     /// assert!((out[0] - 0.5f64.sqrt()).abs() < 1e-12);
     /// ```
     pub fn transform_row_into(&self, x: &[f64], out: &mut [f64]) {
-        debug_assert_eq!(x.len(), self.dims());
-        debug_assert_eq!(out.len(), self.n_components());
         let k = self.n_components();
         out.iter_mut().for_each(|o| *o = 0.0);
-        for (i, (v, m)) in x.iter().zip(&self.mean).enumerate() {
+        if k == 0 {
+            return;
+        }
+        // `chunks_exact` stops at the end of the stored components, whatever `mean` holds.
+        for ((v, m), comp) in x
+            .iter()
+            .zip(&self.mean)
+            .zip(self.components.data.chunks_exact(k))
+        {
             let c = v - m;
-            let comp = &self.components.data[i * k..(i + 1) * k];
             for (o, w) in out.iter_mut().zip(comp) {
                 *o += c * w;
             }

@@ -136,7 +136,8 @@ impl Screen {
     /// Offers every training point that can be among the k nearest of `q` to `best` (the
     /// ascending k best so far, possibly warm-started), calling `exact(i)` for its exact
     /// distance. Returns `false`, doing nothing, when the query is not screenable (a
-    /// non-finite or huge coordinate); the caller then runs an exact path.
+    /// non-finite or huge coordinate) or of the wrong length, or `best` is empty; the caller then
+    /// runs an exact path.
     pub(crate) fn search(
         &self,
         q: &[f64],
@@ -144,6 +145,9 @@ impl Screen {
         best: &mut [(f64, u32)],
         mut exact: impl FnMut(usize) -> f64,
     ) -> bool {
+        if q.len() != self.dims || s.q.len() != self.dims || best.is_empty() {
+            return false;
+        }
         if !q.iter().all(|v| screenable(*v)) {
             return false;
         }

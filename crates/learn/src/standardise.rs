@@ -105,7 +105,42 @@ impl Standardiser {
         &self.scale
     }
 
-    /// Standardises one row in place; does not allocate (the real-time path).
+    /// Checks a stored standardiser: as many means as scales, every value finite, every scale
+    /// positive. The error names the field (`mean[3]`, `scale[0]`).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Standardiser};
+    /// let s = Standardiser::fit(&Matrix::new(2, 1, vec![1.0, 3.0]).unwrap()).unwrap();
+    /// assert!(s.check().is_ok());
+    /// ```
+    pub fn check(&self) -> Result<(), LearnError> {
+        if self.mean.len() != self.scale.len() {
+            return Err(LearnError::invalid(
+                "scale",
+                format!(
+                    "{} scales for {} means (one of each per feature)",
+                    self.scale.len(),
+                    self.mean.len()
+                ),
+            ));
+        }
+        if self.mean.is_empty() {
+            return Err(LearnError::invalid("mean", "no features"));
+        }
+        crate::error::check_finite_slice("mean", &self.mean)?;
+        crate::error::check_finite_slice("scale", &self.scale)?;
+        if let Some(i) = self.scale.iter().position(|&v| v <= 0.0) {
+            return Err(LearnError::invalid(
+                format!("scale[{i}]"),
+                format!("{} is not a positive scale", self.scale[i]),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Standardises one row in place; does not allocate (the real-time path). Never panics:
+    /// values past [`dims`](Self::dims) are left as they are, non-finite values stay
+    /// non-finite.
     ///
     /// ```
     /// # use wristemg_learn::{Matrix, Standardiser};
@@ -115,7 +150,6 @@ impl Standardiser {
     /// assert_eq!(r, [1.0]);
     /// ```
     pub fn transform_row(&self, row: &mut [f64]) {
-        debug_assert_eq!(row.len(), self.mean.len());
         for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.scale) {
             *v = (*v - m) / s;
         }

@@ -167,43 +167,139 @@ impl RegressionTree {
         self.nodes.iter().filter(|n| n.feature == LEAF).count()
     }
 
-    /// Depth (a single leaf has depth 0).
+    /// Depth (a single leaf has depth 0). One pass over the nodes in index order (children
+    /// come after their parent); bounded for any stored tree.
     pub fn depth(&self) -> usize {
-        fn go(t: &RegressionTree, i: usize) -> usize {
-            let n = &t.nodes[i];
-            if n.feature == LEAF {
-                0
-            } else {
-                1 + go(t, n.left as usize).max(go(t, n.right as usize))
-            }
-        }
-        go(self, 0)
-    }
-
-    /// The number of training samples in the leaf `x` falls into.
-    pub fn leaf_samples(&self, x: &[f64]) -> usize {
-        self.nodes[self.leaf_of(x)].samples as usize
-    }
-
-    fn leaf_of(&self, x: &[f64]) -> usize {
-        debug_assert_eq!(x.len(), self.dims);
-        let mut i = 0;
-        loop {
+        let mut depth = vec![0usize; self.nodes.len()];
+        let mut max = 0;
+        for i in 0..self.nodes.len() {
             let n = &self.nodes[i];
             if n.feature == LEAF {
-                return i;
+                continue;
             }
-            i = if x[n.feature as usize] <= n.threshold {
+            let d = depth[i] + 1;
+            for c in [n.left as usize, n.right as usize] {
+                if c > i && c < depth.len() {
+                    depth[c] = d;
+                    max = max.max(d);
+                }
+            }
+        }
+        max
+    }
+
+    /// Number of nodes (splits and leaves).
+    pub fn n_nodes(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Checks a stored tree: at least one node; `dims > 0`; every split's feature below
+    /// `dims`; every child index after its parent's and inside the node list, and each node
+    /// the child of at most one parent (so the tree is acyclic and every walk ends); every
+    /// threshold and value finite. The error names the field (`nodes[4].left`).
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, RegressionTree, TreeParams};
+    /// let x = Matrix::from_rows(&[[0.0], [1.0]]).unwrap();
+    /// let t = RegressionTree::fit(&x, &[2.0, 4.0], TreeParams::default()).unwrap();
+    /// assert!(t.check().is_ok());
+    /// ```
+    pub fn check(&self) -> Result<(), LearnError> {
+        if self.dims == 0 {
+            return Err(LearnError::invalid("dims", "0 input dimensions"));
+        }
+        if self.nodes.is_empty() {
+            return Err(LearnError::invalid("nodes", "no nodes"));
+        }
+        let n = self.nodes.len();
+        let mut has_parent = vec![false; n];
+        for (i, node) in self.nodes.iter().enumerate() {
+            if !node.value.is_finite() {
+                return Err(LearnError::invalid(
+                    format!("nodes[{i}].value"),
+                    format!("{} is not a finite number", node.value),
+                ));
+            }
+            if node.feature == LEAF {
+                continue;
+            }
+            if node.feature as usize >= self.dims {
+                return Err(LearnError::invalid(
+                    format!("nodes[{i}].feature"),
+                    format!(
+                        "feature {} out of range (the tree has {} input dimensions)",
+                        node.feature, self.dims
+                    ),
+                ));
+            }
+            if !node.threshold.is_finite() {
+                return Err(LearnError::invalid(
+                    format!("nodes[{i}].threshold"),
+                    format!("{} is not a finite number", node.threshold),
+                ));
+            }
+            for (side, c) in [("left", node.left), ("right", node.right)] {
+                let c = c as usize;
+                if c <= i || c >= n {
+                    return Err(LearnError::invalid(
+                        format!("nodes[{i}].{side}"),
+                        format!(
+                            "child {c} is not after its parent {i} and before the end ({n} \
+                             nodes): the tree would loop or index past its nodes"
+                        ),
+                    ));
+                }
+                if std::mem::replace(&mut has_parent[c], true) {
+                    return Err(LearnError::invalid(
+                        format!("nodes[{i}].{side}"),
+                        format!("node {c} is already the child of another node"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The number of training samples in the leaf `x` falls into (0 when the walk fails: see
+    /// [`predict_one`](Self::predict_one)).
+    pub fn leaf_samples(&self, x: &[f64]) -> usize {
+        self.leaf_of(x)
+            .and_then(|i| self.nodes.get(i))
+            .map_or(0, |n| n.samples as usize)
+    }
+
+    /// The leaf `x` reaches, or `None` when `x` has a NaN at a split's feature, is shorter
+    /// than that feature, or the stored tree is malformed (an index out of range, or no leaf
+    /// within `nodes` steps: a cycle). At most `nodes` steps, whatever the tree holds.
+    fn leaf_of(&self, x: &[f64]) -> Option<usize> {
+        let mut i = 0;
+        for _ in 0..self.nodes.len() {
+            let n = self.nodes.get(i)?;
+            if n.feature == LEAF {
+                return Some(i);
+            }
+            let v = *x.get(n.feature as usize)?;
+            if v.is_nan() {
+                return None;
+            }
+            i = if v <= n.threshold {
                 n.left as usize
             } else {
                 n.right as usize
             };
         }
+        None
     }
 
     /// Predicts one instance; no allocation, no scratch (the real-time path).
+    ///
+    /// Never panics and never loops: NaN when there is no answer (a NaN at a visited split
+    /// feature, an `x` shorter than the features the walk visits, or a malformed stored tree
+    /// that [`check`](Self::check) would refuse). Infinite values are ordered as usual.
     pub fn predict_one(&self, x: &[f64]) -> f64 {
-        self.nodes[self.leaf_of(x)].value
+        self.leaf_of(x)
+            .and_then(|i| self.nodes.get(i))
+            .map_or(f64::NAN, |n| n.value)
     }
 
     /// Predicts every row.

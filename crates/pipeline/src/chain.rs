@@ -5,7 +5,12 @@
 //!   (normalise -> sliding window features) -> Head (standardise -> PCA -> KNN | tree -> 1 Hz LP)
 //! ```
 //!
-//! Everything is allocated when the chain is built; `push` allocates nothing. Training runs
+//! Everything is allocated when the chain is built; `push` allocates nothing and never
+//! panics. Every stage's output is checked: a raw frame shorter than the model needs or with
+//! a non-finite value, non-finite features, non-finite or out-of-range standardised features
+//! or PCA scores ([`SCORE_LIMIT`]), or a model output that is not a valid answer is reported
+//! in [`Estimate::fault`] (with no class and no force), never passed on. After a fault the
+//! filters may hold non-finite state: [`OnlineChain::reset`] clears it. Training runs
 //! the same [`FeatureStage`] over envelopes computed with the same [`Envelope`] filter, so
 //! offline features and on-line features are the same numbers.
 
@@ -83,6 +88,46 @@ impl FeatureStage {
     }
 }
 
+/// Largest magnitude accepted for a standardised feature or a PCA score: a million training
+/// standard deviations. Real windows stay many orders of magnitude below; beyond it the
+/// input is not a signal the model has seen (and squared distances approach overflow).
+pub const SCORE_LIMIT: f64 = 1e6;
+
+/// The stage of [`OnlineChain::push`] whose output failed its check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ChainFault {
+    /// The raw frame: shorter than the channels the model uses, or a used value that is
+    /// NaN or infinite. The chain's state is left as it was.
+    Input,
+    /// The window features: a NaN or infinite value (e.g. a huge input overflowing the
+    /// envelope or a feature sum).
+    Features,
+    /// The standardised features or the PCA scores: NaN, infinite or beyond
+    /// [`SCORE_LIMIT`].
+    Scores,
+    /// The model's output: the KNN found no neighbour or a class outside the model's list,
+    /// or the tree (or the force low-pass) gave a non-finite value.
+    Output,
+}
+
+impl ChainFault {
+    /// Short name (`input`, `features`, `scores`, `output`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ChainFault::Input => "input",
+            ChainFault::Features => "features",
+            ChainFault::Scores => "scores",
+            ChainFault::Output => "output",
+        }
+    }
+}
+
+impl std::fmt::Display for ChainFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What one raw sample gave.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Estimate {
@@ -99,6 +144,28 @@ pub struct Estimate {
     pub force: Option<f64>,
     /// FE: the tree's output before the low-pass.
     pub force_raw: Option<f64>,
+    /// The stage whose output failed its check, if one did; then `class`, `force` and
+    /// `force_raw` are `None` and `share` is 0.
+    pub fault: Option<ChainFault>,
+}
+
+impl Estimate {
+    fn faulted(mut self, fault: ChainFault) -> Self {
+        self.fault = Some(fault);
+        self.class = None;
+        self.share = 0.0;
+        self.force = None;
+        self.force_raw = None;
+        self
+    }
+}
+
+fn all_finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+fn within_limit(v: &[f64]) -> bool {
+    v.iter().all(|x| x.abs() <= SCORE_LIMIT)
 }
 
 enum HeadState {
@@ -136,6 +203,18 @@ impl OnlineChain {
         input_rate_hz: f64,
         input_channels: usize,
     ) -> Result<Self, PipelineError> {
+        if let Err((field, reason)) = model.check() {
+            return Err(PipelineError::Data(format!(
+                "{}: field {field}: {reason}",
+                model.name()
+            )));
+        }
+        if !(input_rate_hz > 0.0 && input_rate_hz <= crate::config::MAX_RATE_HZ) {
+            return Err(PipelineError::Mismatch {
+                path: "input".into(),
+                reason: format!("its rate is {input_rate_hz} Hz, expected a rate in (0, 1e6]"),
+            });
+        }
         let cfg: &ChainConfig = &model.config;
         let fitted: &Fitted = &model.fitted;
         if input_channels != model.input_channels {
@@ -160,14 +239,20 @@ impl OnlineChain {
             crate::prepare::decimation_factor(input_rate_hz, cfg.preprocess.target_rate_hz);
         let rate = input_rate_hz / factor as f64;
         let k = fitted.channels.len();
+        let ctx = |step: &str| {
+            format!(
+                "{}, input at {input_rate_hz} Hz ({rate} Hz after down-sampling): {step}",
+                model.name()
+            )
+        };
         let env = Envelope::butterworth(
             cfg.preprocess.envelope_order,
             cfg.preprocess.envelope_cutoff_hz,
             rate,
             k,
         )
-        .map_err(|e| PipelineError::dsp("envelope", e))?;
-        let decim = Decimator::new(factor).map_err(|e| PipelineError::dsp("decimator", e))?;
+        .map_err(|e| PipelineError::dsp(ctx("envelope"), e))?;
+        let decim = Decimator::new(factor).map_err(|e| PipelineError::dsp(ctx("decimator"), e))?;
         let stage = FeatureStage::new(&cfg.features, fitted.scales.clone())?;
         let head = match &fitted.head {
             ModelHead::Gr { knn, .. } => HeadState::Gr {
@@ -177,10 +262,10 @@ impl OnlineChain {
                 let filter = if cfg.model.force_cutoff_hz > 0.0 {
                     let sos =
                         butterworth_lowpass(cfg.model.force_order, cfg.model.force_cutoff_hz, rate)
-                            .map_err(|e| PipelineError::dsp("force output filter", e))?;
+                            .map_err(|e| PipelineError::dsp(ctx("force output filter"), e))?;
                     Some(
                         SosFilter::new(sos, 1)
-                            .map_err(|e| PipelineError::dsp("force output filter", e))?,
+                            .map_err(|e| PipelineError::dsp(ctx("force output filter"), e))?,
                     )
                 } else {
                     None
@@ -228,40 +313,71 @@ impl OnlineChain {
         &self.p
     }
 
-    /// Processes one raw frame (all input channels, raw units). Allocates nothing.
+    /// Processes one raw frame (all input channels, raw units). Allocates nothing, never
+    /// panics; a failed stage check is reported in [`Estimate::fault`] (module docs).
     pub fn push(&mut self, raw: &[f64]) -> Estimate {
         let mut est = Estimate::default();
+        // The input is checked before any state moves: a bad frame changes nothing.
+        for (p, &c) in self.pick.iter_mut().zip(&self.model.fitted.channels) {
+            match raw.get(c) {
+                Some(v) if v.is_finite() => *p = *v,
+                _ => return est.faulted(ChainFault::Input),
+            }
+        }
         if !self.decim.keep() {
             return est;
         }
         est.kept = true;
-        for (p, &c) in self.pick.iter_mut().zip(&self.model.fitted.channels) {
-            *p = raw[c];
-        }
         self.env.process_frame(&self.pick, &mut self.env_out);
         if !self.stage.push(&self.env_out) {
             return est;
         }
         est.ready = true;
+        let features = self.stage.features();
+        if features.len() != self.z.len() || !all_finite(features) {
+            return est.faulted(ChainFault::Features);
+        }
         let fitted = &self.model.fitted;
-        self.z.copy_from_slice(self.stage.features());
+        self.z.copy_from_slice(features);
         fitted.standardiser.transform_row(&mut self.z);
+        if !within_limit(&self.z) {
+            return est.faulted(ChainFault::Scores);
+        }
         fitted.pca.transform_row_into(&self.z, &mut self.p);
+        // `abs() <= limit` is false for NaN.
+        if !within_limit(&self.p) {
+            return est.faulted(ChainFault::Scores);
+        }
         match (&fitted.head, &mut self.head) {
-            (ModelHead::Gr { knn, .. }, HeadState::Gr { scratch }) => {
+            (ModelHead::Gr { knn, classes }, HeadState::Gr { scratch }) => {
                 let pred = knn.predict_into(&self.p, scratch);
+                if !pred.is_answer()
+                    || !(pred.share <= 1.0)
+                    || classes.binary_search(&pred.class).is_err()
+                {
+                    return est.faulted(ChainFault::Output);
+                }
                 est.class = Some(pred.class);
                 est.share = pred.share;
             }
             (ModelHead::Fe { tree }, HeadState::Fe { filter }) => {
                 let y = tree.predict_one(&self.p);
-                est.force_raw = Some(y);
-                est.force = Some(match filter {
+                if !y.is_finite() {
+                    return est.faulted(ChainFault::Output);
+                }
+                let out = match filter {
                     Some(f) => f.process(y),
                     None => y,
-                });
+                };
+                if !out.is_finite() {
+                    return est.faulted(ChainFault::Output);
+                }
+                est.force_raw = Some(y);
+                est.force = Some(out);
             }
-            _ => unreachable!("head state is built from the model's head"),
+            // The head state is built from the model's head, so this cannot happen; if it
+            // did, it is a fault, not a panic.
+            _ => return est.faulted(ChainFault::Output),
         }
         est
     }

@@ -142,7 +142,121 @@ pub struct ChainConfig {
     pub model: ModelConfig,
 }
 
+/// Largest feature window, samples at the chain's rate (100 s at 100 Hz).
+pub const MAX_WINDOW: usize = 10_000;
+/// Largest AR order of the features.
+pub const MAX_AR_ORDER: usize = 64;
+/// Largest mRMR bin count (the joint histograms are `bins x bins`).
+pub const MAX_MRMR_BINS: usize = 1024;
+/// Largest order of the envelope and force low-pass filters.
+pub const MAX_FILTER_ORDER: usize = 16;
+/// Largest KNN k and regression-tree minimum leaf.
+pub const MAX_K: usize = 100_000;
+/// Largest rate, Hz, of the chain and of a model's input.
+pub const MAX_RATE_HZ: f64 = 1e6;
+
 impl ChainConfig {
+    /// Checks every setting against its documented range: `target_rate_hz` in (0, 1e6],
+    /// `envelope_cutoff_hz` positive and finite, `envelope_order` and `force_order` 1 to
+    /// [`MAX_FILTER_ORDER`], `norm_percentile` in (0, 100], `window` 2 to [`MAX_WINDOW`],
+    /// `ar_order` 1 to [`MAX_AR_ORDER`] and below the window, `pca_variance` in (0, 1],
+    /// `knn_k` and `tree_min_leaf` 1 to [`MAX_K`], `force_cutoff_hz` finite and not negative,
+    /// `mrmr_bins` 2 to [`MAX_MRMR_BINS`]. The error names the setting (as a field path:
+    /// `features.window`).
+    pub fn validate(&self) -> Result<(), crate::PipelineError> {
+        fn bad(name: &'static str, value: impl ToString, expected: &str) -> crate::PipelineError {
+            crate::PipelineError::Setting {
+                name,
+                value: value.to_string(),
+                expected: expected.into(),
+            }
+        }
+        let p = &self.preprocess;
+        if !(p.target_rate_hz > 0.0 && p.target_rate_hz <= MAX_RATE_HZ) {
+            return Err(bad(
+                "preprocess.target_rate_hz",
+                p.target_rate_hz,
+                "a rate in (0, 1e6] Hz",
+            ));
+        }
+        if !(p.envelope_cutoff_hz > 0.0 && p.envelope_cutoff_hz.is_finite()) {
+            return Err(bad(
+                "preprocess.envelope_cutoff_hz",
+                p.envelope_cutoff_hz,
+                "a positive frequency, Hz",
+            ));
+        }
+        if !(1..=MAX_FILTER_ORDER).contains(&p.envelope_order) {
+            return Err(bad(
+                "preprocess.envelope_order",
+                p.envelope_order,
+                &format!("1 to {MAX_FILTER_ORDER}"),
+            ));
+        }
+        if !(p.norm_percentile > 0.0 && p.norm_percentile <= 100.0) {
+            return Err(bad(
+                "preprocess.norm_percentile",
+                p.norm_percentile,
+                "a percentile in (0, 100]",
+            ));
+        }
+        let f = &self.features;
+        if !(2..=MAX_WINDOW).contains(&f.window) {
+            return Err(bad(
+                "features.window",
+                f.window,
+                &format!("2 to {MAX_WINDOW} samples"),
+            ));
+        }
+        if !(1..=MAX_AR_ORDER).contains(&f.ar_order) || f.ar_order >= f.window {
+            return Err(bad(
+                "features.ar_order",
+                f.ar_order,
+                &format!("1 to {MAX_AR_ORDER} and below the window"),
+            ));
+        }
+        let m = &self.model;
+        if !(m.pca_variance > 0.0 && m.pca_variance <= 1.0) {
+            return Err(bad(
+                "model.pca_variance",
+                m.pca_variance,
+                "a fraction in (0, 1]",
+            ));
+        }
+        if !(1..=MAX_K).contains(&m.knn_k) {
+            return Err(bad("model.knn_k", m.knn_k, &format!("1 to {MAX_K}")));
+        }
+        if !(1..=MAX_K).contains(&m.tree_min_leaf) {
+            return Err(bad(
+                "model.tree_min_leaf",
+                m.tree_min_leaf,
+                &format!("1 to {MAX_K}"),
+            ));
+        }
+        if !(m.force_cutoff_hz >= 0.0 && m.force_cutoff_hz.is_finite()) {
+            return Err(bad(
+                "model.force_cutoff_hz",
+                m.force_cutoff_hz,
+                "0 (off) or a positive frequency, Hz",
+            ));
+        }
+        if !(1..=MAX_FILTER_ORDER).contains(&m.force_order) {
+            return Err(bad(
+                "model.force_order",
+                m.force_order,
+                &format!("1 to {MAX_FILTER_ORDER}"),
+            ));
+        }
+        if !(2..=MAX_MRMR_BINS).contains(&m.mrmr_bins) {
+            return Err(bad(
+                "model.mrmr_bins",
+                m.mrmr_bins,
+                &format!("2 to {MAX_MRMR_BINS}"),
+            ));
+        }
+        Ok(())
+    }
+
     /// The settings of the independent reference implementation (`../shared/golden/README.md`
     /// and the pipeline issue): causal 4th-order 5 Hz envelope from a zero state, 95th
     /// percentile normalisation (MVC files for the pilot data, the subject's session for the

@@ -35,7 +35,7 @@ pub mod prepare;
 pub mod study;
 pub mod train;
 
-pub use chain::{Estimate, FeatureStage, OnlineChain};
+pub use chain::{ChainFault, Estimate, FeatureStage, OnlineChain, SCORE_LIMIT};
 pub use config::{
     ChainConfig, FeatureConfig, FilterMode, ModelConfig, NormSource, PreprocessConfig,
 };

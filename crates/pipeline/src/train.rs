@@ -4,11 +4,11 @@ use crate::chain::OnlineChain;
 use crate::config::ChainConfig;
 use crate::data::{Selection, StudyData};
 use crate::error::PipelineError;
-use crate::model::{Fitted, MODEL_FORMAT, MODEL_VERSION, Model, Target, Task, TrainingSummary};
+use crate::model::{Fitted, Model, Target, Task, TrainingSummary};
 use crate::study::{self, SchemeSpec, StudyOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use wristemg_core::{Dataset, Gesture, Recording};
+use wristemg_core::{Dataset, EmgUnit, Gesture, Recording};
 
 /// Training settings beyond the chain's.
 #[derive(Debug, Clone)]
@@ -68,6 +68,31 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
     Ok((scales, src.into()))
 }
 
+/// The one EMG unit of the recordings a model is trained on (instances and calibration);
+/// recordings of different units are refused, naming one of each.
+fn training_unit(ds: &Dataset, data: &StudyData) -> Result<EmgUnit, PipelineError> {
+    let mut used = data
+        .preps
+        .iter()
+        .chain(data.mvc.values().flatten())
+        .filter_map(|p| ds.recordings.get(p.index));
+    let Some(first) = used.next() else {
+        return Ok(EmgUnit::Unknown);
+    };
+    let unit = first.meta.emg_unit;
+    if let Some(other) = used.find(|r| r.meta.emg_unit != unit) {
+        return Err(PipelineError::Data(format!(
+            "{} has EMG in unit '{}' but {} in '{}': a model is trained on recordings of one \
+             unit (select recordings of one unit, or convert them)",
+            first.meta.source.display(),
+            unit,
+            other.meta.source.display(),
+            other.meta.emg_unit
+        )));
+    }
+    Ok(unit)
+}
+
 /// Trains one model on every instance of the selection.
 pub fn train(
     cfg: &ChainConfig,
@@ -79,7 +104,9 @@ pub fn train(
         task: Some(opts.task),
         ..sel.clone()
     };
+    cfg.validate()?;
     let data = StudyData::build(ds, cfg, &sel)?;
+    let emg_unit = training_unit(ds, &data)?;
     let (scales, norm_src) = model_scales(cfg, &data)?;
     let map: BTreeMap<String, Vec<f64>> = data
         .subjects()
@@ -154,27 +181,27 @@ pub fn train(
         }
         None => None,
     };
-    Ok(Model {
-        format: MODEL_FORMAT.into(),
-        version: MODEL_VERSION,
-        task: opts.task,
-        config: cfg.clone(),
-        input_channels: data.channels,
-        input_rate_hz: data.rate_hz,
-        training: TrainingSummary {
-            data: opts.data_path.clone(),
-            subjects: data.subjects(),
-            tasks,
-            recordings: data.preps.len(),
-            instances: data.instances.len(),
-            class_counts,
-            pca_components: fitted.pca.n_components(),
-            channel_choice: choice,
-            normalisation: norm_src,
-        },
+    let training = TrainingSummary {
+        data: opts.data_path.clone(),
+        subjects: data.subjects(),
+        tasks,
+        recordings: data.preps.len(),
+        instances: data.instances.len(),
+        class_counts,
+        pca_components: fitted.pca.n_components(),
+        channel_choice: choice,
+        normalisation: norm_src,
+    };
+    Ok(Model::new(
+        opts.task,
+        cfg.clone(),
+        data.channels,
+        data.rate_hz,
+        emg_unit,
         fitted,
+        training,
         cv,
-    })
+    ))
 }
 
 /// One output row of `wristemg predict`.
@@ -227,6 +254,14 @@ pub fn predict_recording(
             )));
         }
         let e = chain.push(frame);
+        if let Some(f) = e.fault {
+            return Err(PipelineError::Data(format!(
+                "{}: sample {i}: the {f} check of {} failed (a non-finite or out-of-range \
+                 value at that stage of the chain)",
+                rec.meta.source.display(),
+                model.name()
+            )));
+        }
         if !e.ready {
             continue;
         }

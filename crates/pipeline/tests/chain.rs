@@ -320,26 +320,24 @@ fn model_file_round_trip_gives_identical_predictions() {
 }
 
 #[test]
-fn version_2_files_load_and_predict_the_same() {
-    // A version 2 file: the same fields plus the KNN's stored index, which is now ignored.
+fn version_2_and_3_files_are_refused_with_a_retrain_message() {
+    // Their EMG unit cannot be known: loading them would let a model meet data of another
+    // unit without a word.
     let model = p1_model();
     let dir = tempfile::tempdir().unwrap();
-    let mut v = serde_json::to_value(model).unwrap();
-    v["version"] = 2.into();
-    let knn = &mut v["fitted"]["head"]["gr"]["knn"];
-    knn.as_object_mut().unwrap().remove("algorithm");
-    knn["tree"] = serde_json::Value::Null;
-    knn["scan_order"] = serde_json::json!([0, 1, 2]);
-    knn["scan_key"] = serde_json::json!([0.5, 1.5, 2.5]);
-    let p = dir.path().join("v2.json");
-    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
-    let back = Model::load(&p).unwrap();
-    assert_eq!(back.version, MODEL_VERSION);
-    let rec = p1_recording("flexion");
-    assert_eq!(
-        predict_recording(model, &rec).unwrap(),
-        predict_recording(&back, &rec).unwrap()
-    );
+    for old in [2, 3] {
+        let mut v = serde_json::to_value(model).unwrap();
+        v["version"] = old.into();
+        let p = dir.path().join(format!("v{old}.json"));
+        std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+        let msg = Model::load(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains(&format!("v{old}.json"))
+                && msg.contains(&format!("version {old}"))
+                && msg.contains("retrain"),
+            "{msg}"
+        );
+    }
 }
 
 /// Writes the model's JSON with one edit and loads it.
