@@ -51,6 +51,18 @@ pub enum PipelineError {
         /// What was wrong.
         reason: String,
     },
+    /// A large allocation failed (e.g. under an address-space limit).
+    #[error(
+        "out of memory: could not allocate {} MB for {what} (free memory, raise the limit, or \
+         select fewer recordings, channels or instances)",
+        bytes / 1_000_000
+    )]
+    OutOfMemory {
+        /// What was being allocated.
+        what: String,
+        /// Its size, bytes.
+        bytes: u128,
+    },
     /// A recording does not match the model (channel count, rate).
     #[error("recording {path} does not match the model: {reason}")]
     Mismatch {
@@ -77,4 +89,30 @@ impl PipelineError {
             source,
         }
     }
+}
+
+/// Reserves room for `additional` more elements in `v`, or an [`PipelineError::OutOfMemory`]
+/// saying what was being allocated (instead of aborting the process).
+pub(crate) fn try_reserve<T>(
+    v: &mut Vec<T>,
+    additional: usize,
+    what: impl FnOnce() -> String,
+) -> Result<(), PipelineError> {
+    v.try_reserve_exact(additional)
+        .map_err(|_| PipelineError::OutOfMemory {
+            what: what(),
+            bytes: additional as u128 * std::mem::size_of::<T>() as u128,
+        })
+}
+
+/// A vector of `n` copies of `value`, allocated with [`try_reserve`].
+pub(crate) fn try_filled<T: Clone>(
+    n: usize,
+    value: T,
+    what: impl FnOnce() -> String,
+) -> Result<Vec<T>, PipelineError> {
+    let mut v = Vec::new();
+    try_reserve(&mut v, n, what)?;
+    v.resize(n, value);
+    Ok(v)
 }

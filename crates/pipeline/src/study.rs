@@ -10,7 +10,7 @@
 use crate::chain::FeatureStage;
 use crate::config::{ChainConfig, FilterMode};
 use crate::data::StudyData;
-use crate::error::PipelineError;
+use crate::error::{PipelineError, try_filled, try_reserve};
 use crate::model::{Fitted, ModelHead, Target, Task};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -360,20 +360,27 @@ fn sets_for(opts: &StudyOptions, channels: usize) -> Vec<ChannelSet> {
 }
 
 /// The normalised envelopes at the given instances (rows) for mRMR.
-fn mrmr_rows(data: &StudyData, idx: &[usize], scales: &BTreeMap<String, Vec<f64>>) -> Matrix {
+fn mrmr_rows(
+    data: &StudyData,
+    idx: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+) -> Result<Matrix, PipelineError> {
     let c = data.channels;
-    let mut m = Vec::with_capacity(idx.len() * c);
+    let mut m = Vec::new();
+    try_reserve(&mut m, idx.len().saturating_mul(c), || {
+        format!("the mRMR matrix ({} instances x {c} channels)", idx.len())
+    })?;
     for &i in idx {
         let inst = &data.instances[i];
         let p = &data.preps[inst.prep];
         let s = &scales[&*p.subject];
         m.extend(p.envelope.row(inst.pos).iter().zip(s).map(|(v, s)| v / s));
     }
-    Matrix {
+    Ok(Matrix {
         rows: idx.len(),
         cols: c,
         data: m,
-    }
+    })
 }
 
 /// Ranks the channels by mRMR on the given instances.
@@ -384,7 +391,7 @@ pub fn rank(
     idx: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<MrmrRanking, PipelineError> {
-    let x = mrmr_rows(data, idx, scales);
+    let x = mrmr_rows(data, idx, scales)?;
     let params = MrmrParams {
         bins: cfg.model.mrmr_bins,
         criterion: cfg.model.mrmr_criterion,
@@ -414,6 +421,13 @@ pub fn features(
 ) -> Result<Matrix, PipelineError> {
     let k = channels.len();
     let mut rows: Vec<f64> = Vec::new();
+    let width = crate::chain::feature_spec(&cfg.features).len(k);
+    try_reserve(&mut rows, idx.len().saturating_mul(width), || {
+        format!(
+            "the feature matrix ({} instances x {width} features)",
+            idx.len()
+        )
+    })?;
     let mut cols = 0;
     let mut frame = vec![0.0; k];
     let mut j = 0;
@@ -499,7 +513,14 @@ impl FeatureCache {
             }
         }
         debug_assert_eq!(exps.len(), pcl);
-        let mut d = Vec::with_capacity(m.rows * c * pcl);
+        let mut d = Vec::new();
+        try_reserve(&mut d, m.rows.saturating_mul(c * pcl), || {
+            format!(
+                "the feature cache ({} instances x {} features)",
+                m.rows,
+                c * pcl
+            )
+        })?;
         for r in m.iter_rows() {
             d.extend_from_slice(&r[..c * pcl]);
         }
@@ -529,7 +550,12 @@ impl FeatureCache {
             ..FeatureSpec::paper()
         };
         let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
-        let mut out = vec![0.0; idx.len() * cols];
+        let mut out = try_filled(idx.len().saturating_mul(cols), 0.0, || {
+            format!(
+                "a fold's feature matrix ({} instances x {cols} features)",
+                idx.len()
+            )
+        })?;
         let mut last = vec![0.0; k];
         for (row, &i) in out.chunks_exact_mut(cols).zip(idx) {
             let inst = &data.instances[i];
@@ -899,6 +925,7 @@ pub fn run_study(
     data: &StudyData,
     opts: &StudyOptions,
 ) -> Result<StudyResult, PipelineError> {
+    cfg.validate()?;
     let units: Vec<Vec<usize>> = if opts.scheme.per_subject {
         data.subjects()
             .iter()

@@ -14,33 +14,33 @@ pub struct ChainArgs {
     /// (offline only).
     #[arg(long, default_value = "causal", value_parser = ["causal", "zero-phase"])]
     pub envelope: String,
-    /// Envelope low-pass cut-off, Hz.
+    /// Envelope low-pass cut-off, Hz: positive, below half the chain's 100 Hz rate.
     #[arg(long, default_value_t = 5.0, value_name = "HZ")]
     pub cutoff_hz: f64,
     /// Where the per-channel normalisation constants (95th percentile) come from:
     /// auto (MVC recordings when the subject has them, else the training part), mvc, train, none.
     #[arg(long, default_value = "auto", value_parser = ["auto", "mvc", "train", "none"])]
     pub norm: String,
-    /// Feature window, samples at 100 Hz.
+    /// Feature window, samples at 100 Hz: 2 to 10000 (and above the AR order, 4).
     #[arg(long, default_value_t = 20, value_name = "SAMPLES")]
     pub window: usize,
-    /// KNN neighbours.
+    /// KNN neighbours: 1 to 100000 (and at most the training instances).
     #[arg(long, default_value_t = 10)]
     pub knn_k: usize,
-    /// Regression tree minimum leaf size, samples.
+    /// Regression tree minimum leaf size, samples: 1 to 100000.
     #[arg(long, default_value_t = 10)]
     pub min_leaf: usize,
-    /// Explained variance kept by the PCA, as a fraction.
+    /// Explained variance kept by the PCA, as a fraction in (0, 1].
     #[arg(long, default_value_t = 0.95)]
     pub pca_variance: f64,
     /// MdAPE leaves out samples whose true force is below this fraction of the range above
-    /// the minimum.
+    /// the minimum: a fraction in [0, 1).
     #[arg(long, default_value_t = 0.05)]
     pub mdape_threshold: f64,
     /// mRMR criterion: miq (relevance / mean redundancy) or mid (relevance - mean redundancy).
     #[arg(long, default_value = "miq", value_parser = ["miq", "mid"])]
     pub mrmr: String,
-    /// mRMR equal-frequency bins per channel (and for the force target).
+    /// mRMR equal-frequency bins per channel (and for the force target): 2 to 1024.
     #[arg(long, default_value_t = 32)]
     pub mrmr_bins: usize,
 }
@@ -60,18 +60,9 @@ impl ChainArgs {
             "none" => NormSource::None,
             _ => NormSource::Auto,
         };
-        if self.window < 2 {
-            bail!("--window {}: expected at least 2 samples", self.window);
-        }
         c.features.window = self.window;
         c.model.knn_k = self.knn_k;
         c.model.tree_min_leaf = self.min_leaf;
-        if !(self.pca_variance > 0.0 && self.pca_variance <= 1.0) {
-            bail!(
-                "--pca-variance {}: expected a fraction in (0, 1]",
-                self.pca_variance
-            );
-        }
         c.model.pca_variance = self.pca_variance;
         c.model.mdape_threshold =
             wristemg_learn::MdapeThreshold::RangeFraction(self.mdape_threshold);
@@ -79,10 +70,38 @@ impl ChainArgs {
             "mid" => wristemg_learn::MrmrCriterion::Mid,
             _ => wristemg_learn::MrmrCriterion::Miq,
         };
-        if self.mrmr_bins < 2 {
-            bail!("--mrmr-bins {}: expected at least 2", self.mrmr_bins);
+        if !(self.mdape_threshold >= 0.0 && self.mdape_threshold < 1.0) {
+            bail!(
+                "--mdape-threshold {}: expected a fraction in [0, 1)",
+                self.mdape_threshold
+            );
         }
         c.model.mrmr_bins = self.mrmr_bins;
+        if let Err(wristemg_pipeline::PipelineError::Setting {
+            name,
+            value,
+            expected,
+        }) = c.validate()
+        {
+            let flag = match name {
+                "preprocess.envelope_cutoff_hz" => "--cutoff-hz",
+                "features.window" => "--window",
+                "features.ar_order" => "--window",
+                "model.pca_variance" => "--pca-variance",
+                "model.knn_k" => "--knn-k",
+                "model.tree_min_leaf" => "--min-leaf",
+                "model.mrmr_bins" => "--mrmr-bins",
+                other => other,
+            };
+            bail!("{flag} {value}: expected {expected} ({name})");
+        }
+        if !(self.cutoff_hz < 0.5 * c.preprocess.target_rate_hz) {
+            bail!(
+                "--cutoff-hz {}: expected a frequency below {} Hz (half the chain's rate)",
+                self.cutoff_hz,
+                0.5 * c.preprocess.target_rate_hz
+            );
+        }
         Ok(c)
     }
 }
@@ -139,6 +158,9 @@ pub fn parse_channels(list: &[usize]) -> Result<Vec<usize>> {
         if c == 0 {
             bail!("--channels: channels are numbered from 1");
         }
+        if c > MAX_CHANNEL_COUNT {
+            bail!("--channels: channel {c} is above the limit of {MAX_CHANNEL_COUNT}");
+        }
         if out.contains(&(c - 1)) {
             bail!("--channels: channel {c} is listed twice");
         }
@@ -147,23 +169,31 @@ pub fn parse_channels(list: &[usize]) -> Result<Vec<usize>> {
     Ok(out)
 }
 
-/// Parses a channel-count range like `1..8`, `3` or `1,2,3`.
+/// Largest channel count `--channels` accepts (a model's input channel limit).
+pub const MAX_CHANNEL_COUNT: usize = wristemg_pipeline::model::MAX_INPUT_CHANNELS;
+
+/// Parses a channel-count range like `1..8`, `3` or `1,2,3`; counts are 1 to
+/// [`MAX_CHANNEL_COUNT`].
 pub fn parse_counts(s: &str) -> Result<Vec<usize>> {
+    let count = |x: &str| -> Result<usize> {
+        let k: usize = x.trim().parse().map_err(|e| {
+            anyhow::anyhow!(
+                "--channels {s}: '{}' is not a channel count ({e})",
+                x.trim()
+            )
+        })?;
+        if !(1..=MAX_CHANNEL_COUNT).contains(&k) {
+            bail!("--channels {s}: counts are 1 to {MAX_CHANNEL_COUNT}, got {k}");
+        }
+        Ok(k)
+    };
     if let Some((a, b)) = s.split_once("..") {
-        let a: usize = a.trim().parse()?;
-        let b: usize = b.trim().trim_start_matches('=').parse()?;
-        if a == 0 || b < a {
+        let a = count(a)?;
+        let b = count(b.trim().trim_start_matches('='))?;
+        if b < a {
             bail!("--channels {s}: expected a range like 1..8");
         }
         return Ok((a..=b).collect());
     }
-    s.split(',')
-        .map(|x| {
-            let k: usize = x.trim().parse()?;
-            if k == 0 {
-                bail!("--channels {s}: counts start at 1");
-            }
-            Ok(k)
-        })
-        .collect()
+    s.split(',').map(count).collect()
 }
