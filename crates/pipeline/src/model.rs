@@ -680,7 +680,9 @@ impl Model {
         Ok(m)
     }
 
-    /// Checks that a recording can be fed to this model: its channel count and EMG unit.
+    /// Checks that a recording can be fed to this model: its channel count, a possible rate,
+    /// and its EMG unit (the model's own: no conversion is made here; readers convert what
+    /// they know to [`EmgUnit::MyoCounts`]).
     pub fn check_recording(&self, rec: &wristemg_core::Recording) -> Result<(), PipelineError> {
         if rec.channels() != self.input_channels {
             return Err(PipelineError::Mismatch {
@@ -690,6 +692,15 @@ impl Model {
                     rec.channels(),
                     self.name(),
                     self.input_channels
+                ),
+            });
+        }
+        if !(rec.rate_hz > 0.0 && rec.rate_hz <= crate::config::MAX_RATE_HZ) {
+            return Err(PipelineError::Mismatch {
+                path: rec.meta.source.display().to_string(),
+                reason: format!(
+                    "its rate is {} Hz, expected a rate in (0, 1e6] Hz",
+                    rec.rate_hz
                 ),
             });
         }

@@ -234,7 +234,12 @@ pub fn predict_recording(
     rec: &Recording,
 ) -> Result<Vec<PredictionRow>, PipelineError> {
     model.check_recording(rec)?;
-    let mut chain = OnlineChain::new(model.clone(), rec.rate_hz, rec.channels())?;
+    let src = rec.meta.source.display().to_string();
+    let mut chain =
+        OnlineChain::new(model.clone(), rec.rate_hz, rec.channels()).map_err(|e| match e {
+            PipelineError::Mismatch { reason, .. } => PipelineError::Mismatch { path: src, reason },
+            other => PipelineError::Data(format!("recording {src}: {other}")),
+        })?;
     let factor =
         crate::prepare::decimation_factor(rec.rate_hz, model.config.preprocess.target_rate_hz);
     let measured = match (model.task, rec.primary_force()) {

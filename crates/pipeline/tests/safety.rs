@@ -468,3 +468,16 @@ fn predict_names_the_recording_and_sample_of_a_fault() {
         "{msg}"
     );
 }
+
+#[test]
+fn impossible_rates_are_refused_naming_the_recording() {
+    for rate in [0.0, -100.0, f64::NAN, f64::INFINITY, 1e300] {
+        let mut rec = p1_recording("neutral");
+        rec.rate_hz = rate;
+        let msg = predict_recording(gr_model(), &rec).unwrap_err().to_string();
+        assert!(
+            msg.contains(&rec.meta.source.display().to_string()) && msg.contains("rate"),
+            "{rate}: {msg}"
+        );
+    }
+}

@@ -60,6 +60,14 @@ impl ChainArgs {
             "none" => NormSource::None,
             _ => NormSource::Auto,
         };
+        if self.window <= c.features.ar_order {
+            bail!(
+                "--window {}: expected 2 to {} samples, and more than the AR order ({})",
+                self.window,
+                wristemg_pipeline::config::MAX_WINDOW,
+                c.features.ar_order
+            );
+        }
         c.features.window = self.window;
         c.model.knn_k = self.knn_k;
         c.model.tree_min_leaf = self.min_leaf;
@@ -86,7 +94,6 @@ impl ChainArgs {
             let flag = match name {
                 "preprocess.envelope_cutoff_hz" => "--cutoff-hz",
                 "features.window" => "--window",
-                "features.ar_order" => "--window",
                 "model.pca_variance" => "--pca-variance",
                 "model.knn_k" => "--knn-k",
                 "model.tree_min_leaf" => "--min-leaf",
