@@ -9,6 +9,9 @@ use wristemg_learn::{
     TreeParams,
 };
 
+/// An edit of a stored object's JSON.
+type Edit = Box<dyn Fn(&mut Value)>;
+
 /// Two separated clusters in `d` dimensions, `n` points each, labels 2 and 5.
 fn clusters(n: usize, d: usize) -> (Matrix, Vec<u8>, Vec<f64>) {
     let mut data = Vec::new();
@@ -169,7 +172,7 @@ fn stored_trees_with_bad_indices_or_numbers_are_refused() {
         .iter()
         .position(|n| n["feature"] != json!(u32::MAX))
         .unwrap();
-    let cases: Vec<(Box<dyn Fn(&mut Value)>, String)> = vec![
+    let cases: Vec<(Edit, String)> = vec![
         (
             Box::new(move |v| v["nodes"][split]["right"] = json!(n + 5)),
             format!("nodes[{split}].right"),
@@ -253,7 +256,7 @@ fn stored_knns_with_bad_fields_are_refused_naming_the_field() {
     let (x, y, _) = clusters(10, 2);
     let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
     let v = serde_json::to_value(&knn).unwrap();
-    let cases: Vec<(Box<dyn Fn(&mut Value)>, &str)> = vec![
+    let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|v| v["k"] = json!(21)), "k: 21 neighbours"),
         (Box::new(|v| v["k"] = json!(0)), "k: 0 neighbours"),
         (Box::new(|v| v["labels"][3] = json!(9)), "labels[3]"),

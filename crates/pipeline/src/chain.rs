@@ -352,7 +352,7 @@ impl OnlineChain {
             (ModelHead::Gr { knn, classes }, HeadState::Gr { scratch }) => {
                 let pred = knn.predict_into(&self.p, scratch);
                 if !pred.is_answer()
-                    || !(pred.share <= 1.0)
+                    || pred.share > 1.0
                     || classes.binary_search(&pred.class).is_err()
                 {
                     return est.faulted(ChainFault::Output);

@@ -192,7 +192,7 @@ pub fn train(
         channel_choice: choice,
         normalisation: norm_src,
     };
-    Ok(Model::new(
+    let model = Model::new(
         opts.task,
         cfg.clone(),
         data.channels,
@@ -201,7 +201,14 @@ pub fn train(
         fitted,
         training,
         cv,
-    ))
+    );
+    // What `Model::load` would refuse is not handed out either.
+    model.check().map_err(|(field, reason)| {
+        PipelineError::Data(format!(
+            "the trained model fails its check: field {field}: {reason}"
+        ))
+    })?;
+    Ok(model)
 }
 
 /// One output row of `wristemg predict`.

@@ -12,6 +12,9 @@ use wristemg_pipeline::{
     predict_recording, train,
 };
 
+/// An edit of a stored object's JSON.
+type Edit = Box<dyn Fn(&mut Value)>;
+
 fn read(rel: &str) -> Dataset {
     let p = data_path(rel);
     wristemg_io::read_path(&p, &wristemg_io::ReadOptions::default())
@@ -110,7 +113,7 @@ fn gr_model_files_with_inconsistent_fields_are_refused_naming_the_field() {
     let m = gr_model();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let cases: Vec<(&str, Box<dyn Fn(&mut Value)>, &[&str])> = vec![
+    let cases: Vec<(&str, Edit, &[&str])> = vec![
         (
             "feature spec against standardiser",
             Box::new(|v| {

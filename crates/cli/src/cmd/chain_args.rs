@@ -102,7 +102,7 @@ impl ChainArgs {
             };
             bail!("{flag} {value}: expected {expected} ({name})");
         }
-        if !(self.cutoff_hz < 0.5 * c.preprocess.target_rate_hz) {
+        if self.cutoff_hz >= 0.5 * c.preprocess.target_rate_hz {
             bail!(
                 "--cutoff-hz {}: expected a frequency below {} Hz (half the chain's rate)",
                 self.cutoff_hz,
