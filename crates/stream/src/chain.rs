@@ -110,6 +110,12 @@ impl ChainModel {
         Ok(self)
     }
 
+    /// The largest |EMG| the model's input can have (the full scale of the EMG unit it was
+    /// trained on: 128 for Myo counts), or `None` for an unknown unit.
+    pub fn input_limit(&self) -> Option<f64> {
+        self.chain.model().emg_unit.full_scale()
+    }
+
     /// GR or FE.
     pub fn task(&self) -> Task {
         self.task
@@ -144,6 +150,15 @@ impl ChainModel {
 
     /// Maps the chain's output to the engine's [`Estimate`].
     fn map(&self, e: &wristemg_pipeline::Estimate) -> Estimate {
+        if e.fault.is_some() {
+            // A stage produced something unusable: no gesture, no force, and the engine
+            // latches a model fault.
+            return Estimate {
+                ready: true,
+                fault: true,
+                ..Estimate::default()
+            };
+        }
         if !e.ready {
             return Estimate::default();
         }
@@ -170,7 +185,7 @@ impl SampleModel for ChainModel {
     fn process(&mut self, emg: &[f64], out: &mut Estimate) {
         debug_assert_eq!(emg.len(), self.channels);
         let e = self.chain.push(emg);
-        if e.kept {
+        if e.kept || e.fault.is_some() {
             self.last = e;
             self.current = self.map(&e);
         }

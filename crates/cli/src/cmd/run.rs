@@ -159,13 +159,28 @@ struct SourceSpec {
     lossless: bool,
 }
 
-fn build_source(args: &Args, channels: usize) -> Result<SourceSpec> {
+fn build_source(
+    args: &Args,
+    channels: usize,
+    unit: Option<wristemg_core::EmgUnit>,
+) -> Result<SourceSpec> {
     let speed = parse_speed(&args.speed)?;
     let src = args.source.as_str();
     if let Some(file) = src.strip_prefix("replay:") {
         let path = PathBuf::from(file);
         let rec = wristemg_io::read_recording(&path, &args.read.options()?)
             .with_context(|| format!("reading {}", path.display()))?;
+        if let Some(u) = unit
+            && rec.meta.emg_unit != u
+        {
+            bail!(
+                "{}: its EMG is in {}, the models were trained on {} (declare the unit of a \
+                 generic CSV with --columns ...,unit=counts)",
+                path.display(),
+                rec.meta.emg_unit,
+                u
+            );
+        }
         let mut replay = ReplaySource::from_recording(&rec, speed)?;
         if let Some(n) = args.samples {
             let mut v = replay.samples().to_vec();
@@ -357,7 +372,18 @@ pub fn run(args: Args) -> Result<()> {
             f.input_channels
         );
     }
-    let spec = build_source(&args, model_channels)?;
+    let unit = gr.as_ref().or(fe.as_ref()).map(|m| m.emg_unit);
+    if let (Some(g), Some(f)) = (&gr, &fe)
+        && g.emg_unit != f.emg_unit
+    {
+        bail!(
+            "the GR model was trained on EMG in {}, the FE model on {}: they cannot share a \
+             source",
+            g.emg_unit,
+            f.emg_unit
+        );
+    }
+    let spec = build_source(&args, model_channels, unit)?;
     if let Some(c) = spec.channels
         && c != model_channels
     {
@@ -369,7 +395,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     // The device's range: |x| beyond the full scale of the models' EMG unit is impossible.
-    let input_limit = None;
+    let input_limit = unit.and_then(|u| u.full_scale());
     let (gr, fe) = chain_models(gr, fe, spec.rate_hz, args.force_scale)?;
     let ctl = Controller::new(controller_config(&args, spec.rate_hz)?)?;
     let ecfg = EngineConfig {
