@@ -56,6 +56,7 @@
 //! assert_eq!(rec.command.torque_nm, 0.0); // disabled until enabled
 //! ```
 #![deny(missing_docs)]
+#![deny(missing_debug_implementations)]
 #![forbid(unsafe_code)]
 
 pub mod chain;
@@ -65,6 +66,7 @@ mod latency;
 pub mod safety;
 pub mod sink;
 pub mod source;
+pub mod spec;
 pub mod testing;
 
 pub use chain::{ChainModel, load_model};

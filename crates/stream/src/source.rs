@@ -665,3 +665,47 @@ impl Source for UdpSource {
         }
     }
 }
+
+impl std::fmt::Debug for Feed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Feed")
+            .field("counts", &self.stats.snapshot())
+            .field("stopped", &self.stopped())
+            .finish()
+    }
+}
+
+impl std::fmt::Debug for SourceHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SourceHandle")
+            .field("counts", &self.stats.snapshot())
+            .field("finished", &self.join.is_finished())
+            .finish()
+    }
+}
+
+impl std::fmt::Debug for FnSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FnSource")
+            .field("speed", &self.speed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<R> std::fmt::Debug for ReaderSource<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReaderSource")
+            .field("origin", &self.origin)
+            .field("format", &self.format)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for UdpSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("UdpSource")
+            .field("local", &self.socket.local_addr().ok())
+            .field("allowed", &self.allowed)
+            .finish_non_exhaustive()
+    }
+}

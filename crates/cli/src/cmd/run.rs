@@ -17,6 +17,7 @@ use wristemg_stream::sink::{CsvSink, JsonLinesSink, RecordSink, UdpSink};
 use wristemg_stream::source::{
     FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
 };
+use wristemg_stream::spec::{SinkSpec, SourceSpec};
 use wristemg_stream::{
     ChainModel, Engine, EngineConfig, IpNet, MAX_QUEUE, RunOptions, RunReport, Sample, SampleModel,
     StopReason, run_threads,
@@ -39,11 +40,11 @@ pub struct Args {
     /// `--allow-from` count), `sim` or `sim:SEED` (the simulator, live: one subject's
     /// right-forearm protocol, endlessly).
     #[arg(long, value_name = "SRC")]
-    pub source: String,
+    pub source: SourceSpec,
     /// Where records go (repeatable): `stdout` (JSON lines), `udp:HOST:PORT` (one JSON object
     /// per datagram), `csv:FILE`. Default: stdout.
     #[arg(long, value_name = "SNK")]
-    pub sink: Vec<String>,
+    pub sink: Vec<SinkSpec>,
     /// Pace of `replay:` and `sim`: `1` real time (default), any factor (`2` = twice as
     /// fast), or `max` as fast as the engine takes them (lossless for replay).
     #[arg(long, default_value = "1", value_name = "1|max|FACTOR")]
@@ -150,7 +151,7 @@ pub fn chain_models(
 }
 
 /// A source, its rate and (when known up front) its channel count.
-struct SourceSpec {
+struct BuiltSource {
     source: Box<dyn Source>,
     rate_hz: f64,
     channels: Option<usize>,
@@ -163,84 +164,18 @@ fn build_source(
     args: &Args,
     channels: usize,
     unit: Option<wristemg_core::EmgUnit>,
-) -> Result<SourceSpec> {
+) -> Result<BuiltSource> {
     let speed = parse_speed(&args.speed)?;
-    let src = args.source.as_str();
-    if let Some(file) = src.strip_prefix("replay:") {
-        let path = PathBuf::from(file);
-        let rec = wristemg_io::read_recording(&path, &args.read.options()?)
-            .with_context(|| format!("reading {}", path.display()))?;
-        if let Some(u) = unit
-            && rec.meta.emg_unit != u
-        {
-            bail!(
-                "{}: its EMG is in {}, the models were trained on {} (declare the unit of a \
-                 generic CSV with --columns ...,unit=counts)",
-                path.display(),
-                rec.meta.emg_unit,
-                u
-            );
-        }
-        let mut replay = ReplaySource::from_recording(&rec, speed)?;
-        if let Some(n) = args.samples {
-            let mut v = replay.samples().to_vec();
-            v.truncate(n.min(usize::MAX as u64) as usize);
-            replay = ReplaySource::new(v, speed);
-        }
-        return Ok(SourceSpec {
-            lossless: speed.is_none(),
-            source: Box::new(replay),
-            rate_hz: rec.rate_hz,
-            channels: Some(rec.channels()),
-            what: format!(
-                "replay of {} ({} samples, {} channels, {} Hz)",
-                path.display(),
-                rec.len(),
-                rec.channels(),
-                rec.rate_hz
-            ),
-        });
-    }
-    if src == "sim" || src.starts_with("sim:") {
-        let seed = match src.strip_prefix("sim:") {
-            Some(s) => s
-                .parse::<u64>()
-                .with_context(|| format!("--source {src}: the seed must be an integer"))?,
-            None => 1,
-        };
-        let cfg = wristemg_sim::SimConfig {
-            subjects: 1,
-            seed,
-            ..wristemg_sim::SimConfig::default()
-        };
-        let mut live = wristemg_sim::LiveSim::session(&cfg, 0, Hand::Right)?;
-        let rate = live.rate_hz();
-        let mut left = args.samples;
-        let next = move || {
-            if let Some(n) = left.as_mut() {
-                if *n == 0 {
-                    return None;
-                }
-                *n -= 1;
-            }
-            let f = live.next_frame()?;
-            Sample::new(f.time_s, f.index, &f.emg, Some(f.force_n)).ok()
-        };
-        return Ok(SourceSpec {
-            lossless: speed.is_none(),
-            source: Box::new(FnSource::new(next, speed)),
-            rate_hz: rate,
-            channels: Some(wristemg_sim::CHANNELS),
-            what: format!("simulator (seed {seed}, subject S01, right forearm, {rate} Hz)"),
-        });
-    }
-    if args.samples.is_some() {
+    if args.samples.is_some() && !args.source.is_offline() {
         bail!("--samples applies to replay: and sim sources only");
     }
     let rate = args.rate;
-    if !(rate.is_finite() && rate > 0.0) {
-        bail!("--rate {rate}: expected a rate > 0 Hz");
-    }
+    let live_rate = || -> Result<f64> {
+        if !(rate.is_finite() && rate > 0.0) {
+            bail!("--rate {rate}: expected a rate > 0 Hz");
+        }
+        Ok(rate)
+    };
     let stdin_source = |format: StreamFormat| -> Box<dyn Source> {
         Box::new(ReaderSource::new(
             std::io::BufReader::new(std::io::stdin()),
@@ -249,61 +184,118 @@ fn build_source(
             None,
         ))
     };
-    match src {
-        "stdin" | "stdin:csv" => Ok(SourceSpec {
-            lossless: false,
-            source: stdin_source(StreamFormat::Csv { channels }),
-            rate_hz: rate,
-            channels: None,
-            what: format!("CSV lines on stdin ({channels} channels, {rate} Hz)"),
-        }),
-        "stdin:binary" => Ok(SourceSpec {
-            lossless: false,
-            source: stdin_source(StreamFormat::Binary),
-            rate_hz: rate,
-            channels: None,
-            what: format!("binary frames on stdin ({rate} Hz)"),
-        }),
-        _ => match src.strip_prefix("udp:") {
-            Some(addr) => {
-                // A bare port binds loopback only.
-                let addr = if addr.parse::<u16>().is_ok() {
-                    format!("127.0.0.1:{addr}")
-                } else {
-                    addr.to_string()
-                };
-                let udp = UdpSource::bind(&addr, None)?.allow(args.allow_from.iter().copied());
-                let local = udp.local_addr()?;
-                let senders = if args.allow_from.is_empty() {
-                    "loopback senders only".to_string()
-                } else {
-                    format!(
-                        "loopback and {}",
-                        args.allow_from
-                            .iter()
-                            .map(|n| n.to_string())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
-                };
-                Ok(SourceSpec {
-                    lossless: false,
-                    source: Box::new(udp),
-                    rate_hz: rate,
-                    channels: None,
-                    what: format!("binary frames on udp {local}, {senders} ({rate} Hz)"),
-                })
+    Ok(match &args.source {
+        SourceSpec::Replay(path) => {
+            let rec = wristemg_io::read_recording(path, &args.read.options()?)
+                .with_context(|| format!("reading {}", path.display()))?;
+            if let Some(u) = unit
+                && rec.meta.emg_unit != u
+            {
+                bail!(
+                    "{}: its EMG is in {}, the models were trained on {} (declare the unit of \
+                     a generic CSV with --columns ...,unit=counts)",
+                    path.display(),
+                    rec.meta.emg_unit,
+                    u
+                );
             }
-            None => bail!(
-                "--source {src}: expected replay:FILE, stdin, stdin:binary, udp:PORT, \
-                 udp:HOST:PORT or sim"
-            ),
-        },
-    }
+            let mut replay = ReplaySource::from_recording(&rec, speed)?;
+            if let Some(n) = args.samples {
+                let mut v = replay.samples().to_vec();
+                v.truncate(usize::try_from(n).unwrap_or(usize::MAX));
+                replay = ReplaySource::new(v, speed);
+            }
+            BuiltSource {
+                lossless: speed.is_none(),
+                source: Box::new(replay),
+                rate_hz: rec.rate_hz,
+                channels: Some(rec.channels()),
+                what: format!(
+                    "replay of {} ({} samples, {} channels, {} Hz)",
+                    path.display(),
+                    rec.len(),
+                    rec.channels(),
+                    rec.rate_hz
+                ),
+            }
+        }
+        SourceSpec::Sim(seed) => {
+            let seed = *seed;
+            let cfg = wristemg_sim::SimConfig {
+                subjects: 1,
+                seed,
+                ..wristemg_sim::SimConfig::default()
+            };
+            let mut live = wristemg_sim::LiveSim::session(&cfg, 0, Hand::Right)?;
+            let rate = live.rate_hz();
+            let mut left = args.samples;
+            let next = move || {
+                if let Some(n) = left.as_mut() {
+                    if *n == 0 {
+                        return None;
+                    }
+                    *n -= 1;
+                }
+                let f = live.next_frame()?;
+                Sample::new(f.time_s, f.index, &f.emg, Some(f.force_n)).ok()
+            };
+            BuiltSource {
+                lossless: speed.is_none(),
+                source: Box::new(FnSource::new(next, speed)),
+                rate_hz: rate,
+                channels: Some(wristemg_sim::CHANNELS),
+                what: format!("simulator (seed {seed}, subject S01, right forearm, {rate} Hz)"),
+            }
+        }
+        SourceSpec::StdinCsv => {
+            let rate = live_rate()?;
+            BuiltSource {
+                lossless: false,
+                source: stdin_source(StreamFormat::Csv { channels }),
+                rate_hz: rate,
+                channels: None,
+                what: format!("CSV lines on stdin ({channels} channels, {rate} Hz)"),
+            }
+        }
+        SourceSpec::StdinBinary => {
+            let rate = live_rate()?;
+            BuiltSource {
+                lossless: false,
+                source: stdin_source(StreamFormat::Binary),
+                rate_hz: rate,
+                channels: None,
+                what: format!("binary frames on stdin ({rate} Hz)"),
+            }
+        }
+        SourceSpec::Udp(addr) => {
+            let rate = live_rate()?;
+            let udp = UdpSource::bind(addr, None)?.allow(args.allow_from.iter().copied());
+            let local = udp.local_addr()?;
+            let senders = if args.allow_from.is_empty() {
+                "loopback senders only".to_string()
+            } else {
+                format!(
+                    "loopback and {}",
+                    args.allow_from
+                        .iter()
+                        .map(|n| n.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            BuiltSource {
+                lossless: false,
+                source: Box::new(udp),
+                rate_hz: rate,
+                channels: None,
+                what: format!("binary frames on udp {local}, {senders} ({rate} Hz)"),
+            }
+        }
+    })
 }
 
-fn build_sinks(specs: &[String]) -> Result<Vec<Box<dyn RecordSink>>> {
-    let default = ["stdout".to_string()];
+fn build_sinks(specs: &[SinkSpec]) -> Result<Vec<Box<dyn RecordSink>>> {
+    let default = [SinkSpec::Stdout];
     let specs = if specs.is_empty() {
         &default[..]
     } else {
@@ -312,15 +304,11 @@ fn build_sinks(specs: &[String]) -> Result<Vec<Box<dyn RecordSink>>> {
     specs
         .iter()
         .map(|s| -> Result<Box<dyn RecordSink>> {
-            if s == "stdout" {
-                Ok(Box::new(JsonLinesSink::new(std::io::stdout())))
-            } else if let Some(file) = s.strip_prefix("csv:") {
-                Ok(Box::new(CsvSink::create(std::path::Path::new(file))?))
-            } else if let Some(addr) = s.strip_prefix("udp:") {
-                Ok(Box::new(UdpSink::connect(addr)?))
-            } else {
-                bail!("--sink {s}: expected stdout, csv:FILE or udp:HOST:PORT")
-            }
+            Ok(match s {
+                SinkSpec::Stdout => Box::new(JsonLinesSink::new(std::io::stdout())),
+                SinkSpec::Csv(file) => Box::new(CsvSink::create(file)?),
+                SinkSpec::Udp(addr) => Box::new(UdpSink::connect(addr)?),
+            })
         })
         .collect()
 }
@@ -458,8 +446,8 @@ pub const EXIT_SINK: i32 = 5;
 pub const EXIT_HUNG: i32 = 6;
 
 /// The most serious way the run went wrong, if any.
-fn outcome(r: &RunReport, sinks: &[String]) -> Option<RunFailure> {
-    let sink_name = |i: usize| sinks.get(i).map_or("stdout", |s| s.as_str()).to_string();
+fn outcome(r: &RunReport, sinks: &[SinkSpec]) -> Option<RunFailure> {
+    let sink_name = |i: usize| sinks.get(i).map_or("stdout".to_string(), |s| s.to_string());
     if r.stop == StopReason::EngineHung {
         return Some(RunFailure {
             code: EXIT_HUNG,

@@ -1,0 +1,209 @@
+//! The textual names of sources and sinks (`wristemg run --source SRC --sink SNK`), parsed
+//! here so that every front end spells them the same way.
+//!
+//! | spec | meaning |
+//! | --- | --- |
+//! | `replay:FILE` | a recording file, replayed at its own timestamps |
+//! | `stdin`, `stdin:csv` | CSV lines on standard input ([`crate::source::StreamFormat::Csv`]) |
+//! | `stdin:binary` | binary frames on standard input (`PROTOCOL.md`) |
+//! | `udp:PORT` | binary frames, one per datagram, bound on 127.0.0.1 |
+//! | `udp:HOST:PORT` | the same, bound on `HOST` |
+//! | `sim`, `sim:SEED` | the simulator, live (seed 1 by default) |
+//!
+//! Sinks: `stdout` (JSON lines), `csv:FILE`, `udp:HOST:PORT` (one JSON object per datagram).
+//!
+//! Building the source itself is the caller's business for `replay:` and `sim` (reading a
+//! recording or running the simulator needs crates the real-time side does not depend on).
+
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+/// Where samples come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceSpec {
+    /// A recording file.
+    Replay(PathBuf),
+    /// CSV lines on standard input.
+    StdinCsv,
+    /// Binary frames on standard input.
+    StdinBinary,
+    /// Binary frames over UDP, bound on this address (`HOST:PORT`; a bare port was turned
+    /// into `127.0.0.1:PORT`).
+    Udp(String),
+    /// The simulator with this seed.
+    Sim(u64),
+}
+
+/// A source or sink spec that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{given}': expected {expected}")]
+pub struct SpecError {
+    /// What was given (at most 80 characters of it).
+    pub given: String,
+    /// What is accepted.
+    pub expected: &'static str,
+}
+
+const SOURCES: &str = "replay:FILE, stdin, stdin:binary, udp:PORT, udp:HOST:PORT, sim or sim:SEED";
+const SINKS: &str = "stdout, csv:FILE or udp:HOST:PORT";
+
+fn err(given: &str, expected: &'static str) -> SpecError {
+    SpecError {
+        given: crate::clip_text(given, 80),
+        expected,
+    }
+}
+
+impl FromStr for SourceSpec {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Some(file) = s.strip_prefix("replay:") {
+            if file.is_empty() {
+                return Err(err(s, SOURCES));
+            }
+            return Ok(SourceSpec::Replay(PathBuf::from(file)));
+        }
+        if let Some(addr) = s.strip_prefix("udp:") {
+            if addr.parse::<u16>().is_ok() {
+                return Ok(SourceSpec::Udp(format!("127.0.0.1:{addr}")));
+            }
+            // HOST:PORT with a numeric port (IPv6 hosts in brackets).
+            let ok = addr
+                .rsplit_once(':')
+                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok());
+            return if ok {
+                Ok(SourceSpec::Udp(addr.to_string()))
+            } else {
+                Err(err(s, SOURCES))
+            };
+        }
+        match s {
+            "stdin" | "stdin:csv" => Ok(SourceSpec::StdinCsv),
+            "stdin:binary" => Ok(SourceSpec::StdinBinary),
+            "sim" => Ok(SourceSpec::Sim(1)),
+            _ => match s.strip_prefix("sim:").map(str::parse::<u64>) {
+                Some(Ok(seed)) => Ok(SourceSpec::Sim(seed)),
+                _ => Err(err(s, SOURCES)),
+            },
+        }
+    }
+}
+
+impl fmt::Display for SourceSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SourceSpec::Replay(p) => write!(f, "replay:{}", p.display()),
+            SourceSpec::StdinCsv => f.write_str("stdin"),
+            SourceSpec::StdinBinary => f.write_str("stdin:binary"),
+            SourceSpec::Udp(a) => write!(f, "udp:{a}"),
+            SourceSpec::Sim(seed) => write!(f, "sim:{seed}"),
+        }
+    }
+}
+
+impl SourceSpec {
+    /// True for the sources that are files or generators rather than live streams: they
+    /// can be paced or run as fast as the engine takes them.
+    pub fn is_offline(&self) -> bool {
+        matches!(self, SourceSpec::Replay(_) | SourceSpec::Sim(_))
+    }
+}
+
+/// Where records go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SinkSpec {
+    /// JSON lines on standard output.
+    Stdout,
+    /// A CSV file (created or truncated).
+    Csv(PathBuf),
+    /// One JSON object per datagram to `HOST:PORT`.
+    Udp(String),
+}
+
+impl FromStr for SinkSpec {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "stdout" {
+            return Ok(SinkSpec::Stdout);
+        }
+        if let Some(file) = s.strip_prefix("csv:")
+            && !file.is_empty()
+        {
+            return Ok(SinkSpec::Csv(PathBuf::from(file)));
+        }
+        if let Some(addr) = s.strip_prefix("udp:")
+            && addr
+                .rsplit_once(':')
+                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok())
+        {
+            return Ok(SinkSpec::Udp(addr.to_string()));
+        }
+        Err(err(s, SINKS))
+    }
+}
+
+impl fmt::Display for SinkSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SinkSpec::Stdout => f.write_str("stdout"),
+            SinkSpec::Csv(p) => write!(f, "csv:{}", p.display()),
+            SinkSpec::Udp(a) => write!(f, "udp:{a}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sources_parse_and_print_back() {
+        let cases = [
+            ("replay:a/b.csv", SourceSpec::Replay("a/b.csv".into())),
+            ("stdin", SourceSpec::StdinCsv),
+            ("stdin:csv", SourceSpec::StdinCsv),
+            ("stdin:binary", SourceSpec::StdinBinary),
+            ("udp:9000", SourceSpec::Udp("127.0.0.1:9000".into())),
+            ("udp:0.0.0.0:9000", SourceSpec::Udp("0.0.0.0:9000".into())),
+            ("udp:[::1]:9000", SourceSpec::Udp("[::1]:9000".into())),
+            ("sim", SourceSpec::Sim(1)),
+            ("sim:42", SourceSpec::Sim(42)),
+        ];
+        for (text, want) in cases {
+            let got: SourceSpec = text.parse().unwrap();
+            assert_eq!(got, want, "{text}");
+            assert_eq!(got.to_string().parse::<SourceSpec>().unwrap(), want);
+        }
+        for bad in [
+            "",
+            "replay:",
+            "udp:",
+            "udp:x",
+            "udp:host:99999",
+            "sim:x",
+            "file.csv",
+        ] {
+            let e = bad.parse::<SourceSpec>().unwrap_err();
+            assert!(e.to_string().contains("expected replay:FILE"), "{bad}: {e}");
+        }
+        let long = "x".repeat(10_000);
+        assert!(long.parse::<SourceSpec>().unwrap_err().to_string().len() < 300);
+    }
+
+    #[test]
+    fn sinks_parse_and_print_back() {
+        for (text, want) in [
+            ("stdout", SinkSpec::Stdout),
+            ("csv:out.csv", SinkSpec::Csv("out.csv".into())),
+            ("udp:127.0.0.1:9001", SinkSpec::Udp("127.0.0.1:9001".into())),
+        ] {
+            let got: SinkSpec = text.parse().unwrap();
+            assert_eq!(got, want);
+            assert_eq!(got.to_string().parse::<SinkSpec>().unwrap(), want);
+        }
+        for bad in ["", "csv:", "udp:9001", "file.csv", "stderr"] {
+            assert!(bad.parse::<SinkSpec>().is_err(), "{bad}");
+        }
+    }
+}
