@@ -2,6 +2,7 @@
 
 use crate::screen::{Screen, ScreenScratch};
 use crate::{LearnError, Matrix};
+#[cfg(feature = "parallel")]
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -813,7 +814,8 @@ impl Knn {
         self.vote(&nb, &mut votes)
     }
 
-    /// Predicts every row of `x`, in parallel (rayon), one scratch per worker.
+    /// Predicts every row of `x`: in parallel (rayon, one scratch per worker) with the
+    /// `parallel` feature (the default), else on this thread; the results are the same.
     ///
     /// # Panics
     /// If `x.cols != dims()`.
@@ -834,14 +836,22 @@ impl Knn {
             };
             x.rows
         ];
-        out.par_chunks_mut(256).enumerate().for_each_init(
-            || self.scratch(),
-            |s, (c, chunk)| {
-                for (j, o) in chunk.iter_mut().enumerate() {
-                    *o = self.predict_into(x.row(c * 256 + j), s);
-                }
-            },
-        );
+        let chunk = |s: &mut KnnScratch, (c, chunk): (usize, &mut [KnnPrediction])| {
+            for (j, o) in chunk.iter_mut().enumerate() {
+                *o = self.predict_into(x.row(c * 256 + j), s);
+            }
+        };
+        #[cfg(feature = "parallel")]
+        out.par_chunks_mut(256)
+            .enumerate()
+            .for_each_init(|| self.scratch(), chunk);
+        #[cfg(not(feature = "parallel"))]
+        {
+            let mut s = self.scratch();
+            out.chunks_mut(256)
+                .enumerate()
+                .for_each(|c| chunk(&mut s, c));
+        }
         out
     }
 }

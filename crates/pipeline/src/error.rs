@@ -1,5 +1,6 @@
 //! The pipeline crate's one error type.
 
+use wristemg_chain::ChainError;
 use wristemg_core::CoreError;
 use wristemg_dsp::DspError;
 use wristemg_learn::LearnError;
@@ -87,6 +88,43 @@ impl PipelineError {
         PipelineError::Learn {
             context: context.into(),
             source,
+        }
+    }
+}
+
+/// The chain's errors keep their meaning here: a setting stays [`PipelineError::Setting`], a
+/// model file [`PipelineError::ModelFile`] (its field, if any, leads the reason as
+/// `field <path>: ...`, so the message is the chain's own), a mismatch
+/// [`PipelineError::Mismatch`], and so on; an inconsistent model is [`PipelineError::Data`].
+impl From<ChainError> for PipelineError {
+    fn from(e: ChainError) -> Self {
+        match e {
+            ChainError::Setting {
+                name,
+                value,
+                expected,
+            } => PipelineError::Setting {
+                name,
+                value,
+                expected,
+            },
+            ChainError::ModelFile {
+                path,
+                field,
+                reason,
+            } => PipelineError::ModelFile {
+                path,
+                reason: match field {
+                    Some(f) => format!("field {f}: {reason}"),
+                    None => reason,
+                },
+            },
+            ChainError::Mismatch { path, reason } => PipelineError::Mismatch { path, reason },
+            ChainError::Dsp { context, source } => PipelineError::Dsp { context, source },
+            ChainError::Learn { context, source } => PipelineError::Learn { context, source },
+            ChainError::Features(e) => PipelineError::Features(e.to_string()),
+            // `Model` and any later variant: the chain's message, whole.
+            other => PipelineError::Data(other.to_string()),
         }
     }
 }

@@ -12,9 +12,12 @@
 //! Model (a Fitted plus settings) -> OnlineChain::push(raw frame) -> Estimate
 //! ```
 //!
-//! Principal types: [`ChainConfig`] (every setting; [`ChainConfig::reference`] is the
-//! reference implementation's), [`StudyData`], [`run_study`] / [`StudyResult`], [`Model`]
-//! (the model file), [`OnlineChain`] (per-sample, allocation-free).
+//! Principal types: [`StudyData`], [`run_study`] / [`StudyResult`], [`train()`] and
+//! [`predict_recording`]. The per-sample chain they build on lives in `wristemg-chain` and is
+//! re-exported here under its former paths ([`chain`], [`config`], [`model`] and the crate
+//! root): [`ChainConfig`] (every setting; [`ChainConfig::reference`] is the reference
+//! implementation's), [`Model`] (the model file), [`OnlineChain`] (per-sample,
+//! allocation-free), [`ChainError`] (converted into [`PipelineError`]).
 //!
 //! # Conventions
 //! - Channels are 0-based in code and 1-based in [`StudyResult`] rankings and labels.
@@ -32,15 +35,17 @@ mod error;
 pub mod labels;
 pub mod model;
 pub mod prepare;
+pub mod simulated;
 pub mod study;
 pub mod train;
 
-pub use chain::{ChainFault, Estimate, FeatureStage, OnlineChain, SCORE_LIMIT};
-pub use config::{
-    ChainConfig, FeatureConfig, FilterMode, ModelConfig, NormSource, PreprocessConfig,
-};
 pub use data::{Selection, StudyData};
 pub use error::PipelineError;
-pub use model::{Fitted, Model, ModelHead, Task, TrainingSummary};
+pub use simulated::sim_models;
 pub use study::{ChannelSet, Metric, SchemeSpec, StudyOptions, StudyResult, run_study};
 pub use train::{PredictionRow, TrainOptions, predict_recording, train};
+pub use wristemg_chain::{
+    ChainConfig, ChainError, ChainFault, Estimate, FeatureConfig, FeatureStage, FilterMode, Fitted,
+    Model, ModelConfig, ModelHead, NormSource, OnlineChain, PreprocessConfig, SCORE_LIMIT, Task,
+    TrainingSummary,
+};

@@ -7,16 +7,7 @@ use std::sync::Arc;
 use wristemg_core::{Gesture, Recording, Signals};
 use wristemg_dsp::{Envelope, butterworth_lowpass, decimate, filtfilt_signals, rectify_frame};
 
-/// The down-sampling factor that takes `rate_hz` to `target_hz`: the nearest integer ratio
-/// when the input is at least 1.5 times faster, else 1 (the pilot logs, about 90-100 Hz,
-/// stay as logged).
-pub fn decimation_factor(rate_hz: f64, target_hz: f64) -> usize {
-    if rate_hz >= 1.5 * target_hz {
-        (rate_hz / target_hz).round().max(1.0) as usize
-    } else {
-        1
-    }
-}
+pub use wristemg_chain::decimation_factor;
 
 /// One recording ready for feature extraction.
 #[derive(Debug, Clone)]

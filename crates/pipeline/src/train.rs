@@ -244,7 +244,9 @@ pub fn predict_recording(
     let src = rec.meta.source.display().to_string();
     let mut chain =
         OnlineChain::new(model.clone(), rec.rate_hz, rec.channels()).map_err(|e| match e {
-            PipelineError::Mismatch { reason, .. } => PipelineError::Mismatch { path: src, reason },
+            crate::ChainError::Mismatch { reason, .. } => {
+                PipelineError::Mismatch { path: src, reason }
+            }
             other => PipelineError::Data(format!("recording {src}: {other}")),
         })?;
     let factor =

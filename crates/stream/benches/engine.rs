@@ -3,7 +3,7 @@
 //! Parameters: channel count (3 = the paper's set-up, the mRMR top 3; 8 = the whole Myo).
 //!
 //! The real models are trained in the set-up, outside the timed closure, on one simulated
-//! subject (both forearms, 28 256 KNN training points: `testing::sim_models`, seed 1) and, as
+//! subject (both forearms, 28 256 KNN training points: `wristemg_pipeline::sim_models`, seed 1) and, as
 //! a second training-set size, on pilot participant P1's static recordings (3 144 points);
 //! the replay is fresh simulated data at 200 Hz (P1's dynamic file at 100 Hz for the pilot
 //! models). One criterion iteration is one sample; at 200 Hz every second sample is skipped
@@ -14,8 +14,9 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use std::hint::black_box;
 use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::Recording;
+use wristemg_pipeline::sim_models;
 use wristemg_pipeline::{ChainConfig, Model, Selection, Task, TrainOptions};
-use wristemg_stream::testing::{MockModel, chain_engine, sim_models, synthetic};
+use wristemg_stream::testing::{MockModel, chain_engine, synthetic};
 use wristemg_stream::{Engine, EngineConfig, Sample};
 
 fn bench_process_sample(c: &mut Criterion) {

@@ -1,4 +1,4 @@
-//! [`ChainModel`]: a trained pipeline model ([`wristemg_pipeline::Model`]) run by the engine.
+//! [`ChainModel`]: a trained pipeline model ([`wristemg_chain::Model`]) run by the engine.
 //!
 //! The adapter wraps the pipeline's [`OnlineChain`] (pick channels -> down-sample -> envelope
 //! -> window features -> standardise -> PCA -> KNN or regression tree -> causal 1 Hz
@@ -27,13 +27,13 @@
 //!   differ. The negative part is clipped because a force below the relaxed level cannot drive
 //!   the exoskeleton backwards; the causal low-pass can undershoot zero after a release.
 //!
-//! Nothing here allocates after [`ChainModel::new`]; the pipeline's `OnlineChain::push` is
+//! Nothing here allocates after [`ChainModel::new`]; the chain's `OnlineChain::push` is
 //! allocation-free (tested with real models in `tests/chain.rs`).
 
 use crate::{Estimate, MAX_CHANNELS, SampleModel, StreamError};
 use std::path::Path;
+use wristemg_chain::{Model, OnlineChain, Task};
 use wristemg_core::Gesture;
-use wristemg_pipeline::{Model, OnlineChain, Task};
 
 /// Reads a model file: [`Model::load`] (format tag, version and channel checks), with its
 /// error as a [`StreamError`]. `Model::load` parses the file as a stream, so an 8-channel KNN
@@ -42,7 +42,12 @@ pub fn load_model(path: &Path) -> Result<Model, StreamError> {
     Model::load(path).map_err(|e| StreamError::Model {
         path: path.display().to_string(),
         reason: match e {
-            wristemg_pipeline::PipelineError::ModelFile { reason, .. } => reason,
+            wristemg_chain::ChainError::ModelFile {
+                field: Some(field),
+                reason,
+                ..
+            } => format!("field {field}: {reason}"),
+            wristemg_chain::ChainError::ModelFile { reason, .. } => reason,
             other => other.to_string(),
         },
     })
@@ -55,7 +60,7 @@ pub struct ChainModel {
     channels: usize,
     force_scale: f64,
     current: Estimate,
-    last: wristemg_pipeline::Estimate,
+    last: wristemg_chain::Estimate,
 }
 
 impl std::fmt::Debug for ChainModel {
@@ -94,7 +99,7 @@ impl ChainModel {
             channels,
             force_scale: 1.0,
             current: Estimate::default(),
-            last: wristemg_pipeline::Estimate::default(),
+            last: wristemg_chain::Estimate::default(),
         })
     }
 
@@ -137,7 +142,7 @@ impl ChainModel {
     }
 
     /// The chain's raw output for the last sample it kept (pipeline units).
-    pub fn last_chain_estimate(&self) -> &wristemg_pipeline::Estimate {
+    pub fn last_chain_estimate(&self) -> &wristemg_chain::Estimate {
         &self.last
     }
 
@@ -145,11 +150,11 @@ impl ChainModel {
     pub fn reset(&mut self) {
         self.chain.reset();
         self.current = Estimate::default();
-        self.last = wristemg_pipeline::Estimate::default();
+        self.last = wristemg_chain::Estimate::default();
     }
 
     /// Maps the chain's output to the engine's [`Estimate`].
-    fn map(&self, e: &wristemg_pipeline::Estimate) -> Estimate {
+    fn map(&self, e: &wristemg_chain::Estimate) -> Estimate {
         if e.fault.is_some() {
             // A stage produced something unusable: no gesture, no force, and the engine
             // latches a model fault.

@@ -10,11 +10,11 @@
 //! watchdog. All I/O (reading, parsing, pacing, formatting, writing) happens in the source and
 //! sink threads, which may block. Worst-case cost per sample is O(channels) for the checks plus
 //! the models' own cost plus O(M) for the controller's vote over M predictions plus one push per
-//! sink; with the mock model of [`testing`] that is well under a microsecond
+//! sink; with the mock model of `testing` (feature `testing`) that is well under a microsecond
 //! (`benches/engine.rs`).
 //!
 //! Principal types: [`Sample`] (fixed size, `Copy`), [`SampleModel`] and [`Estimate`] (what a
-//! fitted model does per sample), [`ChainModel`] (a trained `wristemg_pipeline::Model` as a
+//! fitted model does per sample), [`ChainModel`] (a trained `wristemg_chain::Model` as a
 //! `SampleModel`; its hold / not-ready / force-unit conventions are in [`chain`]),
 //! [`Engine`] and [`EngineConfig`], [`OutputRecord`],
 //! [`LatencyStats`]; the sources in [`source`] ([`source::ReplaySource`],
@@ -65,6 +65,7 @@ mod latency;
 pub mod safety;
 pub mod sink;
 pub mod source;
+#[cfg(feature = "testing")]
 pub mod testing;
 
 pub use chain::{ChainModel, load_model};

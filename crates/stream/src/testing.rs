@@ -1,7 +1,8 @@
 //! Test doubles shared by this crate's tests, benches and doc examples: a mock model, a
-//! collecting sink, a deterministic synthetic signal, and real pipeline models trained on a
-//! simulated subject ([`sim_models`]) and an engine around such models
-//! ([`chain_engine`]). Not for production use.
+//! collecting sink, a deterministic synthetic signal, and an engine around trained models
+//! ([`chain_engine`]). Compiled only with the opt-in cargo feature `testing` (this crate's
+//! own tests, benches and doc examples turn it on); not for production use. Models trained
+//! on a simulated subject are `wristemg_pipeline::sim_models`.
 
 use crate::sink::RecordSink;
 use crate::{
@@ -9,8 +10,8 @@ use crate::{
     StreamError,
 };
 use std::sync::{Arc, Mutex};
-use wristemg_core::{Dataset, Gesture, Hand, Recording};
-use wristemg_pipeline::{ChainConfig, Model, Selection, Task, TrainOptions};
+use wristemg_chain::Model;
+use wristemg_core::Gesture;
 
 /// The gesture the mock model reports when channel `c` dominates: `GESTURE_OF_CHANNEL[c % 6]`.
 pub const GESTURE_OF_CHANNEL: [Gesture; 6] = [
@@ -190,57 +191,4 @@ pub fn relaxed(cfg: EngineConfig) -> EngineConfig {
         },
         ..cfg
     }
-}
-
-/// Real GR and FE models trained on one simulated subject (seed `seed`, both forearms, the
-/// simulator's 200 Hz, 8 channels), plus fresh recordings of that subject to replay: its right
-/// forearm's six protocol recordings drawn from seed `seed + 1` (other timing and noise).
-/// `channels`: how many channels the models use (the mRMR top `channels` of the 8, as
-/// `wristemg train` picks them), so 3 gives the paper's set-up and 8 the whole armband. Used
-/// by the benches and by `wristemg bench latency` when no models are given.
-pub fn sim_models(
-    channels: usize,
-    seed: u64,
-) -> Result<(Model, Model, Vec<Recording>), StreamError> {
-    let err = |what: &str, e: String| StreamError::Setup(format!("{what}: {e}"));
-    let sim = wristemg_sim::SimConfig {
-        subjects: 1,
-        seed,
-        ..wristemg_sim::SimConfig::default()
-    };
-    let recordings =
-        wristemg_sim::simulate_cohort(&sim).map_err(|e| err("simulating", e.to_string()))?;
-    let ds = Dataset {
-        format: "sim".into(),
-        recordings,
-        ..Dataset::default()
-    };
-    let cfg = ChainConfig::reference();
-    let train = |task: Task| {
-        let opts = TrainOptions {
-            task,
-            channels: None,
-            top: channels,
-            cv: None,
-            data_path: "simulated".into(),
-        };
-        wristemg_pipeline::train(&cfg, &ds, &Selection::default(), &opts).map_err(|e| {
-            err(
-                &format!("training the {} model", task.name()),
-                e.to_string(),
-            )
-        })
-    };
-    let gr = train(Task::Gr)?;
-    let fe = train(Task::Fe)?;
-    let replay_cfg = wristemg_sim::SimConfig {
-        seed: seed.wrapping_add(1),
-        ..sim
-    };
-    let replay = wristemg_sim::Task::PROTOCOL
-        .iter()
-        .map(|&t| wristemg_sim::simulate_recording(&replay_cfg, 0, Hand::Right, t))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| err("simulating the replay", e.to_string()))?;
-    Ok((gr, fe, replay))
 }

@@ -158,7 +158,7 @@ fn latency(args: LatencyArgs) -> Result<()> {
              simulated subject (seed {})",
             args.channels, args.seed
         );
-        let (g, f, recs) = wristemg_stream::testing::sim_models(args.channels, args.seed)?;
+        let (g, f, recs) = wristemg_pipeline::sim_models(args.channels, args.seed)?;
         (Some(g), Some(f), Some(recs))
     } else {
         let gr = args
@@ -358,7 +358,7 @@ fn soak(args: SoakArgs) -> Result<()> {
          (seed {})",
         args.seed
     );
-    let (gr, fe, _) = wristemg_stream::testing::sim_models(channels, args.seed)?;
+    let (gr, fe, _) = wristemg_pipeline::sim_models(channels, args.seed)?;
     let cfg = wristemg_sim::SimConfig {
         subjects: 1,
         seed: args.seed.wrapping_add(1),

@@ -85,7 +85,7 @@ impl ChainArgs {
             );
         }
         c.model.mrmr_bins = self.mrmr_bins;
-        if let Err(wristemg_pipeline::PipelineError::Setting {
+        if let Err(wristemg_pipeline::ChainError::Setting {
             name,
             value,
             expected,

@@ -1,0 +1,723 @@
+//! Fitted models and the model file.
+//!
+//! A model file is JSON: `{"format": "wristemg-model", "version": 4, ...}` holding the whole
+//! pipeline: the settings, the input's channel count, rate and EMG unit, the channels used
+//! (0-based), the normalisation constants, the standardiser, the PCA, and the KNN's training
+//! set or the tree, a summary of the training data and its cross-validated metrics, and last
+//! a `checksum`.
+//!
+//! # What loading checks
+//! [`Model::load`] refuses, with a message naming the file and the field, any file that
+//! the engine could not run safely:
+//! - shapes end to end: the feature specification's length for the channels used equals
+//!   the standardiser's dimension and the PCA's input dimension; the PCA's components equal
+//!   the KNN's or the tree's dimension; the KNN's training matrix is `rows x cols` long;
+//! - the tree is acyclic with every index in range (children after their parent, one parent
+//!   each) and every split feature below its dimension;
+//! - every number is finite, every scale (normalisation constant, standardiser) positive,
+//!   every setting in its range ([`ChainConfig::validate`]), the channels distinct and below
+//!   the input's count;
+//! - the KNN's labels are in the model's class list and `k` is at most the training size;
+//! - the `checksum`: SHA-256 (lower-case hex) of the model's canonical serialisation, the
+//!   compact JSON `serde_json` writes for every field but `checksum`, in the order of
+//!   [`Model`]'s fields ([`Model::content_checksum`]). [`Model::save`] writes that JSON with
+//!   `,"checksum":"<hex>"` added last, so a file ends with that fixed-length trailer and
+//!   loading hashes the file's own bytes before it (plus the closing `}`): any changed byte
+//!   anywhere, a corruption or a hand edit (even one that reformats or renames an ignored
+//!   key), is refused. The structural checks run first, so an inconsistent file names the
+//!   field at fault; a consistent but altered one names `checksum`.
+//!
+//! Loading is streamed: the file is parsed straight from a buffered reader (no text copy, no
+//! JSON tree), and hashed 8 KB at a time.
+//!
+//! # Versions
+//! Only version 4 loads. Versions 2 and 3 (written before the model kept its EMG unit and a
+//! checksum) are refused with a message asking to retrain: their unit cannot be known, and
+//! a model applied to data of another unit predicts nonsense without a warning.
+
+use crate::config::ChainConfig;
+use crate::error::ChainError;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use wristemg_core::EmgUnit;
+use wristemg_learn::{Knn, KnnParams, Matrix, Pca, RegressionTree, Standardiser, TreeParams};
+
+/// The model file's format tag.
+pub const MODEL_FORMAT: &str = "wristemg-model";
+/// The model file's version, written by [`Model::save`].
+///
+/// - Version 1 files came from earlier builds.
+/// - Version 2: the head is externally tagged; the KNN also stored its search index.
+/// - Version 3: the KNN stores only its parameters, training set and labels; the index is
+///   rebuilt on loading.
+/// - Version 4: adds `emg_unit` (the unit of the training EMG, hence the device's range) and
+///   `checksum` (SHA-256 of the content). Older versions are refused: retrain them.
+pub const MODEL_VERSION: u32 = 4;
+
+/// The oldest version [`Model::load`] reads (only the current one: see the module docs).
+pub const MODEL_VERSION_OLDEST: u32 = 4;
+
+/// Largest input channel count a model may declare.
+pub const MAX_INPUT_CHANNELS: usize = 256;
+
+/// Gesture recognition or force estimation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Gesture recognition (KNN).
+    Gr,
+    /// Force estimation (regression tree).
+    Fe,
+}
+
+impl Task {
+    /// `gr` or `fe`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Gr => "gr",
+            Task::Fe => "fe",
+        }
+    }
+}
+
+impl std::str::FromStr for Task {
+    type Err = ChainError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "gr" => Ok(Task::Gr),
+            "fe" => Ok(Task::Fe),
+            _ => Err(ChainError::Setting {
+                name: "task",
+                value: s.into(),
+                expected: "gr (gesture recognition) or fe (force estimation)".into(),
+            }),
+        }
+    }
+}
+
+/// The model's last stage.
+///
+/// Serialised externally tagged (`{"gr": {...}}` / `{"fe": {...}}`): an internally tagged
+/// enum makes serde buffer the whole variant (about 32 bytes per number) before it can pick
+/// it, which took a 20 MB KNN model to 87 MB of resident memory on loading.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelHead {
+    /// KNN on the PCA scores.
+    Gr {
+        /// The classifier (holds its training set).
+        knn: Knn,
+        /// The class codes it was trained on.
+        classes: Vec<u8>,
+    },
+    /// Regression tree on the PCA scores; output in units of the training force's 95th
+    /// percentile above its minimum.
+    Fe {
+        /// The tree.
+        tree: RegressionTree,
+    },
+}
+
+/// Everything fitted on the training data.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Fitted {
+    /// Channels used, 0-based, in the order the features use them.
+    pub channels: Vec<usize>,
+    /// Normalisation constant of each used channel (envelope units).
+    pub scales: Vec<f64>,
+    /// Feature standardiser.
+    pub standardiser: Standardiser,
+    /// PCA.
+    pub pca: Pca,
+    /// The classifier or regressor.
+    pub head: ModelHead,
+}
+
+impl Fitted {
+    /// Fits standardiser, PCA and head on a feature matrix (rows = instances).
+    pub fn fit(
+        cfg: &ChainConfig,
+        channels: Vec<usize>,
+        scales: Vec<f64>,
+        mut x: Matrix,
+        target: Target<'_>,
+    ) -> Result<Self, ChainError> {
+        let standardiser =
+            Standardiser::fit(&x).map_err(|e| ChainError::learn("standardiser", e))?;
+        standardiser.transform(&mut x);
+        let pca = Pca::fit(&x, cfg.model.pca_variance).map_err(|e| ChainError::learn("pca", e))?;
+        let p = pca.transform(&x);
+        let head = match target {
+            Target::Classes(y) => {
+                let knn = Knn::fit(
+                    &p,
+                    y,
+                    KnnParams {
+                        k: cfg.model.knn_k,
+                        ..KnnParams::default()
+                    },
+                )
+                .map_err(|e| ChainError::learn("knn", e))?;
+                let mut classes = y.to_vec();
+                classes.sort_unstable();
+                classes.dedup();
+                ModelHead::Gr { knn, classes }
+            }
+            Target::Values(y) => {
+                let tree = RegressionTree::fit(
+                    &p,
+                    y,
+                    TreeParams {
+                        min_samples_leaf: cfg.model.tree_min_leaf,
+                        ..TreeParams::default()
+                    },
+                )
+                .map_err(|e| ChainError::learn("regression tree", e))?;
+                ModelHead::Fe { tree }
+            }
+        };
+        Ok(Self {
+            channels,
+            scales,
+            standardiser,
+            pca,
+            head,
+        })
+    }
+
+    /// Checks the fitted steps against each other and the settings (module docs, "What
+    /// loading checks"). `Err((field, reason))` names the field as a path below `fitted`.
+    pub fn check(
+        &self,
+        cfg: &ChainConfig,
+        task: Task,
+        input_channels: usize,
+    ) -> Result<(), (String, String)> {
+        let learn = |prefix: &str, e: wristemg_learn::LearnError| match e {
+            wristemg_learn::LearnError::Invalid { field, reason } => {
+                (format!("fitted.{prefix}.{field}"), reason)
+            }
+            other => (format!("fitted.{prefix}"), other.to_string()),
+        };
+        let k = self.channels.len();
+        if k == 0 {
+            return Err(("fitted.channels".into(), "no channel".into()));
+        }
+        for (i, &c) in self.channels.iter().enumerate() {
+            if c >= input_channels {
+                return Err((
+                    format!("fitted.channels[{i}]"),
+                    format!(
+                        "uses channel {} but declares {input_channels} input channels",
+                        c + 1
+                    ),
+                ));
+            }
+            if self.channels[..i].contains(&c) {
+                return Err((
+                    format!("fitted.channels[{i}]"),
+                    format!("channel {} is listed twice", c + 1),
+                ));
+            }
+        }
+        if self.scales.len() != k {
+            return Err((
+                "fitted.scales".into(),
+                format!(
+                    "{} normalisation constants for {k} channels: channels and normalisation \
+                     constants do not match",
+                    self.scales.len()
+                ),
+            ));
+        }
+        if let Some(i) = self
+            .scales
+            .iter()
+            .position(|s| !(s.is_finite() && *s > 0.0))
+        {
+            return Err((
+                format!("fitted.scales[{i}]"),
+                format!(
+                    "normalisation constant {} is not a positive finite number",
+                    self.scales[i]
+                ),
+            ));
+        }
+        self.standardiser
+            .check()
+            .map_err(|e| learn("standardiser", e))?;
+        let n_features = crate::online::feature_spec(&cfg.features).len(k);
+        if self.standardiser.dims() != n_features {
+            return Err((
+                "fitted.standardiser.mean".into(),
+                format!(
+                    "{} features, but the feature specification gives {n_features} for {k} \
+                     channels",
+                    self.standardiser.dims()
+                ),
+            ));
+        }
+        self.pca.check().map_err(|e| learn("pca", e))?;
+        if self.pca.dims() != n_features {
+            return Err((
+                "fitted.pca.mean".into(),
+                format!(
+                    "{} input dimensions, but the standardiser gives {n_features}",
+                    self.pca.dims()
+                ),
+            ));
+        }
+        let comps = self.pca.n_components();
+        match (&self.head, task) {
+            (ModelHead::Gr { knn, classes }, Task::Gr) => {
+                if knn.dims() != comps {
+                    return Err((
+                        "fitted.head.gr.knn.dims".into(),
+                        format!(
+                            "{} dimensions, but the PCA gives {comps} components",
+                            knn.dims()
+                        ),
+                    ));
+                }
+                if classes.is_empty() || classes.windows(2).any(|w| w[0] >= w[1]) {
+                    return Err((
+                        "fitted.head.gr.classes".into(),
+                        "expected a non-empty list of distinct class codes in increasing order"
+                            .into(),
+                    ));
+                }
+                if let Some(i) = knn
+                    .labels()
+                    .iter()
+                    .position(|l| classes.binary_search(l).is_err())
+                {
+                    return Err((
+                        format!("fitted.head.gr.knn.labels[{i}]"),
+                        format!(
+                            "class {} is not in the model's class list {classes:?}",
+                            knn.labels()[i]
+                        ),
+                    ));
+                }
+                if knn.k() > knn.n_train() {
+                    return Err((
+                        "fitted.head.gr.knn.k".into(),
+                        format!(
+                            "{} neighbours, but {} training instances",
+                            knn.k(),
+                            knn.n_train()
+                        ),
+                    ));
+                }
+            }
+            (ModelHead::Fe { tree }, Task::Fe) => {
+                tree.check().map_err(|e| learn("head.fe.tree", e))?;
+                if tree.dims() != comps {
+                    return Err((
+                        "fitted.head.fe.tree.dims".into(),
+                        format!(
+                            "{} dimensions, but the PCA gives {comps} components",
+                            tree.dims()
+                        ),
+                    ));
+                }
+            }
+            (_, t) => {
+                return Err((
+                    "fitted.head".into(),
+                    format!("the head does not match the task '{}'", t.name()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Standardises and projects one feature row into `out` (PCA scores).
+    pub fn project(&self, features: &[f64], out: &mut Vec<f64>) {
+        let mut z = features.to_vec();
+        self.standardiser.transform_row(&mut z);
+        out.resize(self.pca.n_components(), 0.0);
+        self.pca.transform_row_into(&z, out);
+    }
+}
+
+/// The training target.
+#[derive(Debug, Clone, Copy)]
+pub enum Target<'a> {
+    /// Class codes (GR).
+    Classes(&'a [u8]),
+    /// Normalised force (FE).
+    Values(&'a [f64]),
+}
+
+/// A summary of the data a model was trained on.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct TrainingSummary {
+    /// The data set's path.
+    pub data: String,
+    /// Subjects used.
+    pub subjects: Vec<String>,
+    /// Tasks used.
+    pub tasks: Vec<String>,
+    /// Recordings used.
+    pub recordings: usize,
+    /// Training instances.
+    pub instances: usize,
+    /// Instances per class (GR).
+    pub class_counts: std::collections::BTreeMap<String, usize>,
+    /// PCA components kept.
+    pub pca_components: usize,
+    /// How the channels were chosen (`given`, `mrmr top 3`).
+    pub channel_choice: String,
+    /// Where the normalisation constants came from.
+    pub normalisation: String,
+}
+
+/// A whole trained pipeline.
+///
+/// `Serialize` writes the `checksum` held (set by training, [`Model::load`] and
+/// [`Model::save`]); [`Model::save`] recomputes it, so write files with `save`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Model {
+    /// Format tag, [`MODEL_FORMAT`].
+    pub format: String,
+    /// Format version, [`MODEL_VERSION`].
+    pub version: u32,
+    /// GR or FE.
+    pub task: Task,
+    /// The settings the model was trained with.
+    pub config: ChainConfig,
+    /// Channels of the recordings it takes.
+    pub input_channels: usize,
+    /// Nominal rate of the training recordings, Hz.
+    pub input_rate_hz: f64,
+    /// The unit of the training recordings' EMG ([`EmgUnit::full_scale`] gives the device's
+    /// range). A recording of another unit is refused by [`Model::check_recording`].
+    pub emg_unit: EmgUnit,
+    /// The fitted steps.
+    pub fitted: Fitted,
+    /// The training data.
+    pub training: TrainingSummary,
+    /// Cross-validated metrics of the same settings on the same data (a study result), if
+    /// computed.
+    pub cv: Option<serde_json::Value>,
+    /// SHA-256 (hex) of the canonical serialisation of every other field (module docs).
+    #[serde(default)]
+    checksum: String,
+    /// The file this model was loaded from (not stored).
+    #[serde(skip)]
+    source: Option<PathBuf>,
+}
+
+/// The stored fields of a [`Model`], borrowed, in its field order: the canonical
+/// serialisation that the checksum covers (without `checksum`), and what `save` writes (with).
+#[derive(Serialize)]
+struct Stored<'a> {
+    format: &'a str,
+    version: u32,
+    task: Task,
+    config: &'a ChainConfig,
+    input_channels: usize,
+    input_rate_hz: f64,
+    emg_unit: EmgUnit,
+    fitted: &'a Fitted,
+    training: &'a TrainingSummary,
+    cv: &'a Option<serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    checksum: Option<&'a str>,
+}
+
+/// The bytes a saved file ends with around its checksum: `,"checksum":"` + 64 hex + `"}`.
+const TRAILER_HEAD: &[u8] = b",\"checksum\":\"";
+const TRAILER_LEN: usize = TRAILER_HEAD.len() + 64 + 2;
+
+/// Checks a saved file's bytes against its checksum: the file must end with the trailer
+/// `,"checksum":"<64 hex>"}` and the SHA-256 of everything before it, plus the closing `}`,
+/// must equal the hex (that is the canonical serialisation [`Model::save`] wrote). Streamed
+/// (8 KB at a time). Any changed byte, anywhere, fails.
+fn verify_checksum(path: &Path) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let len = f.metadata().map_err(|e| e.to_string())?.len();
+    let Some(body) = len.checked_sub(TRAILER_LEN as u64) else {
+        return Err("missing (the file is too short to end with its checksum)".into());
+    };
+    let mut trailer = [0u8; TRAILER_LEN];
+    f.seek(SeekFrom::Start(body)).map_err(|e| e.to_string())?;
+    f.read_exact(&mut trailer).map_err(|e| e.to_string())?;
+    let hex = &trailer[TRAILER_HEAD.len()..TRAILER_HEAD.len() + 64];
+    if !trailer.starts_with(TRAILER_HEAD)
+        || !trailer.ends_with(b"\"}")
+        || !hex
+            .iter()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(b))
+    {
+        return Err(
+            "missing or not last: a saved model ends with ,\"checksum\":\"<64 hex digits>\"} \
+             (the file was not written by wristemg train, or was edited)"
+                .into(),
+        );
+    }
+    f.seek(SeekFrom::Start(0)).map_err(|e| e.to_string())?;
+    let mut h = HashWriter(Sha256::new());
+    let copied = std::io::copy(&mut (&mut f).take(body), &mut h).map_err(|e| e.to_string())?;
+    if copied != body {
+        return Err("the file changed while it was read".into());
+    }
+    h.0.update(b"}");
+    let sum: String = h.0.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    if sum.as_bytes() != hex {
+        return Err(format!(
+            "the content's SHA-256 is {sum}, the file says {}: the file was changed after it \
+             was saved (corrupted, or edited by hand); restore it or retrain the model",
+            String::from_utf8_lossy(hex)
+        ));
+    }
+    Ok(())
+}
+
+/// `io::Write` into a SHA-256 hasher (streamed hashing of the serialisation).
+struct HashWriter(Sha256);
+
+impl std::io::Write for HashWriter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.update(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Model {
+    /// A model from its parts (the checksum is computed here).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        task: Task,
+        config: ChainConfig,
+        input_channels: usize,
+        input_rate_hz: f64,
+        emg_unit: EmgUnit,
+        fitted: Fitted,
+        training: TrainingSummary,
+        cv: Option<serde_json::Value>,
+    ) -> Self {
+        let mut m = Self {
+            format: MODEL_FORMAT.into(),
+            version: MODEL_VERSION,
+            task,
+            config,
+            input_channels,
+            input_rate_hz,
+            emg_unit,
+            fitted,
+            training,
+            cv,
+            checksum: String::new(),
+            source: None,
+        };
+        m.checksum = m.content_checksum();
+        m
+    }
+
+    fn stored<'a>(&'a self, checksum: Option<&'a str>) -> Stored<'a> {
+        Stored {
+            format: &self.format,
+            version: self.version,
+            task: self.task,
+            config: &self.config,
+            input_channels: self.input_channels,
+            input_rate_hz: self.input_rate_hz,
+            emg_unit: self.emg_unit,
+            fitted: &self.fitted,
+            training: &self.training,
+            cv: &self.cv,
+            checksum,
+        }
+    }
+
+    /// SHA-256 (lower-case hex) of the canonical serialisation of the model's content
+    /// (module docs), streamed into the hasher.
+    pub fn content_checksum(&self) -> String {
+        let mut h = HashWriter(Sha256::new());
+        // Writing into the hasher cannot fail; serialising these types cannot either (map
+        // keys are strings).
+        if serde_json::to_writer(&mut h, &self.stored(None)).is_err() {
+            return String::new();
+        }
+        h.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The checksum held: as computed at training or saving, or as read and verified.
+    pub fn checksum(&self) -> &str {
+        &self.checksum
+    }
+
+    /// The file the model was loaded from, if it was.
+    pub fn source(&self) -> Option<&Path> {
+        self.source.as_deref()
+    }
+
+    /// How to name the model in messages: its file, or "the model" when not from a file.
+    pub fn name(&self) -> String {
+        self.source.as_ref().map_or_else(
+            || "the model".into(),
+            |p| format!("the model {}", p.display()),
+        )
+    }
+
+    /// Checks everything but the checksum (module docs); `Err((field, reason))`.
+    pub fn check(&self) -> Result<(), (String, String)> {
+        if self.format != MODEL_FORMAT {
+            return Err((
+                "format".into(),
+                format!("'{}', expected '{MODEL_FORMAT}'", self.format),
+            ));
+        }
+        if !(1..=MAX_INPUT_CHANNELS).contains(&self.input_channels) {
+            return Err((
+                "input_channels".into(),
+                format!(
+                    "{} input channels (expected 1 to {MAX_INPUT_CHANNELS})",
+                    self.input_channels
+                ),
+            ));
+        }
+        if !(self.input_rate_hz > 0.0 && self.input_rate_hz <= crate::config::MAX_RATE_HZ) {
+            return Err((
+                "input_rate_hz".into(),
+                format!("{} Hz (expected a rate in (0, 1e6])", self.input_rate_hz),
+            ));
+        }
+        if let Err(ChainError::Setting {
+            name,
+            value,
+            expected,
+        }) = self.config.validate()
+        {
+            return Err((
+                format!("config.{name}"),
+                format!("{value}: expected {expected}"),
+            ));
+        }
+        self.fitted
+            .check(&self.config, self.task, self.input_channels)
+    }
+
+    /// Writes the model as JSON, with a freshly computed checksum.
+    pub fn save(&self, path: &Path) -> Result<(), ChainError> {
+        let err = |reason: String| ChainError::ModelFile {
+            path: path.display().to_string(),
+            field: None,
+            reason,
+        };
+        let sum = self.content_checksum();
+        let f = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+        let mut w = std::io::BufWriter::new(f);
+        serde_json::to_writer(&mut w, &self.stored(Some(&sum))).map_err(|e| err(e.to_string()))?;
+        use std::io::Write;
+        w.flush().map_err(|e| err(e.to_string()))
+    }
+
+    /// Reads a model, checking its format tag and version (see [`MODEL_VERSION`]).
+    pub fn load(path: &Path) -> Result<Self, ChainError> {
+        let at = |field: Option<String>, reason: String| ChainError::ModelFile {
+            path: path.display().to_string(),
+            field,
+            reason,
+        };
+        let err = |reason: String| at(None, reason);
+        // Two streaming passes: the header first, so that a file of another format or version
+        // gets that message rather than a field error; then the model itself, parsed
+        // straight from the reader (no text copy, no JSON tree).
+        let open = || {
+            std::fs::File::open(path)
+                .map(std::io::BufReader::new)
+                .map_err(|e| err(e.to_string()))
+        };
+        #[derive(Deserialize)]
+        struct Header {
+            #[serde(default)]
+            format: String,
+            #[serde(default)]
+            version: u64,
+        }
+        let h: Header =
+            serde_json::from_reader(open()?).map_err(|e| err(format!("not JSON: {e}")))?;
+        if h.format != MODEL_FORMAT {
+            return Err(err(format!(
+                "format is '{}', expected '{MODEL_FORMAT}'",
+                h.format
+            )));
+        }
+        if (2..MODEL_VERSION_OLDEST as u64).contains(&h.version) {
+            return Err(err(format!(
+                "version {}, written before model files kept their EMG unit and a checksum; \
+                 this wristemg reads version {MODEL_VERSION}: retrain the model (wristemg train)",
+                h.version
+            )));
+        }
+        if !(u64::from(MODEL_VERSION_OLDEST)..=u64::from(MODEL_VERSION)).contains(&h.version) {
+            return Err(err(format!(
+                "version {}, this wristemg reads version {MODEL_VERSION}",
+                h.version
+            )));
+        }
+        let mut de = serde_json::Deserializer::from_reader(open()?);
+        let mut m: Model = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if path == "." || path.is_empty() {
+                err(inner.to_string())
+            } else {
+                at(Some(path), inner.to_string())
+            }
+        })?;
+        de.end().map_err(|e| err(format!("after the model: {e}")))?;
+        m.check()
+            .map_err(|(field, reason)| at(Some(field), reason))?;
+        verify_checksum(path).map_err(|reason| at(Some("checksum".into()), reason))?;
+        m.source = Some(path.to_path_buf());
+        Ok(m)
+    }
+
+    /// Checks that a recording can be fed to this model: its channel count, a possible rate,
+    /// and its EMG unit (the model's own: no conversion is made here; readers convert what
+    /// they know to [`EmgUnit::MyoCounts`]).
+    pub fn check_recording(&self, rec: &wristemg_core::Recording) -> Result<(), ChainError> {
+        if rec.channels() != self.input_channels {
+            return Err(ChainError::Mismatch {
+                path: rec.meta.source.display().to_string(),
+                reason: format!(
+                    "it has {} EMG channels, {} was trained on {}",
+                    rec.channels(),
+                    self.name(),
+                    self.input_channels
+                ),
+            });
+        }
+        if !(rec.rate_hz > 0.0 && rec.rate_hz <= crate::config::MAX_RATE_HZ) {
+            return Err(ChainError::Mismatch {
+                path: rec.meta.source.display().to_string(),
+                reason: format!(
+                    "its rate is {} Hz, expected a rate in (0, 1e6] Hz",
+                    rec.rate_hz
+                ),
+            });
+        }
+        if rec.meta.emg_unit != self.emg_unit {
+            return Err(ChainError::Mismatch {
+                path: rec.meta.source.display().to_string(),
+                reason: format!(
+                    "its EMG is in unit '{}', {} was trained on EMG in '{}' (a model applied \
+                     to another unit predicts nonsense)",
+                    rec.meta.emg_unit,
+                    self.name(),
+                    self.emg_unit
+                ),
+            });
+        }
+        Ok(())
+    }
+}
