@@ -12,8 +12,8 @@ use wristemg_learn::Matrix;
 use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION, MODEL_VERSION_OLDEST};
 use wristemg_pipeline::study::features;
 use wristemg_pipeline::{
-    ChainConfig, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData, Task,
-    TrainOptions, predict_recording, train,
+    ChainConfig, ChainError, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData,
+    Task, TrainOptions, predict_recording, train,
 };
 
 fn read(rel: &str) -> Dataset {
@@ -347,7 +347,7 @@ fn load_edited(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value))
     let p = dir.join("edited.json");
     std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
     let err = Model::load(&p).unwrap_err();
-    assert!(matches!(err, PipelineError::ModelFile { .. }), "{err:?}");
+    assert!(matches!(err, ChainError::ModelFile { .. }), "{err:?}");
     let msg = err.to_string();
     assert!(
         msg.contains("edited.json"),
@@ -396,6 +396,58 @@ fn load_refuses_other_versions_formats_and_broken_files() {
 }
 
 #[test]
+fn model_file_errors_keep_the_field_apart_and_convert_unchanged() {
+    let model = p1_model();
+    let dir = tempfile::tempdir().unwrap();
+    let mut v = serde_json::to_value(model).unwrap();
+    v["fitted"]["scales"].as_array_mut().unwrap().pop();
+    let p = dir.path().join("short-scales.json");
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    let err = Model::load(&p).unwrap_err();
+    let msg = err.to_string();
+    match &err {
+        ChainError::ModelFile {
+            path,
+            field,
+            reason,
+        } => {
+            assert!(path.ends_with("short-scales.json"), "{path}");
+            assert_eq!(field.as_deref(), Some("fitted.scales"));
+            assert!(reason.contains("normalisation constants"), "{reason}");
+            assert!(
+                !reason.contains("field"),
+                "the field is not repeated: {reason}"
+            );
+        }
+        other => panic!("expected a model-file error, got {other:?}"),
+    }
+    assert!(msg.contains("field fitted.scales: "), "{msg}");
+    // The pipeline's error says the same thing in the same words.
+    let as_pipeline = PipelineError::from(err);
+    assert!(
+        matches!(as_pipeline, PipelineError::ModelFile { .. }),
+        "{as_pipeline:?}"
+    );
+    assert_eq!(as_pipeline.to_string(), msg);
+    // A setting out of range names its field path, in both types.
+    let mut cfg = ChainConfig::reference();
+    cfg.features.window = 1;
+    let err = cfg.validate().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ChainError::Setting {
+                name: "features.window",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    let msg = err.to_string();
+    assert_eq!(PipelineError::from(err).to_string(), msg);
+}
+
+#[test]
 fn recordings_with_another_channel_count_are_refused() {
     let model = p1_model();
     let meta = Meta {
@@ -405,7 +457,7 @@ fn recordings_with_another_channel_count_are_refused() {
     };
     let rec = Recording::new(meta, 100.0, Signals::new(4, vec![1.0; 4 * 100]).unwrap());
     let err = model.check_recording(&rec).unwrap_err();
-    assert!(matches!(err, PipelineError::Mismatch { .. }), "{err:?}");
+    assert!(matches!(err, ChainError::Mismatch { .. }), "{err:?}");
     let msg = err.to_string();
     assert!(
         msg.contains("four-channels.csv") && msg.contains("4 EMG channels") && msg.contains('8'),

@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use wristemg_core::testing::data_path;
 use wristemg_core::{Dataset, EmgUnit, Recording};
 use wristemg_pipeline::{
-    ChainConfig, ChainFault, Model, OnlineChain, PipelineError, Selection, Task, TrainOptions,
+    ChainConfig, ChainError, ChainFault, Model, OnlineChain, Selection, Task, TrainOptions,
     predict_recording, train,
 };
 
@@ -83,7 +83,7 @@ fn tampered(model: &Model, dir: &Path, edit: impl Fn(&mut Value)) -> String {
     let p = dir.join("tampered.json");
     std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
     let err = Model::load(&p).unwrap_err();
-    assert!(matches!(err, PipelineError::ModelFile { .. }), "{err:?}");
+    assert!(matches!(err, ChainError::ModelFile { .. }), "{err:?}");
     let msg = err.to_string();
     assert!(msg.contains("tampered.json"), "names the file: {msg}");
     msg
@@ -322,7 +322,7 @@ fn a_model_refuses_recordings_of_another_unit() {
         EmgUnit::Unknown => EmgUnit::MyoCounts,
     };
     let err = loaded.check_recording(&rec).unwrap_err();
-    assert!(matches!(err, PipelineError::Mismatch { .. }), "{err:?}");
+    assert!(matches!(err, ChainError::Mismatch { .. }), "{err:?}");
     let msg = err.to_string();
     assert!(
         msg.contains(&rec.meta.source.display().to_string())
