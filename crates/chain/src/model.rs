@@ -27,6 +27,9 @@
 //!   key), is refused. The structural checks run first, so an inconsistent file names the
 //!   field at fault; a consistent but altered one names `checksum`.
 //!
+//! The file is over 600 lines on purpose: the model's types, the checks that loading runs
+//! on them and the checksum that covers their serialisation change together.
+//!
 //! Loading is streamed: the file is parsed straight from a buffered reader (no text copy, no
 //! JSON tree), and hashed 8 KB at a time.
 //!
