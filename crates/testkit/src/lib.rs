@@ -1,0 +1,30 @@
+//! Test support shared by the wristemg crates' tests and benches. Not for production code:
+//! every crate takes it as a dev-dependency only, and it is never published.
+//!
+//! - [`tol`]: closeness checks with tolerances, and an assertion that names the first
+//!   offending element.
+//! - [`golden`]: readers for the golden files of `shared/golden` (CSV tables, JSON, the
+//!   Butterworth sections), panicking with the file and row on anything unexpected.
+//! - [`myo`]: the raw Myo armband `.dat` files of the real data.
+//! - [`reference`]: an envelope written independently of `wristemg-dsp` (direct form II
+//!   transposed, from the golden filter coefficients), for tests that must not trust the crate
+//!   they check.
+//! - [`seeded`]: reproducible random numbers (`WRISTEMG_TEST_SEED`).
+//! - The data paths of `wristemg_core::testing` ([`data_path`], [`golden_path`],
+//!   [`shared_dir`]): the real data is read from `../shared` beside the checkout and never
+//!   copied into the repository.
+//!
+//! Helpers here panic on failure (with the file and the position): they are for tests, where a
+//! panic is the failure report.
+
+pub use wristemg_core::testing::{data_path, golden_path, shared_dir};
+
+pub mod golden;
+pub mod myo;
+pub mod reference;
+pub mod seeded;
+pub mod tol;
+
+pub use golden::{read_csv, read_csv_signals, read_json};
+pub use myo::read_myo_dat;
+pub use tol::{assert_all_close, close_rel, isclose};
