@@ -1,6 +1,6 @@
 //! Rectification and the linear envelope (|x| followed by a causal low-pass).
 
-use crate::{DspError, Sos, SosFilter, butterworth_lowpass};
+use crate::{DspError, FrameStage, Sos, SosFilter, butterworth_lowpass};
 use wristemg_core::Signals;
 
 /// Full-wave rectification, the first step of the paper's pre-treatment (section 3.1:
@@ -98,21 +98,23 @@ impl Envelope {
     }
 
     /// Batch helper: the envelope of a whole signal through [`Envelope::process_frame`],
-    /// continuing from the current state (call [`Envelope::reset`] between recordings).
+    /// continuing from the current state (call [`Envelope::reset`] between recordings). The
+    /// loop is [`FrameStage::process_signals`]'s.
     pub fn process_signals(&mut self, input: &Signals) -> Result<Signals, DspError> {
-        let k = self.channels();
-        if input.channels != k {
-            return Err(DspError::ChannelMismatch {
-                what: "Envelope::process_signals",
-                expected: k,
-                got: input.channels,
-            });
-        }
-        let mut data = vec![0.0; input.data.len()];
-        for (x, y) in input.data.chunks_exact(k).zip(data.chunks_exact_mut(k)) {
-            self.process_frame(x, y);
-        }
-        Ok(Signals::new(k, data)?)
+        FrameStage::process_signals(self, input)
+    }
+}
+
+impl FrameStage for Envelope {
+    const NAME: &'static str = "Envelope::process_signals";
+
+    fn channels(&self) -> usize {
+        Envelope::channels(self)
+    }
+
+    #[inline]
+    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
+        Envelope::process_frame(self, input, out)
     }
 }
 

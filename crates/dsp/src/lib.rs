@@ -12,10 +12,10 @@
 //!
 //! Every stage is an object with a per-sample (or per-frame) `process` that allocates nothing:
 //! memory is taken when the stage is built, and parameters are validated then (cut-off at or
-//! above Nyquist, order 0, factor 0, a zero scale -> [`DspError`]). Each stage also has a batch
-//! helper over a whole [`Signals`](wristemg_core::Signals) that simply loops over the per-sample
-//! path, so offline analysis and the real-time engine share one implementation and give
-//! identical numbers. Offline-only tools are marked as such: [`filtfilt`] (zero phase, needs
+//! above Nyquist, order 0, factor 0, a zero scale -> [`DspError`]). The frame-to-frame stages
+//! implement [`FrameStage`], whose one batch method over a whole
+//! [`Signals`](wristemg_core::Signals) simply loops over the per-sample path, so offline
+//! analysis and the real-time engine share one implementation and give identical numbers. Offline-only tools are marked as such: [`filtfilt`] (zero phase, needs
 //! the whole signal), [`percentile`], [`detect_active_segments`] (onset detection for labelling
 //! protocol recordings).
 //!
@@ -49,6 +49,7 @@ mod error;
 mod normalise;
 mod onset;
 mod sos;
+mod stage;
 
 pub use butter::butterworth_lowpass;
 pub use decimate::{Decimator, decimate, decimate_recording};
@@ -57,3 +58,4 @@ pub use error::DspError;
 pub use normalise::{Normaliser, percentile, percentile_in_place};
 pub use onset::{OnsetParams, Segment, activity, detect_active_segments};
 pub use sos::{Section, Sos, SosFilter, filtfilt, filtfilt_padlen, filtfilt_signals};
+pub use stage::FrameStage;

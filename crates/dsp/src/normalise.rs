@@ -1,6 +1,6 @@
 //! Percentiles and per-channel amplitude normalisation.
 
-use crate::DspError;
+use crate::{DspError, FrameStage};
 use wristemg_core::Signals;
 
 /// The `q`-th percentile (0..=100) of `values`, linear interpolation between order statistics
@@ -153,21 +153,12 @@ impl Normaliser {
         }
     }
 
-    /// Batch helper through [`Normaliser::process_frame`].
+    /// Batch helper through [`Normaliser::process_frame`] (the loop is
+    /// [`FrameStage::process_signals`]'s).
     pub fn process_signals(&self, input: &Signals) -> Result<Signals, DspError> {
-        let k = self.channels();
-        if input.channels != k {
-            return Err(DspError::ChannelMismatch {
-                what: "Normaliser::process_signals",
-                expected: k,
-                got: input.channels,
-            });
-        }
-        let mut data = vec![0.0; input.data.len()];
-        for (x, y) in input.data.chunks_exact(k).zip(data.chunks_exact_mut(k)) {
-            self.process_frame(x, y);
-        }
-        Ok(Signals::new(k, data)?)
+        // The stage keeps no state: a copy of the scales (one number per channel) lets the
+        // shared-reference method run the trait's loop.
+        FrameStage::process_signals(&mut self.clone(), input)
     }
 
     /// Keeps only the listed channels' scales, in the order given (to follow a channel
@@ -182,5 +173,18 @@ impl Normaliser {
             })?);
         }
         Self::from_scales(s)
+    }
+}
+
+impl FrameStage for Normaliser {
+    const NAME: &'static str = "Normaliser::process_signals";
+
+    fn channels(&self) -> usize {
+        Normaliser::channels(self)
+    }
+
+    #[inline]
+    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
+        Normaliser::process_frame(self, input, out)
     }
 }

@@ -1,7 +1,7 @@
 //! Second-order sections: coefficients ([`Sos`]), a streaming multichannel cascade
 //! ([`SosFilter`]) and the offline zero-phase [`filtfilt`].
 
-use crate::DspError;
+use crate::{DspError, FrameStage};
 use serde::{Deserialize, Serialize};
 use wristemg_core::Signals;
 
@@ -240,24 +240,22 @@ impl SosFilter {
     }
 
     /// Batch helper: filters a whole multichannel signal through [`SosFilter::process_frame`],
-    /// continuing from the current state.
+    /// continuing from the current state (the loop is [`FrameStage::process_signals`]'s).
     pub fn filter_signals(&mut self, input: &Signals) -> Result<Signals, DspError> {
-        if input.channels != self.channels {
-            return Err(DspError::ChannelMismatch {
-                what: "SosFilter::filter_signals",
-                expected: self.channels,
-                got: input.channels,
-            });
-        }
-        let mut data = vec![0.0; input.data.len()];
-        for (x, y) in input
-            .data
-            .chunks_exact(self.channels)
-            .zip(data.chunks_exact_mut(self.channels))
-        {
-            self.process_frame(x, y);
-        }
-        Ok(Signals::new(self.channels, data)?)
+        FrameStage::process_signals(self, input)
+    }
+}
+
+impl FrameStage for SosFilter {
+    const NAME: &'static str = "SosFilter::filter_signals";
+
+    fn channels(&self) -> usize {
+        SosFilter::channels(self)
+    }
+
+    #[inline]
+    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
+        SosFilter::process_frame(self, input, out)
     }
 }
 

@@ -1,11 +1,9 @@
 //! Filter design and the streaming stages, checked against specifications and simple oracles.
 
-mod common;
-
-use common::isclose;
 use proptest::prelude::*;
 use wristemg_core::{Gesture, LabelSource, Meta, Recording, Signals};
 use wristemg_dsp::*;
+use wristemg_testkit::isclose;
 
 /// The digital Butterworth magnitude after the bilinear transform:
 /// `|H(f)|^2 = 1 / (1 + (tan(pi f / fs) / tan(pi fc / fs))^(2N))`.

@@ -3,15 +3,16 @@
 
 mod common;
 
-use common::*;
+use common::{find_file, read_pilot_emg};
 use wristemg_core::Signals;
-use wristemg_core::testing::{data_path, golden_path};
 use wristemg_dsp::*;
+use wristemg_testkit::myo::myo_male0_dat;
+use wristemg_testkit::{
+    assert_all_close, data_path, golden_path, isclose, read_csv_signals as read_csv, read_myo_dat,
+};
 
 fn myo_male0(i: usize) -> Signals {
-    read_myo_dat(&data_path(&format!(
-        "myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_{i}.dat"
-    )))
+    read_myo_dat(&myo_male0_dat(i))
 }
 
 fn paper_envelope(x: &Signals) -> Signals {

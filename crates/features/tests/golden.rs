@@ -1,55 +1,21 @@
 //! Window features against the golden vectors of an independent NumPy implementation, from
 //! the real Myo recording through this project's own dsp chain.
 
-use std::path::Path;
-use wristemg_core::Signals;
-use wristemg_core::testing::{data_path, golden_path};
 use wristemg_dsp::{Normaliser, butterworth_lowpass, decimate, envelope};
 use wristemg_features::{FeatureSpec, batch_features};
-
-fn isclose(a: f64, b: f64, rtol: f64, atol: f64) -> bool {
-    (a - b).abs() <= atol + rtol * b.abs()
-}
-
-fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
-    let mut rdr = csv::Reader::from_path(path)
-        .unwrap_or_else(|e| panic!("cannot open {}: {e}", path.display()));
-    let header = rdr.headers().unwrap().iter().map(String::from).collect();
-    let rows = rdr
-        .records()
-        .map(|r| {
-            r.unwrap()
-                .iter()
-                .map(|f| f.parse::<f64>().unwrap())
-                .collect()
-        })
-        .collect();
-    (header, rows)
-}
-
-/// Raw Myo `.dat`: little-endian int16, 8 channels interleaved (read directly so this test does
-/// not depend on wristemg-io).
-fn read_myo_dat(path: &Path) -> Signals {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let data = bytes
-        .chunks_exact(2)
-        .map(|b| i16::from_le_bytes([b[0], b[1]]) as f64)
-        .collect();
-    Signals::new(8, data).unwrap()
-}
+use wristemg_testkit::golden::myo_male0_scale;
+use wristemg_testkit::myo::myo_male0_dat;
+use wristemg_testkit::{golden_path, isclose, read_csv, read_myo_dat};
 
 #[test]
 fn top3_features_of_classe2_match_golden() {
-    let raw = read_myo_dat(&data_path(
-        "myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_2.dat",
-    ));
+    let raw = read_myo_dat(&myo_male0_dat(2));
     let env = envelope(
         &butterworth_lowpass(4, 5.0, 100.0).unwrap(),
         &decimate(&raw, 2).unwrap(),
     )
     .unwrap();
-    let (_, scale) = read_csv(&golden_path("myo_male0_scale.csv"));
-    let norm = Normaliser::from_scales(scale[0].clone()).unwrap();
+    let norm = Normaliser::from_scales(myo_male0_scale()).unwrap();
     let z = norm.process_signals(&env).unwrap();
     let channels = [5, 0, 2];
     let spec = FeatureSpec::paper();

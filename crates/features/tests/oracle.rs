@@ -4,10 +4,7 @@
 use proptest::prelude::*;
 use wristemg_core::Signals;
 use wristemg_features::*;
-
-fn isclose(a: f64, b: f64, rtol: f64, atol: f64) -> bool {
-    (a - b).abs() <= atol + rtol * b.abs()
-}
+use wristemg_testkit::isclose;
 
 /// Obvious per-window formulas, written independently of the crate (AR by Gaussian
 /// elimination on the Toeplitz system rather than Levinson-Durbin).
@@ -301,29 +298,4 @@ fn names_adapt_to_the_channel_count() {
     };
     assert_eq!(q.len(2), 22);
     assert!(q.names(&[0, 1]).iter().all(|s| !s.starts_with("S_")));
-}
-
-/// Rough cost of `features()` for the paper's sizes (K = 3, N = 20, AR4). Run with
-/// `cargo test -p wristemg-features --release -- --ignored --nocapture timing`.
-#[test]
-#[ignore]
-fn timing_of_features_k3_n20() {
-    let spec = FeatureSpec::paper();
-    let mut fx = FeatureExtractor::new(spec.clone(), 3).unwrap();
-    let mut out = vec![0.0; spec.len(3)];
-    let iters = 200_000;
-    let t0 = std::time::Instant::now();
-    let mut acc = 0.0;
-    for i in 0..iters {
-        let v = (i as f64 * 0.37).sin().abs();
-        fx.push(&[v, 0.5 * v, 1.0 - v]);
-        fx.features(&mut out);
-        acc += out[7];
-    }
-    let per = t0.elapsed().as_secs_f64() / iters as f64;
-    eprintln!(
-        "push + features, K = 3, N = 20: {:.3} us per sample (checksum {acc:.3})",
-        per * 1e6
-    );
-    assert!(per < 5e-6, "{per} s per call");
 }

@@ -95,6 +95,7 @@ mod knn;
 mod matrix;
 mod metrics;
 mod mrmr;
+mod neighbours;
 mod pca;
 mod screen;
 mod standardise;

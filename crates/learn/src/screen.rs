@@ -15,7 +15,7 @@
 //! [`HEAD_DIMS`] dimensions (the PCA's largest) are summed first; with the norm of each point's
 //! remaining coordinates they give a lower bound, and a block whose eight bounds all exceed
 //! the threshold is skipped. Every point that passes the screen gets its exact `f64`
-//! distance (the same [`crate::knn::dist2`] as every other path) and is offered to the k best.
+//! distance (the same [`crate::neighbours::dist2`] as every other path) and is offered to the k best.
 //! On the same data this took 7-10 us (14 dimensions) and 13-16 us (34), exact on every query.
 //!
 //! # Why the result is exact
@@ -36,6 +36,7 @@
 //! training sets with coordinates beyond [`F32_SAFE`] (where squares could overflow `f32`)
 //! and non-finite queries do not use the screen.
 
+use crate::neighbours::offer;
 use wide::f32x8;
 
 /// Points per block (vector lanes).
@@ -192,7 +193,7 @@ impl Screen {
                     continue;
                 }
                 let before = best[k - 1];
-                crate::knn::offer(best, exact(i), i as u32);
+                offer(best, exact(i), i as u32);
                 if best[k - 1] != before {
                     t = threshold(best[k - 1].0);
                 }

@@ -1,10 +1,10 @@
 //! Metrics and mRMR on hand-computed examples.
 
 use wristemg_learn::*;
+use wristemg_testkit::isclose;
 
-fn close(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-12 * b.abs().max(1.0)
-}
+/// The tolerance of these hand-computed checks: `|a - b| <= 1e-12 (1 + |b|)`.
+const TOL: f64 = 1e-12;
 
 #[test]
 fn confusion_matrix_by_hand() {
@@ -22,13 +22,17 @@ fn confusion_matrix_by_hand() {
     assert_eq!(c.counts, want);
     let r: Vec<f64> = c.recall().into_iter().map(|v| v.unwrap()).collect();
     assert_eq!(r, vec![2.0 / 3.0, 1.0, 0.5, 1.0]);
-    assert!(close(
+    assert!(isclose(
         c.balanced_accuracy(),
-        (2.0 / 3.0 + 1.0 + 0.5 + 1.0) / 4.0
+        (2.0 / 3.0 + 1.0 + 0.5 + 1.0) / 4.0,
+        TOL,
+        TOL
     ));
-    assert!(close(
+    assert!(isclose(
         balanced_accuracy(&t, &p).unwrap(),
-        c.balanced_accuracy()
+        c.balanced_accuracy(),
+        TOL,
+        TOL
     ));
     assert_eq!(accuracy(&t, &p).unwrap(), 0.7);
     assert_eq!(c.accuracy(), 0.7);
@@ -41,17 +45,19 @@ fn regression_metrics_by_hand() {
     let t = [1.0, 2.0, 3.0, 4.0];
     let p = [1.5, 2.0, 2.0, 5.0];
     // Squared errors 0.25, 0, 1, 1 -> mean 0.5625.
-    assert!(close(rmse(&t, &p).unwrap(), 0.5625f64.sqrt()));
+    assert!(isclose(rmse(&t, &p).unwrap(), 0.5625f64.sqrt(), TOL, TOL));
     // SS_tot = 5, SS_res = 2.25.
-    assert!(close(r2(&t, &p).unwrap(), 1.0 - 2.25 / 5.0));
+    assert!(isclose(r2(&t, &p).unwrap(), 1.0 - 2.25 / 5.0, TOL, TOL));
     // Threshold 1 + 0.05 * 3 = 1.15 drops the 1.0: errors 0 %, 33.3 %, 25 % -> 25 %.
-    assert!(close(
+    assert!(isclose(
         mdape(&t, &p, MdapeThreshold::default()).unwrap(),
-        25.0
+        25.0,
+        TOL,
+        TOL
     ));
     // Absolute threshold 0 keeps all: 50, 0, 33.3, 25 -> median (25 + 33.3) / 2.
     let m = mdape(&t, &p, MdapeThreshold::Absolute(0.0)).unwrap();
-    assert!(close(m, (25.0 + 100.0 / 3.0) / 2.0));
+    assert!(isclose(m, (25.0 + 100.0 / 3.0) / 2.0, TOL, TOL));
     assert!(mdape(&t, &p, MdapeThreshold::Absolute(10.0)).is_err());
 }
 
@@ -63,8 +69,8 @@ fn mutual_information_by_hand() {
     let a = [0, 0, 0, 1];
     let b = [0, 0, 1, 1];
     let want = 0.5 * (4.0f64 / 3.0).ln() + 0.25 * (2.0f64 / 3.0).ln() + 0.25 * 2f64.ln();
-    assert!(close(mutual_information(&a, &b), want));
-    assert!(close(mutual_information(&b, &a), want));
+    assert!(isclose(mutual_information(&a, &b), want, TOL, TOL));
+    assert!(isclose(mutual_information(&b, &a), want, TOL, TOL));
 }
 
 #[test]
@@ -107,10 +113,10 @@ fn mrmr_tiny_example_by_hand() {
     };
     let r = mrmr(&x, MrmrTarget::Classes(&y), &p).unwrap();
     let ln2 = 2f64.ln();
-    assert!(close(r.relevance[0], ln2) && close(r.relevance[1], ln2));
+    assert!(isclose(r.relevance[0], ln2, TOL, TOL) && isclose(r.relevance[1], ln2, TOL, TOL));
     assert!(r.relevance[2].abs() < 1e-15);
     assert_eq!(r.order, vec![0, 1, 2]);
-    assert!(close(r.scores[0], 1.0));
+    assert!(isclose(r.scores[0], 1.0, TOL, TOL));
     assert!(r.scores[1].abs() < 1e-12 && r.scores[2].abs() < 1e-12);
 
     // MIQ with a target that ch2 also carries: y2 = [0, 1, 2, 3] (4 classes).
@@ -124,15 +130,20 @@ fn mrmr_tiny_example_by_hand() {
     };
     let r = mrmr(&x, MrmrTarget::Classes(&y2), &p).unwrap();
     assert_eq!(r.order, vec![0, 2, 1]);
-    assert!(close(r.criterion_values[0], ln2));
-    assert!(close(r.criterion_values[1], 2.0));
-    assert!(close(r.criterion_values[2], ln2 / MIQ_REDUNDANCY_FLOOR));
-    assert!(close(r.scores.iter().sum::<f64>(), 1.0));
+    assert!(isclose(r.criterion_values[0], ln2, TOL, TOL));
+    assert!(isclose(r.criterion_values[1], 2.0, TOL, TOL));
+    assert!(isclose(
+        r.criterion_values[2],
+        ln2 / MIQ_REDUNDANCY_FLOOR,
+        TOL,
+        TOL
+    ));
+    assert!(isclose(r.scores.iter().sum::<f64>(), 1.0, TOL, TOL));
 
     // A continuous target is discretised like a channel: y = ch0 gives relevance ln 2.
     let yc = [0.0, 1.0, 2.0, 3.0];
     let r = mrmr(&x, MrmrTarget::Continuous(&yc), &p).unwrap();
-    assert!(close(r.relevance[0], ln2));
+    assert!(isclose(r.relevance[0], ln2, TOL, TOL));
     assert!(mrmr(&x, MrmrTarget::Classes(&y[..3]), &p).is_err());
     assert!(mrmr(&x, MrmrTarget::Classes(&y), &MrmrParams { bins: 1, ..p }).is_err());
 }

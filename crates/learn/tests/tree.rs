@@ -167,25 +167,3 @@ fn serde_round_trip_and_errors() {
     bad[3] = f64::NAN;
     assert!(RegressionTree::fit(&x, &bad, leaf(2)).is_err());
 }
-
-/// Timing at the paper's scale; run with `--ignored --nocapture` in release.
-#[test]
-#[ignore]
-fn fit_speed() {
-    let mut r = rng(1);
-    for &(n, d) in &[(10_000, 10), (50_000, 10), (50_000, 30), (110_000, 20)] {
-        let x = Matrix::new(n, d, (0..n * d).map(|_| normal(&mut r)).collect()).unwrap();
-        let y: Vec<f64> = x
-            .iter_rows()
-            .map(|row| row[0].abs() * 50.0 + row[1] * 10.0 + normal(&mut r))
-            .collect();
-        let t0 = std::time::Instant::now();
-        let t = RegressionTree::fit(&x, &y, TreeParams::default()).unwrap();
-        eprintln!(
-            "tree fit n={n} d={d}: {:.3} s, {} leaves, depth {}",
-            t0.elapsed().as_secs_f64(),
-            t.n_leaves(),
-            t.depth()
-        );
-    }
-}

@@ -110,7 +110,8 @@ mod tests {
     use super::*;
 
     fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
-        let p = std::env::temp_dir().join(format!("wristemg-testkit-{}-{name}", std::process::id()));
+        let p =
+            std::env::temp_dir().join(format!("wristemg-testkit-{}-{name}", std::process::id()));
         std::fs::write(&p, text).unwrap();
         p
     }
@@ -122,7 +123,10 @@ mod tests {
         assert_eq!(h, ["a", "b"]);
         assert_eq!(rows, vec![vec![1.0, 2.5], vec![-3.0, 400.0]]);
         let (_, s) = read_csv_signals(&p);
-        assert_eq!((s.channels, s.data.clone()), (2, vec![1.0, 2.5, -3.0, 400.0]));
+        assert_eq!(
+            (s.channels, s.data.clone()),
+            (2, vec![1.0, 2.5, -3.0, 400.0])
+        );
         std::fs::remove_file(p).unwrap();
     }
 
@@ -131,7 +135,10 @@ mod tests {
         let p = temp_file("bad.csv", "a,b\n1,2\n3,x\n");
         let err = std::panic::catch_unwind(|| read_csv(&p)).unwrap_err();
         let msg = err.downcast_ref::<String>().unwrap();
-        assert!(msg.contains("row 2 field 2") && msg.contains("'x'"), "{msg}");
+        assert!(
+            msg.contains("row 2 field 2") && msg.contains("'x'"),
+            "{msg}"
+        );
         std::fs::remove_file(p).unwrap();
     }
 

@@ -1,35 +1,16 @@
-//! Shared test helpers: seeded data and one closeness check.
+//! Seeded clustered data for the learn tests and benches; tolerances and the seed come from
+//! `wristemg-testkit` (re-exported here).
 #![allow(dead_code)]
 
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use wristemg_learn::Matrix;
-
-/// `|a - b| <= atol + rtol * |b|`.
-pub fn isclose(a: f64, b: f64, rtol: f64, atol: f64) -> bool {
-    (a - b).abs() <= atol + rtol * b.abs()
-}
-
-/// The test seed: `WRISTEMG_TEST_SEED` or a fixed default, printed so failures reproduce.
-pub fn seed() -> u64 {
-    let s = std::env::var("WRISTEMG_TEST_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(42);
-    eprintln!("seed = {s}");
-    s
-}
-
-pub fn rng(seed: u64) -> ChaCha8Rng {
-    ChaCha8Rng::seed_from_u64(seed)
-}
-
-/// A standard normal by Box-Muller.
-pub fn normal(r: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = r.random_range(f64::EPSILON..1.0);
-    let u2: f64 = r.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-}
+// Each test binary uses its own subset of these.
+#[allow(unused_imports)]
+pub use wristemg_testkit::{
+    isclose,
+    seeded::{normal, rng, seed},
+};
 
 /// `n` points in `d` dims around `classes` Gaussian centres, with class labels.
 pub fn clusters(

@@ -1,0 +1,112 @@
+//! The three exact KNN searches side by side, and one cross-validation fold at the study's
+//! scale (about 6000 training and 1500 test instances). Data: Gaussian clusters, six classes,
+//! from a fixed seed (`tests/common`). Run: `cargo bench -p wristemg-learn --bench knn`.
+//!
+//! - `knn_query/<algorithm>/d<dims>`: one query (`predict_into` with a reused scratch), the
+//!   queries cycling through 1500 points drawn with a slightly wider spread than training;
+//! - `knn_fit/<algorithm>/d<dims>`: building the index;
+//! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
+//!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::{clusters, rng};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
+use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Pca, Standardiser};
+
+const ALGORITHMS: [KnnAlgorithm; 3] = [
+    KnnAlgorithm::Brute,
+    KnnAlgorithm::KdTree,
+    KnnAlgorithm::Screen,
+];
+
+fn params(algorithm: KnnAlgorithm) -> KnnParams {
+    KnnParams { k: 10, algorithm }
+}
+
+fn bench_searches(c: &mut Criterion) {
+    let mut r = rng(5);
+    let mut query = c.benchmark_group("knn_query");
+    query.throughput(Throughput::Elements(1));
+    let mut sets = Vec::new();
+    for d in [3usize, 10, 20, 30] {
+        let (x, y) = clusters(&mut r, 6000, d, 6, 1.0);
+        let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
+        for alg in ALGORITHMS {
+            let knn = Knn::fit(&x, &y, params(alg)).unwrap();
+            let mut s = knn.scratch();
+            let mut i = 0usize;
+            query.bench_function(BenchmarkId::new(format!("{alg:?}"), format!("d{d}")), |b| {
+                b.iter(|| {
+                    let row = q.row(i % q.rows);
+                    i += 1;
+                    black_box(knn.predict_into(black_box(row), &mut s).class)
+                })
+            });
+        }
+        sets.push((d, x, y));
+    }
+    query.finish();
+    let mut fit = c.benchmark_group("knn_fit");
+    fit.sample_size(20);
+    for (d, x, y) in &sets {
+        for alg in ALGORITHMS {
+            fit.bench_function(BenchmarkId::new(format!("{alg:?}"), format!("d{d}")), |b| {
+                b.iter(|| black_box(Knn::fit(x, y, params(alg)).unwrap()))
+            });
+        }
+    }
+    fit.finish();
+}
+
+fn bench_fold(c: &mut Criterion) {
+    let mut r = rng(9);
+    let mut g = c.benchmark_group("fold");
+    g.sample_size(10);
+    for d in [3usize, 10, 20, 30] {
+        let (x, y) = clusters(&mut r, 6000, d, 6, 1.0);
+        let (q, _) = clusters(&mut r, 1500, d, 6, 1.0);
+        g.bench_function(BenchmarkId::new("serial", format!("d{d}")), |b| {
+            b.iter(|| {
+                let (mut x, mut q) = (x.clone(), q.clone());
+                let s = Standardiser::fit(&x).unwrap();
+                s.transform(&mut x);
+                s.transform(&mut q);
+                let pca = Pca::fit(&x, 0.95).unwrap();
+                let (z, zq) = (pca.transform(&x), pca.transform(&q));
+                let knn = Knn::fit(&z, &y, KnnParams::default()).unwrap();
+                let mut sc = knn.scratch();
+                let n: usize = zq
+                    .iter_rows()
+                    .map(|row| knn.predict_into(row, &mut sc).class as usize)
+                    .sum();
+                black_box(n)
+            })
+        });
+        // The prediction alone, serial against rayon's batch, on the fold's PCA scores.
+        let (mut xs, mut qs) = (x.clone(), q.clone());
+        let s = Standardiser::fit(&xs).unwrap();
+        s.transform(&mut xs);
+        s.transform(&mut qs);
+        let pca = Pca::fit(&xs, 0.95).unwrap();
+        let (z, zq) = (pca.transform(&xs), pca.transform(&qs));
+        let knn = Knn::fit(&z, &y, KnnParams::default()).unwrap();
+        g.bench_function(BenchmarkId::new("predict_serial", format!("d{d}")), |b| {
+            let mut sc = knn.scratch();
+            b.iter(|| {
+                zq.iter_rows()
+                    .map(|row| knn.predict_into(row, &mut sc).class as usize)
+                    .sum::<usize>()
+            })
+        });
+        g.bench_function(BenchmarkId::new("predict_batch", format!("d{d}")), |b| {
+            b.iter(|| black_box(knn.predict_batch(&zq)))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_searches, bench_fold);
+criterion_main!(benches);
