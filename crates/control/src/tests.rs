@@ -2,6 +2,7 @@
 use super::*;
 use Gesture::*;
 use proptest::prelude::*;
+use wristemg_testkit::isclose;
 
 const DT: f64 = 0.005;
 
@@ -41,9 +42,8 @@ impl Rig {
     }
 }
 
-fn close(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-9 * (1.0 + b.abs())
-}
+/// The tolerance of the torque and share checks: `|a - b| <= 1e-9 (1 + |b|)`.
+const TOL: f64 = 1e-9;
 
 #[test]
 fn example_file_parses_and_equals_default() {
@@ -186,7 +186,11 @@ fn paper_mapping_and_rest() {
                 assert_eq!(cmd.dof, Some(d), "{g}");
                 assert_eq!(cmd.direction, Some(dir), "{g}");
                 let expect = dir.sign() * 0.5 * 0.5 * cfg.dof(d).max_torque_nm;
-                assert!(close(cmd.torque_nm, expect), "{g}: {}", cmd.torque_nm);
+                assert!(
+                    isclose(cmd.torque_nm, expect, TOL, TOL),
+                    "{g}: {}",
+                    cmd.torque_nm
+                );
             }
             None => {
                 assert_eq!(cmd.torque_nm, 0.0, "rest gives no torque");
@@ -261,12 +265,12 @@ fn deadband_gain_and_saturation() {
         "negative force is no force"
     );
     // Linear region: gain * f * max = 0.5 * 0.3 * 2.
-    assert!(close(r.g(WristFlexion, 0.3).torque_nm, 0.3));
-    assert!(close(r.g(WristFlexion, 0.05).torque_nm, 0.05));
+    assert!(isclose(r.g(WristFlexion, 0.3).torque_nm, 0.3, TOL, TOL));
+    assert!(isclose(r.g(WristFlexion, 0.05).torque_nm, 0.05, TOL, TOL));
     // Saturation at 0.8 * max = 1.6 N·m, even far beyond MVC.
-    assert!(close(r.g(WristFlexion, 1.6).torque_nm, 1.6));
-    assert!(close(r.g(WristFlexion, 50.0).torque_nm, 1.6));
-    assert!(close(r.g(WristExtension, 50.0).torque_nm, -1.6));
+    assert!(isclose(r.g(WristFlexion, 1.6).torque_nm, 1.6, TOL, TOL));
+    assert!(isclose(r.g(WristFlexion, 50.0).torque_nm, 1.6, TOL, TOL));
+    assert!(isclose(r.g(WristExtension, 50.0).torque_nm, -1.6, TOL, TOL));
     // No force estimate: no torque.
     let cmd = r.step(ControlInput {
         force: None,
@@ -289,7 +293,7 @@ fn slew_rate_limits_every_step() {
         assert!(cmd.torque_nm >= prev);
         prev = cmd.torque_nm;
         n += 1;
-        if close(prev, 1.0) {
+        if isclose(prev, 1.0, TOL, TOL) {
             break;
         }
         assert!(n < 1000);
@@ -297,7 +301,7 @@ fn slew_rate_limits_every_step() {
     assert_eq!(n, 50, "1.0 N·m at 0.02 N·m per sample takes 50 samples");
     // Down again at the same rate when the force drops into the deadband.
     let cmd = r.g(WristFlexion, 0.0);
-    assert!(close(cmd.torque_nm, 1.0 - step));
+    assert!(isclose(cmd.torque_nm, 1.0 - step, TOL, TOL));
 }
 
 #[test]
@@ -310,7 +314,7 @@ fn switching_dof_ramps_through_zero() {
     for _ in 0..20 {
         r.g(WristFlexion, 1.0);
     }
-    assert!(close(r.c.last_command().torque_nm, 1.0));
+    assert!(isclose(r.c.last_command().torque_nm, 1.0, TOL, TOL));
     let mut seen_zero = false;
     let mut prev = 1.0;
     for i in 0..40 {
@@ -336,7 +340,7 @@ fn switching_dof_ramps_through_zero() {
         prev = cmd.torque_nm;
     }
     assert!(seen_zero);
-    assert!(close(prev, 1.0));
+    assert!(isclose(prev, 1.0, TOL, TOL));
     // Reversal on the same DoF passes through zero at the slew rate too.
     let mut steps = 0;
     while r.c.last_command().torque_nm > -1.0 + 1e-9 {
@@ -361,7 +365,7 @@ fn majority_vote_and_rejection() {
     assert_eq!(r.g(WristFlexion, 0.5).gesture, None);
     let cmd = r.g(WristFlexion, 0.5);
     assert_eq!(cmd.gesture, Some(WristFlexion));
-    assert!(close(cmd.vote_share, 0.6));
+    assert!(isclose(cmd.vote_share, 0.6, TOL, TOL));
     // Two of five others: WF still holds 3/5.
     r.g(WristFlexion, 0.5);
     r.g(WristFlexion, 0.5);
@@ -372,7 +376,7 @@ fn majority_vote_and_rejection() {
     // A split window (WF WF HC WE HC: 2/5 at best) is rejected: no movement, zero torque.
     let cmd = r.g(HandClose, 0.5);
     assert_eq!(cmd.gesture, None);
-    assert!(close(cmd.vote_share, 0.4));
+    assert!(isclose(cmd.vote_share, 0.4, TOL, TOL));
     assert_eq!(cmd.torque_nm, 0.0);
     assert_eq!(cmd.dof, None);
     // WF HC WE HC HC: hand close has 3/5.
@@ -396,7 +400,7 @@ fn majority_vote_and_rejection() {
     // Window HC WF HC WF -> WF HC WF WF: 3/4.
     let cmd = r2.g(WristFlexion, 0.5);
     assert_eq!(cmd.gesture, Some(WristFlexion));
-    assert!(close(cmd.vote_share, 0.75));
+    assert!(isclose(cmd.vote_share, 0.75, TOL, TOL));
 }
 
 #[test]

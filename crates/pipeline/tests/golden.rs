@@ -9,15 +9,15 @@
 //! channels, standardise -> PCA 95 % -> KNN k = 10; predictions on cycle 3, classes 0-5.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::sync::OnceLock;
 use wristemg_core::Dataset;
-use wristemg_core::testing::{data_path, golden_path};
 use wristemg_learn::Matrix;
 use wristemg_pipeline::model::Target;
 use wristemg_pipeline::prepare::{Prepared, prepare};
 use wristemg_pipeline::study::{features, rank};
 use wristemg_pipeline::{ChainConfig, FeatureStage, Fitted, ModelHead, Selection, StudyData, Task};
+use wristemg_testkit::golden::{floats, myo_male0_scale};
+use wristemg_testkit::{assert_close, data_path, golden_path, read_csv, read_json};
 
 const SUBJECT: &str = "Male0";
 /// The golden top-3 channels (0-based), from `myo_male0_mrmr.json`.
@@ -46,59 +46,8 @@ fn male0_data() -> &'static StudyData {
     })
 }
 
-/// A golden CSV: header and rows of numbers.
-fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
-    let mut rd = csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let header = rd.headers().unwrap().iter().map(String::from).collect();
-    let rows = rd
-        .records()
-        .map(|r| {
-            r.unwrap()
-                .iter()
-                .map(|s| s.trim().parse::<f64>().unwrap())
-                .collect()
-        })
-        .collect();
-    (header, rows)
-}
-
-/// Asserts |got - want| <= atol + rtol |want| element-wise, naming the first offender.
-fn assert_close(what: &str, got: &[f64], want: &[f64], rtol: f64, atol: f64) {
-    assert_eq!(got.len(), want.len(), "{what}: lengths");
-    let mut worst = 0.0f64;
-    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
-        let tol = atol + rtol * w.abs();
-        assert!(
-            (g - w).abs() <= tol,
-            "{what}[{i}]: got {g}, golden {w} (diff {:e}, tol {tol:e})",
-            (g - w).abs()
-        );
-        if w != 0.0 {
-            worst = worst.max(((g - w) / w).abs());
-        }
-    }
-    eprintln!(
-        "{what}: {} values, worst relative diff {worst:.2e}",
-        got.len()
-    );
-}
-
-fn golden_scale() -> Vec<f64> {
-    read_csv(&golden_path("myo_male0_scale.csv")).1.remove(0)
-}
-
 fn golden_mrmr() -> serde_json::Value {
-    let p = golden_path("myo_male0_mrmr.json");
-    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&text).unwrap()
-}
-
-fn floats(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
+    read_json(&golden_path("myo_male0_mrmr.json"))
 }
 
 /// The prepared recording of file `classe_<i>.dat`.
@@ -151,7 +100,7 @@ fn prepare_envelope_matches_golden() {
 
 #[test]
 fn normalisation_constants_match_golden() {
-    let want = golden_scale();
+    let want = myo_male0_scale();
     // The golden: the 95th percentile of the concatenated whole envelopes of cycles 0-2,
     // all seven gestures (classe_0 .. classe_20).
     let preps: Vec<Prepared> = (0..21).map(prepared_file).collect();
@@ -224,7 +173,7 @@ fn mrmr_ranking_matches_golden() {
     // The golden's instance count: every sample from index N-1, cycles 0-2, classes 0-5.
     assert_eq!(train.len(), g["n_instances"].as_u64().unwrap() as usize);
     let cfg = ChainConfig::reference();
-    let scales: BTreeMap<String, Vec<f64>> = [(SUBJECT.to_string(), golden_scale())].into();
+    let scales: BTreeMap<String, Vec<f64>> = [(SUBJECT.to_string(), myo_male0_scale())].into();
     let r = rank(&cfg, Task::Gr, data, &train, &scales).unwrap();
     assert_eq!(r.order, order, "mRMR order (0-based)");
     assert_eq!(r.order[..3], TOP3);
@@ -260,7 +209,7 @@ fn features_match_golden() {
     let (header, want) = read_csv(&golden_path("myo_male0_classe2_features_top3.csv"));
     assert_eq!(header.len(), 37);
     let cfg = ChainConfig::reference();
-    let scale = golden_scale();
+    let scale = myo_male0_scale();
     let sel: Vec<f64> = TOP3.iter().map(|&c| scale[c]).collect();
 
     // FeatureStage directly over the prepared envelope.
@@ -307,7 +256,7 @@ fn knn_predictions_match_golden() {
     let test = instances_of_cycles(data, &[3]);
     // One instance per sample (stride 1): the golden has exactly the cycle-3 instance count.
     assert_eq!(test.len(), golden.len(), "cycle-3 instances vs golden rows");
-    let scale = golden_scale();
+    let scale = myo_male0_scale();
     let scales: BTreeMap<String, Vec<f64>> = [(SUBJECT.to_string(), scale.clone())].into();
     let xtr = features(&cfg, data, &train, &TOP3, &scales).unwrap();
     let mut xte = features(&cfg, data, &test, &TOP3, &scales).unwrap();

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{close, p1_dynamic, sim_right, train_fe_sim, train_gr_p1};
+use common::{p1_dynamic, sim_right, train_fe_sim, train_gr_p1};
 use std::io::Cursor;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -17,6 +17,7 @@ use wristemg_stream::{
     ChainModel, Engine, EngineConfig, Event, OutputRecord, RunOptions, RunReport, Sample,
     SampleModel, StopReason, run_threads,
 };
+use wristemg_testkit::close_rel;
 
 fn samples_of(rec: &Recording) -> Vec<Sample> {
     ReplaySource::from_recording(rec, None)
@@ -54,7 +55,7 @@ fn streaming_equals_offline_gr_on_pilot_dynamic() {
                 let name = r.gesture.map(Gesture::name).map(str::to_string);
                 assert_eq!(name, row.gesture, "sample {i}");
                 assert!(
-                    close(r.vote_share, row.share.unwrap(), 1e-9),
+                    close_rel(r.vote_share, row.share.unwrap(), 1e-9),
                     "sample {i}: share {} vs {:?}",
                     r.vote_share,
                     row.share
@@ -86,7 +87,10 @@ fn streaming_equals_offline_gr_on_pilot_dynamic() {
         assert_eq!(full, est.ready, "sample {i}");
         if full {
             for (j, (a, b)) in m.features().iter().zip(stage.features()).enumerate() {
-                assert!(close(*a, *b, 1e-9), "sample {i} feature {j}: {a} vs {b}");
+                assert!(
+                    close_rel(*a, *b, 1e-9),
+                    "sample {i} feature {j}: {a} vs {b}"
+                );
             }
             checked += 1;
         }
@@ -114,7 +118,7 @@ fn streaming_equals_offline_fe_at_200_hz_with_hold() {
             Some(row) if row.sample == i => {
                 let want = row.force.unwrap().max(0.0);
                 let got = r.force_est.unwrap();
-                assert!(close(got, want, 1e-9), "sample {i}: {got} vs {want}");
+                assert!(close_rel(got, want, 1e-9), "sample {i}: {got} vs {want}");
                 rows.next();
             }
             _ if i > 0 && recs[i - 1].force_est.is_some() => {

@@ -7,6 +7,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 use wristemg_control::{Controller, ControllerConfig, FaultReason, State};
 use wristemg_stream::frame::{MAX_FRAME_LEN, SampleEncoding, encode_end, encode_frame};
+use wristemg_stream::safety::ManualClock;
 use wristemg_stream::source::{FnSource, ReaderSource, ReplaySource, StreamFormat, UdpSource};
 use wristemg_stream::testing::{CollectSink, MockModel, relaxed, synthetic};
 use wristemg_stream::{
@@ -124,37 +125,74 @@ fn slow_sink_counts_drops_instead_of_stalling() {
     );
 }
 
+/// Waits (sleeping 1 ms at a time, at most 10 s) until `cond` holds; the caller's assertions
+/// report what did not happen if it never does.
+fn wait_until(cond: impl Fn() -> bool) {
+    let t0 = std::time::Instant::now();
+    while !cond() && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 #[test]
 fn stalled_source_trips_the_watchdog_and_reaches_the_sink() {
+    // The engine runs on a manual clock that only the source moves. Before its 60th sample
+    // the source waits (in real time, bounded) until the 59 samples before it have reached
+    // the sink, moves the clock 300 ms on (the stall, well past the 50 ms watchdog), and
+    // waits until the stall record has reached the sink before it goes on.
     let cfg = ControllerConfig {
         watchdog_ms: 50.0,
         ..ControllerConfig::default()
     };
-    let e = engine_with(cfg, EngineConfig::default());
-    let samples = synthetic(100, 3, 200.0, 50);
-    let mut it = samples.into_iter();
+    let clock = Arc::new(ManualClock::new());
+    let e = Engine::with_clock(
+        relaxed(EngineConfig::default()),
+        Controller::new(cfg).unwrap(),
+        Some(Box::new(MockModel::new(3, 20))),
+        Some(Box::new(MockModel::new(3, 20))),
+        clock.clone(),
+    )
+    .unwrap();
+    let sink = CollectSink::default();
+    let recs = sink.records.clone();
+    let seen = recs.clone();
+    let is_stall = |r: &OutputRecord| matches!(r.event, Event::Watchdog | Event::Safety);
+    let mut it = synthetic(100, 3, 200.0, 50).into_iter();
     let mut n = 0;
     let src = FnSource::new(
         move || {
             n += 1;
             if n == 60 {
-                std::thread::sleep(Duration::from_millis(300)); // the stall
+                wait_until(|| seen.lock().unwrap().len() >= 59);
+                clock.advance(Duration::from_millis(300)); // the stall
+                wait_until(|| seen.lock().unwrap().iter().any(is_stall));
             }
             it.next()
         },
         None,
     );
-    let (recs, rep) = run(e, Box::new(src), true);
-    let wd: Vec<_> = recs.iter().filter(|r| r.event == Event::Watchdog).collect();
-    assert_eq!(wd.len(), 1, "one watchdog report");
-    assert_eq!(wd[0].command.state, State::Fault(FaultReason::Stalled));
-    assert_eq!(wd[0].command.torque_nm, 0.0);
-    // Everything after it stays faulted with zero torque.
-    let pos = recs
-        .iter()
-        .position(|r| r.event == Event::Watchdog)
-        .unwrap();
-    assert!(pos >= 58);
+    let stop = Arc::new(AtomicBool::new(false));
+    let (rep, _) =
+        run_threads(e, Box::new(src), vec![Box::new(sink)], opts(true, 64), stop).unwrap();
+    let recs = recs.lock().unwrap().clone();
+    // The stall is reported by the monitor (a zero-torque record on its own queue) and once by
+    // the engine when it picks the latched fault up (or by the engine's own watchdog if its
+    // idle tick sees it first): one or two records, all zero torque.
+    let wd: Vec<_> = recs.iter().filter(|r| is_stall(r)).collect();
+    assert!((1..=2).contains(&wd.len()), "stall reports: {wd:?}");
+    for r in &wd {
+        assert_eq!(r.command.state, State::Fault(FaultReason::Stalled), "{r:?}");
+        assert_eq!(r.command.torque_nm, 0.0);
+        assert_eq!(r.seq, 58, "stamped with the last sample before the stall");
+    }
+    // It comes right after the 59 samples before the stall, and everything after it stays
+    // faulted with zero torque.
+    let pos = recs.iter().position(is_stall).unwrap();
+    assert_eq!(pos, 59, "the stall record follows the 59 samples before it");
+    assert_eq!(
+        rep.samples, 100,
+        "the samples after the stall are still processed"
+    );
     assert!(
         recs[pos..]
             .iter()

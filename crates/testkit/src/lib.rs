@@ -27,4 +27,4 @@ pub mod tol;
 
 pub use golden::{read_csv, read_csv_signals, read_json};
 pub use myo::read_myo_dat;
-pub use tol::{assert_all_close, close_rel, isclose};
+pub use tol::{assert_all_close, assert_close, close_rel, isclose};

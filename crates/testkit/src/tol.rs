@@ -58,6 +58,11 @@ pub fn assert_all_close(what: &str, got: &[f64], want: &[f64], width: usize, rto
     );
 }
 
+/// [`assert_all_close`] on a flat sequence: the first offender is reported by index.
+pub fn assert_close(what: &str, got: &[f64], want: &[f64], rtol: f64, atol: f64) {
+    assert_all_close(what, got, want, 1, rtol, atol);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -67,8 +67,3 @@ pub fn train_fe_sim(channels: Option<Vec<usize>>) -> Model {
     };
     wristemg_pipeline::train(&ChainConfig::reference(), &ds, &Selection::default(), &opts).unwrap()
 }
-
-/// `isclose` with a relative tolerance (and an absolute floor for values near 0).
-pub fn close(a: f64, b: f64, rtol: f64) -> bool {
-    a == b || (a - b).abs() <= rtol * a.abs().max(b.abs()).max(1e-300)
-}
