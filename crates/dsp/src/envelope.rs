@@ -105,18 +105,7 @@ impl Envelope {
     }
 }
 
-impl FrameStage for Envelope {
-    const NAME: &'static str = "Envelope::process_signals";
-
-    fn channels(&self) -> usize {
-        Envelope::channels(self)
-    }
-
-    #[inline]
-    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
-        Envelope::process_frame(self, input, out)
-    }
-}
+crate::stage::frame_stage_from_inherent!(Envelope, "Envelope::process_signals");
 
 /// The envelope of one recording from a zero state (a fresh [`Envelope`] per call).
 pub fn envelope(sos: &Sos, input: &Signals) -> Result<Signals, DspError> {

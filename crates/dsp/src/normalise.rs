@@ -176,15 +176,4 @@ impl Normaliser {
     }
 }
 
-impl FrameStage for Normaliser {
-    const NAME: &'static str = "Normaliser::process_signals";
-
-    fn channels(&self) -> usize {
-        Normaliser::channels(self)
-    }
-
-    #[inline]
-    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
-        Normaliser::process_frame(self, input, out)
-    }
-}
+crate::stage::frame_stage_from_inherent!(Normaliser, "Normaliser::process_signals");

@@ -246,18 +246,7 @@ impl SosFilter {
     }
 }
 
-impl FrameStage for SosFilter {
-    const NAME: &'static str = "SosFilter::filter_signals";
-
-    fn channels(&self) -> usize {
-        SosFilter::channels(self)
-    }
-
-    #[inline]
-    fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
-        SosFilter::process_frame(self, input, out)
-    }
-}
+crate::stage::frame_stage_from_inherent!(SosFilter, "SosFilter::filter_signals");
 
 /// The padding length [`filtfilt`] uses: scipy's default for `sosfiltfilt`,
 /// `3 * (2 * sections + 1 - min(#(b2 == 0), #(a2 == 0)))`.

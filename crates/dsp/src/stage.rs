@@ -50,3 +50,23 @@ pub trait FrameStage {
         Ok(Signals::new(k, data)?)
     }
 }
+
+/// `impl FrameStage for $ty` from the type's inherent `channels` and `process_frame` (the
+/// stages keep those inherent so that callers need not import the trait).
+macro_rules! frame_stage_from_inherent {
+    ($ty:ty, $name:literal) => {
+        impl $crate::FrameStage for $ty {
+            const NAME: &'static str = $name;
+
+            fn channels(&self) -> usize {
+                <$ty>::channels(self)
+            }
+
+            #[inline]
+            fn process_frame(&mut self, input: &[f64], out: &mut [f64]) {
+                <$ty>::process_frame(self, input, out)
+            }
+        }
+    };
+}
+pub(crate) use frame_stage_from_inherent;

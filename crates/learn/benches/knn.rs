@@ -14,7 +14,7 @@ mod common;
 use common::{clusters, rng};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
-use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Pca, Standardiser};
+use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, Pca, Standardiser};
 
 const ALGORITHMS: [KnnAlgorithm; 3] = [
     KnnAlgorithm::Brute,
@@ -61,6 +61,16 @@ fn bench_searches(c: &mut Criterion) {
     fit.finish();
 }
 
+/// A fold's preprocessing: the standardiser and the PCA fitted on `x`, applied to both.
+fn standardise_and_project(x: &Matrix, q: &Matrix) -> (Matrix, Matrix) {
+    let (mut x, mut q) = (x.clone(), q.clone());
+    let s = Standardiser::fit(&x).unwrap();
+    s.transform(&mut x);
+    s.transform(&mut q);
+    let pca = Pca::fit(&x, 0.95).unwrap();
+    (pca.transform(&x), pca.transform(&q))
+}
+
 fn bench_fold(c: &mut Criterion) {
     let mut r = rng(9);
     let mut g = c.benchmark_group("fold");
@@ -70,12 +80,7 @@ fn bench_fold(c: &mut Criterion) {
         let (q, _) = clusters(&mut r, 1500, d, 6, 1.0);
         g.bench_function(BenchmarkId::new("serial", format!("d{d}")), |b| {
             b.iter(|| {
-                let (mut x, mut q) = (x.clone(), q.clone());
-                let s = Standardiser::fit(&x).unwrap();
-                s.transform(&mut x);
-                s.transform(&mut q);
-                let pca = Pca::fit(&x, 0.95).unwrap();
-                let (z, zq) = (pca.transform(&x), pca.transform(&q));
+                let (z, zq) = standardise_and_project(&x, &q);
                 let knn = Knn::fit(&z, &y, KnnParams::default()).unwrap();
                 let mut sc = knn.scratch();
                 let n: usize = zq
@@ -86,12 +91,7 @@ fn bench_fold(c: &mut Criterion) {
             })
         });
         // The prediction alone, serial against rayon's batch, on the fold's PCA scores.
-        let (mut xs, mut qs) = (x.clone(), q.clone());
-        let s = Standardiser::fit(&xs).unwrap();
-        s.transform(&mut xs);
-        s.transform(&mut qs);
-        let pca = Pca::fit(&xs, 0.95).unwrap();
-        let (z, zq) = (pca.transform(&xs), pca.transform(&qs));
+        let (z, zq) = standardise_and_project(&x, &q);
         let knn = Knn::fit(&z, &y, KnnParams::default()).unwrap();
         g.bench_function(BenchmarkId::new("predict_serial", format!("d{d}")), |b| {
             let mut sc = knn.scratch();

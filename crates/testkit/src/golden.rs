@@ -130,24 +130,26 @@ mod tests {
         std::fs::remove_file(p).unwrap();
     }
 
+    /// The panic message of `read_csv` on a file holding `text`.
+    fn read_csv_panic(name: &str, text: &str) -> String {
+        let p = temp_file(name, text);
+        let err = std::panic::catch_unwind(|| read_csv(&p)).unwrap_err();
+        std::fs::remove_file(p).unwrap();
+        err.downcast_ref::<String>().unwrap().clone()
+    }
+
     #[test]
     fn a_bad_field_names_row_and_field() {
-        let p = temp_file("bad.csv", "a,b\n1,2\n3,x\n");
-        let err = std::panic::catch_unwind(|| read_csv(&p)).unwrap_err();
-        let msg = err.downcast_ref::<String>().unwrap();
+        let msg = read_csv_panic("bad.csv", "a,b\n1,2\n3,x\n");
         assert!(
             msg.contains("row 2 field 2") && msg.contains("'x'"),
             "{msg}"
         );
-        std::fs::remove_file(p).unwrap();
     }
 
     #[test]
     fn a_short_row_names_the_row() {
-        let p = temp_file("short.csv", "a,b\n1,2\n3\n");
-        let err = std::panic::catch_unwind(|| read_csv(&p)).unwrap_err();
-        let msg = err.downcast_ref::<String>().unwrap();
+        let msg = read_csv_panic("short.csv", "a,b\n1,2\n3\n");
         assert!(msg.contains("row 2"), "{msg}");
-        std::fs::remove_file(p).unwrap();
     }
 }
