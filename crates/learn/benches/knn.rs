@@ -1,10 +1,11 @@
-//! The three exact KNN searches side by side, and one cross-validation fold at the study's
+//! The three exact KNN searches side by side (the grid behind `KDTREE_MAX_DIMS`: 3000 and
+//! 20 000 training points in 3 to 30 dimensions), and one cross-validation fold at the study's
 //! scale (about 6000 training and 1500 test instances). Data: Gaussian clusters, six classes,
 //! from a fixed seed (`tests/common`). Run: `cargo bench -p wristemg-learn --bench knn`.
 //!
-//! - `knn_query/<algorithm>/d<dims>`: one query (`predict_into` with a reused scratch), the
+//! - `knn_query/<algorithm>/n<points>_d<dims>`: one query (`predict_into` with a reused scratch), the
 //!   queries cycling through 1500 points drawn with a slightly wider spread than training;
-//! - `knn_fit/<algorithm>/d<dims>`: building the index;
+//! - `knn_fit/<algorithm>/n<points>_d<dims>`: building the index;
 //! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
 //!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).
 
@@ -31,14 +32,18 @@ fn bench_searches(c: &mut Criterion) {
     let mut query = c.benchmark_group("knn_query");
     query.throughput(Throughput::Elements(1));
     let mut sets = Vec::new();
-    for d in [3usize, 10, 20, 30] {
-        let (x, y) = clusters(&mut r, 6000, d, 6, 1.0);
+    for (n, d) in [3000usize, 20_000]
+        .into_iter()
+        .flat_map(|n| [3usize, 5, 8, 12, 30].map(|d| (n, d)))
+    {
+        let (x, y) = clusters(&mut r, n, d, 6, 1.0);
         let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
+        let id = format!("n{n}_d{d}");
         for alg in ALGORITHMS {
             let knn = Knn::fit(&x, &y, params(alg)).unwrap();
             let mut s = knn.scratch();
             let mut i = 0usize;
-            query.bench_function(BenchmarkId::new(format!("{alg:?}"), format!("d{d}")), |b| {
+            query.bench_function(BenchmarkId::new(format!("{alg:?}"), &id), |b| {
                 b.iter(|| {
                     let row = q.row(i % q.rows);
                     i += 1;
@@ -46,14 +51,14 @@ fn bench_searches(c: &mut Criterion) {
                 })
             });
         }
-        sets.push((d, x, y));
+        sets.push((id, x, y));
     }
     query.finish();
     let mut fit = c.benchmark_group("knn_fit");
     fit.sample_size(20);
-    for (d, x, y) in &sets {
+    for (id, x, y) in &sets {
         for alg in ALGORITHMS {
-            fit.bench_function(BenchmarkId::new(format!("{alg:?}"), format!("d{d}")), |b| {
+            fit.bench_function(BenchmarkId::new(format!("{alg:?}"), id), |b| {
                 b.iter(|| black_box(Knn::fit(x, y, params(alg)).unwrap()))
             });
         }

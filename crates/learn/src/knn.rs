@@ -26,8 +26,9 @@ pub enum KnnAlgorithm {
 
 /// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree (the screen above).
 ///
-/// Measured with `tests/knn_speed.rs` (release, k = 10, 6 Gaussian clusters, 1500 queries in
-/// random order, this 2-core machine), us per query for kd-tree / screen: at n = 3000,
+/// Measured by the timing test that `benches/knn.rs` (group `knn_query`, the same grid)
+/// replaces (release, k = 10, 6 Gaussian clusters, 1500 queries in random order, this 2-core
+/// machine), us per query for kd-tree / screen: at n = 3000,
 /// 3.9 / 5.1, 8.6 / 10.9, 26.1 / 13.7, 40.1 / 8.8 and 118.9 / 22.3 for 3 / 5 / 8 / 12 / 30
 /// dimensions; at n = 20000, 4.4 / 23.4, 29.2 / 43.0, 68.2 / 66.4, 234.4 / 57.1 and
 /// 720.6 / 118.9. The tree wins up to 5 dimensions and loses from 8, so the cut sits between.
