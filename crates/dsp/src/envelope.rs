@@ -1,6 +1,6 @@
 //! Rectification and the linear envelope (|x| followed by a causal low-pass).
 
-use crate::{DspError, Sos, SosFilter, butterworth_lowpass};
+use crate::{DspError, FrameStage, Sos, SosFilter, butterworth_lowpass};
 use wristemg_core::Signals;
 
 /// Full-wave rectification, the first step of the paper's pre-treatment (section 3.1:
@@ -98,23 +98,14 @@ impl Envelope {
     }
 
     /// Batch helper: the envelope of a whole signal through [`Envelope::process_frame`],
-    /// continuing from the current state (call [`Envelope::reset`] between recordings).
+    /// continuing from the current state (call [`Envelope::reset`] between recordings). The
+    /// loop is [`FrameStage::process_signals`]'s.
     pub fn process_signals(&mut self, input: &Signals) -> Result<Signals, DspError> {
-        let k = self.channels();
-        if input.channels != k {
-            return Err(DspError::ChannelMismatch {
-                what: "Envelope::process_signals",
-                expected: k,
-                got: input.channels,
-            });
-        }
-        let mut data = vec![0.0; input.data.len()];
-        for (x, y) in input.data.chunks_exact(k).zip(data.chunks_exact_mut(k)) {
-            self.process_frame(x, y);
-        }
-        Ok(Signals::new(k, data)?)
+        FrameStage::process_signals(self, input)
     }
 }
+
+crate::stage::frame_stage_from_inherent!(Envelope, "Envelope::process_signals");
 
 /// The envelope of one recording from a zero state (a fresh [`Envelope`] per call).
 pub fn envelope(sos: &Sos, input: &Signals) -> Result<Signals, DspError> {

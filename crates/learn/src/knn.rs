@@ -1,5 +1,6 @@
 //! K-nearest-neighbour classification (Euclidean, uniform vote).
 
+use crate::neighbours::{dist2, dist2_bounded, offer};
 use crate::screen::{Screen, ScreenScratch};
 use crate::{LearnError, Matrix};
 #[cfg(feature = "parallel")]
@@ -26,8 +27,9 @@ pub enum KnnAlgorithm {
 
 /// Largest dimension for which [`KnnAlgorithm::Auto`] builds a kd-tree (the screen above).
 ///
-/// Measured with `tests/knn_speed.rs` (release, k = 10, 6 Gaussian clusters, 1500 queries in
-/// random order, this 2-core machine), us per query for kd-tree / screen: at n = 3000,
+/// Measured by the timing test that `benches/knn.rs` (group `knn_query`, the same grid)
+/// replaces (release, k = 10, 6 Gaussian clusters, 1500 queries in random order, this 2-core
+/// machine), us per query for kd-tree / screen: at n = 3000,
 /// 3.9 / 5.1, 8.6 / 10.9, 26.1 / 13.7, 40.1 / 8.8 and 118.9 / 22.3 for 3 / 5 / 8 / 12 / 30
 /// dimensions; at n = 20000, 4.4 / 23.4, 29.2 / 43.0, 68.2 / 66.4, 234.4 / 57.1 and
 /// 720.6 / 118.9. The tree wins up to 5 dimensions and loses from 8, so the cut sits between.
@@ -309,63 +311,6 @@ impl PartialEq for Knn {
             &self.train,
             &self.labels,
         ) == (o.k, o.dims, o.n_classes, o.algorithm, &o.train, &o.labels)
-    }
-}
-
-/// Squared Euclidean distance, summed in dimension order (the one summation order every
-/// search path uses, so equal points give bit-identical distances).
-#[inline]
-pub(crate) fn dist2(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = 0.0;
-    for (x, y) in a.iter().zip(b) {
-        let d = x - y;
-        s += d * d;
-    }
-    s
-}
-
-/// Squared distance, or `None` once the partial sum exceeds `limit` (checked every 8
-/// dimensions, so short vectors pay no per-term branch). The additions are the same, in the
-/// same order, as in [`dist2`], so a returned value is bit-identical to it. Partial sums of
-/// non-negative terms only grow (rounding is monotone), so a rejected point's full
-/// distance is above `limit` too.
-#[inline]
-fn dist2_bounded(a: &[f64], b: &[f64], limit: f64) -> Option<f64> {
-    let mut s = 0.0;
-    for (ca, cb) in a.chunks(8).zip(b.chunks(8)) {
-        for (x, y) in ca.iter().zip(cb) {
-            let d = x - y;
-            s += d * d;
-        }
-        if s > limit {
-            return None;
-        }
-    }
-    Some(s)
-}
-
-/// Inserts `(d, i)` into the ascending list `best` if it beats the last entry.
-#[inline]
-pub(crate) fn offer(best: &mut [(f64, u32)], d: f64, i: u32) {
-    let k = best.len();
-    let last = best[k - 1];
-    if d < last.0 || (d == last.0 && i < last.1) {
-        // A warm-started search may meet a point it already holds (same index, same
-        // distance): keep one copy.
-        if best.iter().any(|&(_, j)| j == i) {
-            return;
-        }
-        let mut p = k - 1;
-        while p > 0 {
-            let q = best[p - 1];
-            if d < q.0 || (d == q.0 && i < q.1) {
-                best[p] = q;
-                p -= 1;
-            } else {
-                break;
-            }
-        }
-        best[p] = (d, i);
     }
 }
 
