@@ -2,27 +2,18 @@
 //! pilot logger's `dynamic` and `mvc*` recordings, whose real durations differ from the
 //! protocol's (the data README: `dynamic` files last 27.5-35.9 s, not 25 s).
 //!
-//! The envelope (|x|, then the chain's 4th-order 5 Hz Butterworth run forward-backward, so
-//! that boundaries are not delayed) goes to [`wristemg_dsp::detect_active_segments`]. A
+//! The envelope (|x|, then the chain's envelope low-pass from its [`PreprocessConfig`],
+//! 4th-order 5 Hz in the reference settings, run forward-backward at the recording's own
+//! rate so that boundaries are not delayed: [`zero_phase_envelope`]) goes to [`wristemg_dsp::detect_active_segments`]. A
 //! `dynamic` recording must show exactly two active segments (flexion, then extension); an
 //! `mvc*` recording exactly one (the hold). Anything else keeps the protocol labels and adds
 //! a quirk saying why, so no recording is silently relabelled wrongly.
 
+use crate::config::PreprocessConfig;
 use crate::error::PipelineError;
-use wristemg_core::{Gesture, LabelSource, Phase, Quirk, Recording, Signals};
-use wristemg_dsp::{
-    OnsetParams, Segment, butterworth_lowpass, detect_active_segments, filtfilt_signals,
-};
-
-fn envelope(rec: &Recording) -> Result<Signals, PipelineError> {
-    let src = rec.meta.source.display().to_string();
-    let sos = butterworth_lowpass(4, 5.0, rec.rate_hz).map_err(|e| PipelineError::dsp(&src, e))?;
-    let rect = Signals::new(
-        rec.emg.channels,
-        rec.emg.data.iter().map(|v| v.abs()).collect(),
-    )?;
-    filtfilt_signals(&sos, &rect).map_err(|e| PipelineError::dsp(&src, e))
-}
+use crate::prepare::zero_phase_envelope;
+use wristemg_core::{Gesture, LabelSource, Phase, Quirk, Recording};
+use wristemg_dsp::{OnsetParams, Segment, detect_active_segments};
 
 /// What the protocol expects: the gesture of each active segment, in order.
 fn expected(rec: &Recording) -> Option<Vec<Gesture>> {
@@ -37,12 +28,14 @@ fn expected(rec: &Recording) -> Option<Vec<Gesture>> {
 
 /// Relabels a protocol recording from onset detection. Returns true when relabelled; false
 /// (with a quirk) when the segments do not fit the protocol, or when the task has no
-/// protocol timing (static holds keep their whole-file label).
-pub fn relabel_onset(rec: &mut Recording) -> Result<bool, PipelineError> {
+/// protocol timing (static holds keep their whole-file label). The envelope uses `cfg`'s
+/// low-pass.
+pub fn relabel_onset(rec: &mut Recording, cfg: &PreprocessConfig) -> Result<bool, PipelineError> {
     let Some(gestures) = expected(rec) else {
         return Ok(false);
     };
-    let env = envelope(rec)?;
+    let src = rec.meta.source.display().to_string();
+    let env = zero_phase_envelope(&rec.emg, rec.rate_hz, cfg, &src)?;
     let segs: Vec<Segment> = detect_active_segments(&env, &OnsetParams::default())
         .map_err(|e| PipelineError::dsp(rec.meta.source.display().to_string(), e))?;
     if segs.len() != gestures.len() {

@@ -27,11 +27,13 @@
 
 pub mod chain;
 pub mod config;
-pub mod data;
+pub mod dataset;
 mod error;
 pub mod labels;
 pub mod model;
 pub mod prepare;
+pub mod read;
+pub mod steps;
 pub mod study;
 pub mod train;
 
@@ -39,8 +41,11 @@ pub use chain::{ChainFault, Estimate, FeatureStage, OnlineChain, SCORE_LIMIT};
 pub use config::{
     ChainConfig, FeatureConfig, FilterMode, ModelConfig, NormSource, PreprocessConfig,
 };
-pub use data::{Selection, StudyData};
+pub use dataset::{Selection, StudyData};
 pub use error::PipelineError;
 pub use model::{Fitted, Model, ModelHead, Task, TrainingSummary};
-pub use study::{ChannelSet, Metric, SchemeSpec, StudyOptions, StudyResult, run_study};
+pub use read::{LabelChoice, ReadError, ReadSpec};
+pub use study::{
+    ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyOptions, StudyResult, run_study,
+};
 pub use train::{PredictionRow, TrainOptions, predict_recording, train};

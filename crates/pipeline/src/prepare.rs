@@ -5,7 +5,7 @@ use crate::config::{FilterMode, PreprocessConfig};
 use crate::error::PipelineError;
 use std::sync::Arc;
 use wristemg_core::{Gesture, Recording, Signals};
-use wristemg_dsp::{Envelope, butterworth_lowpass, decimate, filtfilt_signals, rectify_frame};
+use wristemg_dsp::{Envelope, butterworth_lowpass, decimate, filtfilt_signals};
 
 /// The down-sampling factor that takes `rate_hz` to `target_hz`: the nearest integer ratio
 /// when the input is at least 1.5 times faster, else 1 (the pilot logs, about 90-100 Hz,
@@ -53,6 +53,23 @@ impl Prepared {
     }
 }
 
+/// The zero-phase envelope of `x` (sampled at `rate_hz`): |x|, then the configured
+/// Butterworth low-pass (`cfg.envelope_order`, `cfg.envelope_cutoff_hz`) run forward and
+/// backward, so that nothing is delayed. Offline only: it looks into the future. Used by
+/// [`prepare`] with `FilterMode::ZeroPhase` and by the onset labels
+/// ([`crate::labels::relabel_onset`]). `what` names the recording in errors.
+pub fn zero_phase_envelope(
+    x: &Signals,
+    rate_hz: f64,
+    cfg: &PreprocessConfig,
+    what: &str,
+) -> Result<Signals, PipelineError> {
+    let sos = butterworth_lowpass(cfg.envelope_order, cfg.envelope_cutoff_hz, rate_hz)
+        .map_err(|e| PipelineError::dsp(what, e))?;
+    let rect = Signals::new(x.channels, x.data.iter().map(|v| v.abs()).collect())?;
+    filtfilt_signals(&sos, &rect).map_err(|e| PipelineError::dsp(what, e))
+}
+
 /// Prepares one recording: keeps every n-th sample (and label, force value) to reach the
 /// chain's rate, then rectifies and low-passes each channel (causal from a zero state, or
 /// forward-backward when asked).
@@ -73,20 +90,7 @@ pub fn prepare(
             env.process_signals(&x)
                 .map_err(|e| PipelineError::dsp(&src, e))?
         }
-        FilterMode::ZeroPhase => {
-            let sos = butterworth_lowpass(cfg.envelope_order, cfg.envelope_cutoff_hz, rate)
-                .map_err(|e| PipelineError::dsp(&src, e))?;
-            let mut rect = vec![0.0; x.data.len()];
-            for (i, o) in x
-                .data
-                .chunks_exact(x.channels)
-                .zip(rect.chunks_exact_mut(x.channels))
-            {
-                rectify_frame(i, o);
-            }
-            let rect = Signals::new(x.channels, rect).map_err(PipelineError::Core)?;
-            filtfilt_signals(&sos, &rect).map_err(|e| PipelineError::dsp(&src, e))?
-        }
+        FilterMode::ZeroPhase => zero_phase_envelope(&x, rate, cfg, &src)?,
     };
     let n = envelope.len();
     let gesture = match &rec.labels.gesture {

@@ -2,9 +2,10 @@
 
 use crate::chain::OnlineChain;
 use crate::config::ChainConfig;
-use crate::data::{Selection, StudyData};
+use crate::dataset::{Selection, StudyData};
 use crate::error::PipelineError;
 use crate::model::{Fitted, Model, Target, Task, TrainingSummary};
+use crate::steps;
 use crate::study::{self, SchemeSpec, StudyOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -64,7 +65,8 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
             }
         }
     }
-    let scales = crate::data::column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
+    let scales =
+        crate::dataset::column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
     Ok((scales, src.into()))
 }
 
@@ -126,12 +128,12 @@ pub fn train(
             (c.clone(), "given".to_string())
         }
         None => {
-            let r = study::rank(cfg, opts.task, &data, &all, &map)?;
+            let r = steps::rank(cfg, opts.task, &data, &all, &map)?;
             let k = opts.top.clamp(1, data.channels);
             (r.order[..k].to_vec(), format!("mrmr top {k}"))
         }
     };
-    let x = study::features(cfg, &data, &all, &channels, &map)?;
+    let x = steps::features(cfg, &data, &all, &channels, &map)?;
     let classes: Vec<u8>;
     let values: Vec<f64>;
     let target = match opts.task {
@@ -252,7 +254,7 @@ pub fn predict_recording(
     let measured = match (model.task, rec.primary_force()) {
         (Task::Fe, Some(f)) => {
             let kept: Vec<f64> = f.values.iter().step_by(factor).copied().collect();
-            crate::data::normalise_force(&kept, &rec.meta.source.display().to_string()).ok()
+            crate::dataset::normalise_force(&kept, &rec.meta.source.display().to_string()).ok()
         }
         _ => None,
     };

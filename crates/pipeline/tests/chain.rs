@@ -1,5 +1,5 @@
 //! The per-sample chain against the offline path: `OnlineChain` over raw frames gives the
-//! features `study::features` computes on prepared envelopes, and the predictions the fitted
+//! features `steps::features` computes on prepared envelopes, and the predictions the fitted
 //! steps give in batch; `predict_recording` is that chain; model files round-trip and refuse
 //! what they cannot run.
 
@@ -10,7 +10,7 @@ use wristemg_core::testing::data_path;
 use wristemg_core::{Dataset, Meta, Recording, Signals};
 use wristemg_learn::Matrix;
 use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION, MODEL_VERSION_OLDEST};
-use wristemg_pipeline::study::features;
+use wristemg_pipeline::steps::features;
 use wristemg_pipeline::{
     ChainConfig, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData, Task,
     TrainOptions, predict_recording, train,
@@ -116,7 +116,7 @@ fn offline_features(model: &Model, rec: &Recording, task: Task) -> (StudyData, M
     };
     let cfg = &model.config;
     let data = StudyData::build(&ds, cfg, &sel).unwrap();
-    // study::features takes per-subject scales over all channels; only the used ones matter.
+    // steps::features takes per-subject scales over all channels; only the used ones matter.
     let mut full = vec![f64::NAN; model.input_channels];
     for (&c, &s) in model.fitted.channels.iter().zip(&model.fitted.scales) {
         full[c] = s;

@@ -16,7 +16,7 @@ use wristemg_core::testing::{data_path, golden_path};
 use wristemg_learn::Matrix;
 use wristemg_pipeline::model::Target;
 use wristemg_pipeline::prepare::{Prepared, prepare};
-use wristemg_pipeline::study::{features, rank};
+use wristemg_pipeline::steps::{features, rank};
 use wristemg_pipeline::{ChainConfig, FeatureStage, Fitted, ModelHead, Selection, StudyData, Task};
 
 const SUBJECT: &str = "Male0";
@@ -282,7 +282,7 @@ fn features_match_golden() {
     // AR coefficients come out of a 4x4 solve: a little more rounding than the moments.
     assert_close("features classe_2 (FeatureStage)", &got, &want, 1e-7, 1e-9);
 
-    // study::features over the StudyData instances of classe_2 gives the same rows.
+    // steps::features over the StudyData instances of classe_2 gives the same rows.
     let data = male0_data();
     let prep_i = data
         .preps
@@ -295,7 +295,7 @@ fn features_match_golden() {
     let scales: BTreeMap<String, Vec<f64>> = [(SUBJECT.to_string(), scale)].into();
     let m = features(&cfg, data, &idx, &TOP3, &scales).unwrap();
     assert_eq!((m.rows, m.cols), (p.len() - 19, 37));
-    assert_eq!(m.data, got, "study::features == FeatureStage");
+    assert_eq!(m.data, got, "steps::features == FeatureStage");
 }
 
 #[test]

@@ -14,10 +14,10 @@ use std::sync::OnceLock;
 use wristemg_core::Dataset;
 use wristemg_core::testing::data_path;
 use wristemg_learn::{CvScheme, Fold};
-use wristemg_pipeline::study::{features, rank};
+use wristemg_pipeline::steps::{features, rank};
 use wristemg_pipeline::{
-    ChainConfig, Metric, NormSource, SchemeSpec, Selection, StudyData, StudyOptions, StudyResult,
-    Task, run_study,
+    ChainConfig, ChannelSet, Metric, NormSource, SchemeSpec, Selection, StudyData, StudyOptions,
+    StudyResult, Task, run_study,
 };
 
 fn read(rel: &str) -> Dataset {
@@ -77,7 +77,7 @@ fn per_subject(r: &StudyResult) -> BTreeMap<(String, String), f64> {
     let mut out = BTreeMap::new();
     for s in &r.per_subject {
         for (k, m) in &s.by_set {
-            out.insert((s.subject.clone(), k.clone()), acc(m));
+            out.insert((s.subject.clone(), k.label()), acc(m));
         }
     }
     out
@@ -138,7 +138,7 @@ fn pilot_p1_p2_gr_accuracies_match_the_reference_run() {
         // The mean is the mean of the two subjects.
         for k in ["1", "3"] {
             let mean = (ps[&("P1".into(), k.into())] + ps[&("P2".into(), k.into())]) / 2.0;
-            assert!((acc(&r.mean_by_k[k]) - mean).abs() < 1e-9);
+            assert!((acc(&r.mean_by_k[&k.parse::<usize>().unwrap()]) - mean).abs() < 1e-9);
         }
     }
     // Shuffled folds leak neighbouring windows: optimistic against blocked, as in the
@@ -209,7 +209,7 @@ fn grip_force_fe() {
     };
     let fe = |r: &StudyResult, s: &str, k: &str| -> (f64, f64, f64) {
         let sub = r.per_subject.iter().find(|x| x.subject == s).unwrap();
-        match sub.by_set[k] {
+        match sub.by_set[&k.parse::<ChannelSet>().unwrap()] {
             Metric::Force { rmse, mdape, r2 } => (rmse, mdape, r2),
             m => panic!("force metric expected, got {m:?}"),
         }

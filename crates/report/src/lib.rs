@@ -17,7 +17,6 @@
 #![forbid(unsafe_code)]
 
 use plotters::prelude::*;
-use std::collections::BTreeMap;
 use std::path::Path;
 use wristemg_core::Gesture;
 use wristemg_pipeline::{Metric, PredictionRow, StudyResult};
@@ -97,19 +96,10 @@ impl Quantity {
 }
 
 /// Points `(k, value)` of the top-k entries of a by-set map (keys `"1"`..`"8"`), in k order.
-fn by_k(map: &BTreeMap<String, Metric>, q: Quantity) -> Vec<(f64, f64)> {
-    let mut v: Vec<(usize, f64)> = map
-        .iter()
-        .filter_map(|(key, m)| Some((key.parse::<usize>().ok()?, q.of(m)?)))
-        .collect();
+fn by_k(points: impl Iterator<Item = (usize, Metric)>, q: Quantity) -> Vec<(f64, f64)> {
+    let mut v: Vec<(usize, f64)> = points.filter_map(|(k, m)| Some((k, q.of(&m)?))).collect();
     v.sort_by_key(|p| p.0);
     v.into_iter().map(|(k, y)| (k as f64, y)).collect()
-}
-
-/// Size of a fixed set from its label (`{2,5,8}` -> 3).
-fn set_size(label: &str) -> Option<usize> {
-    let inner = label.strip_prefix('{')?.strip_suffix('}')?;
-    Some(inner.split(',').filter(|s| !s.trim().is_empty()).count())
 }
 
 /// Draws a channel study (one [`StudyResult`] per scheme, all of one task) as an SVG file:
@@ -160,10 +150,16 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
         let subjects: Vec<(String, Vec<(f64, f64)>)> = res
             .per_subject
             .iter()
-            .map(|s| (s.subject.clone(), by_k(&s.by_set, q)))
+            .map(|s| {
+                let top_k = s
+                    .by_set
+                    .iter()
+                    .filter_map(|(set, m)| Some((set.top_k()?, *m)));
+                (s.subject.clone(), by_k(top_k, q))
+            })
             .filter(|(_, pts)| !pts.is_empty())
             .collect();
-        let mean = by_k(&res.mean_by_k, q);
+        let mean = by_k(res.mean_by_k.iter().map(|(&k, &m)| (k, m)), q);
         if mean.is_empty() {
             return Err(ReportError::Empty {
                 what,
@@ -173,7 +169,7 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
         let markers: Vec<(String, f64, f64)> = res
             .fixed
             .iter()
-            .filter_map(|(label, m)| Some((label.clone(), set_size(label)? as f64, q.of(m)?)))
+            .filter_map(|(set, m)| Some((set.to_string(), set.len() as f64, q.of(m)?)))
             .collect();
         let k_max = mean
             .iter()

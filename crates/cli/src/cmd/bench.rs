@@ -7,7 +7,7 @@
 //! features, PCA and KNN / tree, and the controller. The first pass is a warm-up that is not
 //! counted (caches, branch predictors, page faults of the model's buffers).
 
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use super::run::{chain_models, load_model};
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
@@ -175,8 +175,8 @@ fn latency(args: LatencyArgs) -> Result<()> {
     };
     let recs: Vec<Recording> = match (&args.recording, sim_recs) {
         (Some(p), _) => vec![
-            wristemg_io::read_recording(p, &args.read.options()?)
-                .with_context(|| format!("reading {}", p.display()))?,
+            args.read
+                .read_recording(p, &wristemg_pipeline::ChainConfig::reference().preprocess)?,
         ],
         (None, Some(r)) => r,
         (None, None) => {

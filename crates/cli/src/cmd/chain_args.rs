@@ -1,65 +1,180 @@
 //! Chain settings and data selection shared by `study` and `train`.
 
 use anyhow::{Result, bail};
+use wristemg_learn::{MdapeThreshold, MrmrCriterion};
 use wristemg_pipeline::{ChainConfig, FilterMode, NormSource, Selection, Task};
 
-/// Settings of the processing chain (defaults = the reference implementation's).
+/// The reference settings, whose values are the flags' defaults.
+fn reference() -> ChainConfig {
+    ChainConfig::reference()
+}
+
+/// `--preset`: named settings.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PresetArg {
+    /// The independent reference implementation's settings ([`ChainConfig::reference`]).
+    Reference,
+}
+
+/// `--envelope`: the envelope low-pass.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EnvelopeArg {
+    /// Causal, from a zero state: what the real-time controller can reach.
+    Causal,
+    /// Forward-backward: offline only.
+    ZeroPhase,
+}
+
+impl From<EnvelopeArg> for FilterMode {
+    fn from(a: EnvelopeArg) -> Self {
+        match a {
+            EnvelopeArg::Causal => FilterMode::Causal,
+            EnvelopeArg::ZeroPhase => FilterMode::ZeroPhase,
+        }
+    }
+}
+
+impl From<FilterMode> for EnvelopeArg {
+    fn from(m: FilterMode) -> Self {
+        match m {
+            FilterMode::Causal => EnvelopeArg::Causal,
+            FilterMode::ZeroPhase => EnvelopeArg::ZeroPhase,
+        }
+    }
+}
+
+/// `--norm`: where the normalisation constants come from.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NormArg {
+    /// MVC recordings when the subject has them, else the training part.
+    Auto,
+    /// MVC recordings only.
+    Mvc,
+    /// The training part only.
+    Train,
+    /// No normalisation.
+    None,
+}
+
+impl From<NormArg> for NormSource {
+    fn from(a: NormArg) -> Self {
+        match a {
+            NormArg::Auto => NormSource::Auto,
+            NormArg::Mvc => NormSource::Mvc,
+            NormArg::Train => NormSource::Train,
+            NormArg::None => NormSource::None,
+        }
+    }
+}
+
+impl NormArg {
+    /// The flag value of a library setting; `None` for a setting the flag does not offer
+    /// (`NormSource::Recording`).
+    fn of(n: NormSource) -> Option<Self> {
+        match n {
+            NormSource::Auto => Some(NormArg::Auto),
+            NormSource::Mvc => Some(NormArg::Mvc),
+            NormSource::Train => Some(NormArg::Train),
+            NormSource::None => Some(NormArg::None),
+            NormSource::Recording => None,
+        }
+    }
+
+    /// The default: the reference's setting (`auto` if the flag cannot express it; the
+    /// test `defaults_are_the_reference_settings` holds them equal).
+    fn reference() -> Self {
+        Self::of(reference().preprocess.norm_source).unwrap_or(NormArg::Auto)
+    }
+}
+
+/// `--mrmr`: the mRMR criterion.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MrmrArg {
+    /// Relevance / mean redundancy.
+    Miq,
+    /// Relevance - mean redundancy.
+    Mid,
+}
+
+impl From<MrmrArg> for MrmrCriterion {
+    fn from(a: MrmrArg) -> Self {
+        match a {
+            MrmrArg::Miq => MrmrCriterion::Miq,
+            MrmrArg::Mid => MrmrCriterion::Mid,
+        }
+    }
+}
+
+impl From<MrmrCriterion> for MrmrArg {
+    fn from(c: MrmrCriterion) -> Self {
+        match c {
+            MrmrCriterion::Miq => MrmrArg::Miq,
+            MrmrCriterion::Mid => MrmrArg::Mid,
+        }
+    }
+}
+
+/// The reference's MdAPE threshold as a fraction of the range (its only form on the
+/// command line).
+fn reference_mdape_fraction() -> f64 {
+    match reference().model.mdape_threshold {
+        MdapeThreshold::RangeFraction(f) => f,
+        MdapeThreshold::Absolute(_) => 0.05,
+    }
+}
+
+/// Settings of the processing chain (defaults = the reference implementation's,
+/// [`ChainConfig::reference`]).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ChainArgs {
     /// Named settings. `reference`: the independent reference implementation's settings
     /// (also the defaults).
-    #[arg(long, default_value = "reference", value_parser = ["reference"])]
-    pub preset: String,
+    #[arg(long, value_enum, default_value_t = PresetArg::Reference)]
+    pub preset: PresetArg,
     /// Envelope low-pass: `causal` (what the real-time controller can reach) or `zero-phase`
     /// (offline only).
-    #[arg(long, default_value = "causal", value_parser = ["causal", "zero-phase"])]
-    pub envelope: String,
+    #[arg(long, value_enum, default_value_t = EnvelopeArg::from(reference().preprocess.filter))]
+    pub envelope: EnvelopeArg,
     /// Envelope low-pass cut-off, Hz: positive, below half the chain's 100 Hz rate.
-    #[arg(long, default_value_t = 5.0, value_name = "HZ")]
+    #[arg(long, default_value_t = reference().preprocess.envelope_cutoff_hz, value_name = "HZ")]
     pub cutoff_hz: f64,
     /// Where the per-channel normalisation constants (95th percentile) come from:
     /// auto (MVC recordings when the subject has them, else the training part), mvc, train, none.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "mvc", "train", "none"])]
-    pub norm: String,
+    #[arg(long, value_enum, default_value_t = NormArg::reference())]
+    pub norm: NormArg,
     /// Feature window, samples at 100 Hz: 2 to 10000 (and above the AR order, 4).
-    #[arg(long, default_value_t = 20, value_name = "SAMPLES")]
+    #[arg(long, default_value_t = reference().features.window, value_name = "SAMPLES")]
     pub window: usize,
     /// KNN neighbours: 1 to 100000 (and at most the training instances).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = reference().model.knn_k)]
     pub knn_k: usize,
     /// Regression tree minimum leaf size, samples: 1 to 100000.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = reference().model.tree_min_leaf)]
     pub min_leaf: usize,
     /// Explained variance kept by the PCA, as a fraction in (0, 1].
-    #[arg(long, default_value_t = 0.95)]
+    #[arg(long, default_value_t = reference().model.pca_variance)]
     pub pca_variance: f64,
     /// MdAPE leaves out samples whose true force is below this fraction of the range above
     /// the minimum: a fraction in [0, 1).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = reference_mdape_fraction())]
     pub mdape_threshold: f64,
     /// mRMR criterion: miq (relevance / mean redundancy) or mid (relevance - mean redundancy).
-    #[arg(long, default_value = "miq", value_parser = ["miq", "mid"])]
-    pub mrmr: String,
+    #[arg(long, value_enum, default_value_t = MrmrArg::from(reference().model.mrmr_criterion))]
+    pub mrmr: MrmrArg,
     /// mRMR equal-frequency bins per channel (and for the force target): 2 to 1024.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = reference().model.mrmr_bins)]
     pub mrmr_bins: usize,
 }
 
 impl ChainArgs {
     /// The chain settings.
     pub fn config(&self) -> Result<ChainConfig> {
-        let mut c = ChainConfig::reference();
-        c.preprocess.filter = match self.envelope.as_str() {
-            "zero-phase" => FilterMode::ZeroPhase,
-            _ => FilterMode::Causal,
+        let mut c = match self.preset {
+            PresetArg::Reference => ChainConfig::reference(),
         };
+        c.preprocess.filter = self.envelope.into();
         c.preprocess.envelope_cutoff_hz = self.cutoff_hz;
-        c.preprocess.norm_source = match self.norm.as_str() {
-            "mvc" => NormSource::Mvc,
-            "train" => NormSource::Train,
-            "none" => NormSource::None,
-            _ => NormSource::Auto,
-        };
+        c.preprocess.norm_source = self.norm.into();
         if self.window <= c.features.ar_order {
             bail!(
                 "--window {}: expected 2 to {} samples, and more than the AR order ({})",
@@ -72,12 +187,8 @@ impl ChainArgs {
         c.model.knn_k = self.knn_k;
         c.model.tree_min_leaf = self.min_leaf;
         c.model.pca_variance = self.pca_variance;
-        c.model.mdape_threshold =
-            wristemg_learn::MdapeThreshold::RangeFraction(self.mdape_threshold);
-        c.model.mrmr_criterion = match self.mrmr.as_str() {
-            "mid" => wristemg_learn::MrmrCriterion::Mid,
-            _ => wristemg_learn::MrmrCriterion::Miq,
-        };
+        c.model.mdape_threshold = MdapeThreshold::RangeFraction(self.mdape_threshold);
+        c.model.mrmr_criterion = self.mrmr.into();
         if !(self.mdape_threshold >= 0.0 && self.mdape_threshold < 1.0) {
             bail!(
                 "--mdape-threshold {}: expected a fraction in [0, 1)",
@@ -203,4 +314,53 @@ pub fn parse_counts(s: &str) -> Result<Vec<usize>> {
         return Ok((a..=b).collect());
     }
     s.split(',').map(count).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        chain: ChainArgs,
+    }
+
+    #[test]
+    fn defaults_are_the_reference_settings() {
+        let cli = Cli::try_parse_from(["x"]).unwrap();
+        assert_eq!(cli.chain.config().unwrap(), ChainConfig::reference());
+    }
+
+    #[test]
+    fn choices_are_value_enums_and_unknown_values_are_refused() {
+        let cli = Cli::try_parse_from([
+            "x",
+            "--envelope",
+            "zero-phase",
+            "--norm",
+            "none",
+            "--mrmr",
+            "mid",
+        ])
+        .unwrap();
+        let c = cli.chain.config().unwrap();
+        assert_eq!(c.preprocess.filter, FilterMode::ZeroPhase);
+        assert_eq!(c.preprocess.norm_source, NormSource::None);
+        assert_eq!(c.model.mrmr_criterion, MrmrCriterion::Mid);
+        // Before, an unlisted value fell back to the default (`_ =>`): now a usage error.
+        for (flag, bad) in [
+            ("--envelope", "acausal"),
+            ("--norm", "mvcs"),
+            ("--mrmr", "mi"),
+        ] {
+            let e = Cli::try_parse_from(["x", flag, bad]).err().unwrap();
+            assert_eq!(
+                e.kind(),
+                clap::error::ErrorKind::InvalidValue,
+                "{flag} {bad}"
+            );
+        }
+    }
 }

@@ -8,7 +8,7 @@
 use anyhow::{Context, Result};
 use std::time::Instant;
 use wristemg_pipeline::{
-    ChainConfig, SchemeSpec, Selection, StudyData, StudyOptions, Task, run_study,
+    ChainConfig, SchemeName, SchemeSpec, Selection, StudyData, StudyOptions, Task, run_study,
 };
 
 /// Arguments of `wristemg demo`.
@@ -32,7 +32,9 @@ pub fn run(args: Args) -> Result<()> {
     let dir = tempfile::tempdir()?;
     let recs = super::simulate::simulate(args.subjects, args.seed)?;
     super::simulate::write_all(&recs, dir.path())?;
-    let ds = wristemg_io::read_path(dir.path(), &wristemg_io::ReadOptions::default())
+    let cfg = ChainConfig::reference();
+    let ds = wristemg_pipeline::ReadSpec::default()
+        .read_dataset(dir.path(), &cfg.preprocess)
         .context("reading the simulated cohort back")?;
     let summary = wristemg_io::inspect::summarize(&ds);
     outln!(
@@ -44,7 +46,6 @@ pub fn run(args: Args) -> Result<()> {
         summary.total_duration_s
     );
     outln!("Tasks: {}\n", summary.tasks.join(", "));
-    let cfg = ChainConfig::reference();
     for task in [Task::Gr, Task::Fe] {
         let sel = Selection {
             task: Some(task),
@@ -53,8 +54,8 @@ pub fn run(args: Args) -> Result<()> {
         };
         let data = StudyData::build(&ds, &cfg, &sel)?;
         let mut results = Vec::new();
-        for name in ["shuffled5", "blocked5"] {
-            let scheme = SchemeSpec::parse(name, &cfg, 0, &[], &[])?;
+        for name in [SchemeName::Shuffled(5), SchemeName::Blocked(5)] {
+            let scheme = SchemeSpec::new(name, &cfg, 0, &[], &[])?;
             results.push(run_study(
                 &cfg,
                 &data,

@@ -1,6 +1,6 @@
 //! `wristemg inspect`: what a file or a data-set folder holds.
 
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
@@ -20,7 +20,11 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    let ds = args.read.read(&args.path)?;
+    // No chain settings here: onset labels use the reference envelope low-pass.
+    let ds = args.read.read(
+        &args.path,
+        &wristemg_pipeline::ChainConfig::reference().preprocess,
+    )?;
     let summary = wristemg_io::inspect::summarize(&ds);
     let mut out = std::io::stdout().lock();
     if args.json {

@@ -1,11 +1,11 @@
-//! One module per subcommand. Shared option groups live in `common`.
+//! One module per subcommand. The reading options shared by the commands that read recordings live in `read_args`.
 
 pub mod bench;
 pub mod chain_args;
-pub mod common;
 pub mod demo;
 pub mod inspect;
 pub mod predict;
+pub mod read_args;
 pub mod run;
 pub mod simulate;
 pub mod study;

@@ -1,6 +1,6 @@
 //! `wristemg predict`: per-sample predictions of a model on a recording.
 
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::PathBuf;
@@ -32,8 +32,10 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let model = Model::load(&args.model)?;
-    let rec = wristemg_io::read_recording(&args.recording, &args.read.options()?)
-        .with_context(|| format!("reading {}", args.recording.display()))?;
+    // The model's own settings: `--labels onset` relabels with the envelope it was trained on.
+    let rec = args
+        .read
+        .read_recording(&args.recording, &model.config.preprocess)?;
     let rows = predict_recording(&model, &rec)?;
     if let Some(p) = &args.plot {
         plot(&args, &model, &rec, &rows, p)?;

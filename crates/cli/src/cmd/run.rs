@@ -5,7 +5,7 @@
 //! own thread around the engine (bounded lock-free queues, drops counted, never blocking; see
 //! `wristemg-stream`).
 
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -168,8 +168,11 @@ fn build_source(
     let src = args.source.as_str();
     if let Some(file) = src.strip_prefix("replay:") {
         let path = PathBuf::from(file);
-        let rec = wristemg_io::read_recording(&path, &args.read.options()?)
-            .with_context(|| format!("reading {}", path.display()))?;
+        // Labels do not reach the engine; the recording is read as every command reads it.
+        let rec = args.read.read_recording(
+            &path,
+            &wristemg_pipeline::ChainConfig::reference().preprocess,
+        )?;
         if let Some(u) = unit
             && rec.meta.emg_unit != u
         {

@@ -1,12 +1,13 @@
 //! `wristemg study`: the paper's channel study (metric against the number of channels).
 
 use super::chain_args::{ChainArgs, SelectArgs, parse_counts};
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::PathBuf;
 use wristemg_pipeline::{
-    Metric, SchemeSpec, StudyData, StudyOptions, StudyResult, Task, run_study,
+    ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
+    StudyResult, Task, run_study,
 };
 
 /// Arguments of `wristemg study`.
@@ -55,7 +56,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.chain.config()?;
     let task = args.select.task()?;
-    let ds = args.read.read(&args.data)?;
+    let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
     let counts = parse_counts(&args.channels)?;
@@ -70,13 +71,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut results = Vec::new();
     for name in &args.cv {
-        let scheme = SchemeSpec::parse(
-            name,
-            &cfg,
-            args.seed,
-            &args.select.train_tasks,
-            &args.select.test_tasks,
-        )?;
+        let scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
         let opts = StudyOptions {
             task,
             scheme,
@@ -118,6 +113,22 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// The scheme named by `--cv NAME` (shared with `train`); the library names the wrong value,
+/// this adds the flags.
+pub fn cv_scheme(
+    name: &str,
+    cfg: &ChainConfig,
+    seed: u64,
+    select: &SelectArgs,
+) -> Result<SchemeSpec> {
+    let n: SchemeName = name.parse().with_context(|| format!("--cv {name}"))?;
+    if n == SchemeName::Tasks && (select.train_tasks.is_empty() || select.test_tasks.is_empty()) {
+        anyhow::bail!("--cv {name}: the tasks scheme needs --train-tasks and --test-tasks");
+    }
+    SchemeSpec::new(n, cfg, seed, &select.train_tasks, &select.test_tasks)
+        .with_context(|| format!("--cv {name}"))
+}
+
 /// The JSON document: the first scheme's result at the top level (`task`, `cv`, `mean_by_k`,
 /// `per_subject`, `ranking`, ...) and every scheme's under `schemes`.
 pub fn to_json(results: &[StudyResult]) -> Result<serde_json::Value> {
@@ -146,10 +157,9 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
     let Some(first) = results.first() else {
         return s;
     };
-    let ks: Vec<String> = first.mean_by_k.keys().cloned().collect();
-    let mut ks_sorted = ks.clone();
-    ks_sorted.sort_by_key(|k| k.parse::<usize>().unwrap_or(usize::MAX));
-    let fixed: Vec<String> = first.fixed.keys().cloned().collect();
+    // Top-k counts in increasing order (the map's own order), then the fixed sets.
+    let ks: Vec<usize> = first.mean_by_k.keys().copied().collect();
+    let fixed: Vec<ChannelList> = first.fixed.keys().cloned().collect();
     s += &format!(
         "{} study on {data}: {} subjects, {} recordings, {} instances (stride {}), envelope {}, \
          normalisation from {}\n",
@@ -169,7 +179,7 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
         Task::Fe => vec![("MdAPE %", false), ("RMSE", true)],
     };
     s += &format!("{:<24}", "scheme / channels");
-    for k in &ks_sorted {
+    for k in &ks {
         s += &format!(" {:>6}", format!("k={k}"));
     }
     for f in &fixed {
@@ -185,7 +195,7 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
                 if r.leakage_free { "" } else { " *" }
             );
             s += &format!("{name:<24}");
-            for k in &ks_sorted {
+            for k in &ks {
                 s += &format!(" {}", cell(r.mean_by_k.get(k), *rm));
             }
             for f in &fixed {
@@ -198,12 +208,12 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
     s += &format!(
         "PCA components ({}): {}\n",
         first.cv,
-        ks_sorted
-            .iter()
-            .chain(&fixed)
-            .map(|k| format!(
-                "{k}:{:.1}",
-                first.pca_components.get(k).copied().unwrap_or(0.0)
+        ks.iter()
+            .map(|&k| ChannelSet::TopK(k))
+            .chain(fixed.iter().cloned().map(ChannelSet::Fixed))
+            .map(|set| format!(
+                "{set}:{:.1}",
+                first.pca_components.get(&set).copied().unwrap_or(0.0)
             ))
             .collect::<Vec<_>>()
             .join(" ")
@@ -219,11 +229,14 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
             p.subject,
             format!("{:?}", p.ranking.order)
         );
-        for k in &ks_sorted {
-            s += &format!(" {}", cell(p.by_set.get(k), false));
+        for &k in &ks {
+            s += &format!(" {}", cell(p.by_set.get(&ChannelSet::TopK(k)), false));
         }
         for f in &fixed {
-            s += &format!("   {}", cell(p.by_set.get(f), false));
+            s += &format!(
+                "   {}",
+                cell(p.by_set.get(&ChannelSet::Fixed(f.clone())), false)
+            );
         }
         s += "\n";
     }
@@ -255,7 +268,7 @@ fn write_csv(results: &[StudyResult], p: &std::path::Path) -> Result<()> {
                     Metric::Accuracy(a) => vec![
                         r.cv.clone(),
                         s.subject.clone(),
-                        set.clone(),
+                        set.to_string(),
                         a.to_string(),
                         String::new(),
                         String::new(),
@@ -265,7 +278,7 @@ fn write_csv(results: &[StudyResult], p: &std::path::Path) -> Result<()> {
                     Metric::Force { rmse, mdape, r2 } => vec![
                         r.cv.clone(),
                         s.subject.clone(),
-                        set.clone(),
+                        set.to_string(),
                         String::new(),
                         rmse.to_string(),
                         mdape.to_string(),

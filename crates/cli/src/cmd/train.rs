@@ -1,10 +1,9 @@
 //! `wristemg train`: one model file holding the whole pipeline.
 
 use super::chain_args::{ChainArgs, SelectArgs, parse_channels};
-use super::common::ReadArgs;
+use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use wristemg_pipeline::SchemeSpec;
 use wristemg_pipeline::train::TrainOptions;
 
 /// Arguments of `wristemg train`.
@@ -33,7 +32,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.chain.config()?;
     let task = args.select.task()?;
-    let ds = args.read.read(&args.data)?;
+    let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let mut sel = args.select.selection()?;
     // `train` uses the training tasks only; test tasks are for `study --cv tasks`.
     if !args.select.train_tasks.is_empty() {
@@ -42,13 +41,7 @@ pub fn run(args: Args) -> Result<()> {
     let cv = if args.cv == "none" {
         None
     } else {
-        Some(SchemeSpec::parse(
-            &args.cv,
-            &cfg,
-            0,
-            &args.select.train_tasks,
-            &args.select.test_tasks,
-        )?)
+        Some(super::study::cv_scheme(&args.cv, &cfg, 0, &args.select)?)
     };
     let opts = TrainOptions {
         task,

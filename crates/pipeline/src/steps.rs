@@ -1,0 +1,156 @@
+//! The fitted steps that the channel study ([`crate::study`]) and model training
+//! ([`crate::train`]) both run on a [`StudyData`]: the mRMR channel ranking and the feature
+//! matrix of a set of instances.
+//!
+//! Both take each subject's normalisation constants (`scales`, one per channel of the
+//! recordings, keyed by subject id) and divide the envelopes by them with
+//! [`wristemg_dsp::Normaliser`], the one implementation of the normalisation step.
+
+use crate::chain::FeatureStage;
+use crate::config::ChainConfig;
+use crate::dataset::StudyData;
+use crate::error::{PipelineError, try_reserve};
+use crate::model::Task;
+use std::collections::BTreeMap;
+use wristemg_dsp::Normaliser;
+use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr};
+
+/// Each subject's constants as a [`Normaliser`]; a subject's constants that are not positive
+/// and finite are refused, naming the subject.
+pub(crate) fn normalisers(
+    scales: &BTreeMap<String, Vec<f64>>,
+) -> Result<BTreeMap<&str, Normaliser>, PipelineError> {
+    scales
+        .iter()
+        .map(|(s, v)| {
+            Normaliser::from_scales(v.clone())
+                .map(|n| (s.as_str(), n))
+                .map_err(|e| PipelineError::dsp(format!("subject {s}'s normalisation"), e))
+        })
+        .collect()
+}
+
+/// The normaliser of `subject`, or an error when `scales` has none for it.
+pub(crate) fn normaliser_of<'a>(
+    norms: &'a BTreeMap<&str, Normaliser>,
+    subject: &str,
+) -> Result<&'a Normaliser, PipelineError> {
+    norms.get(subject).ok_or_else(|| {
+        PipelineError::Data(format!("no normalisation constants for subject {subject}"))
+    })
+}
+
+/// The normalised envelopes at the given instances (rows) for mRMR.
+fn mrmr_rows(
+    data: &StudyData,
+    idx: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+) -> Result<Matrix, PipelineError> {
+    let c = data.channels;
+    let norms = normalisers(scales)?;
+    let mut m = Vec::new();
+    try_reserve(&mut m, idx.len().saturating_mul(c), || {
+        format!("the mRMR matrix ({} instances x {c} channels)", idx.len())
+    })?;
+    let mut row = vec![0.0; c];
+    for &i in idx {
+        let inst = &data.instances[i];
+        let p = &data.preps[inst.prep];
+        let n = normaliser_of(&norms, &p.subject)?;
+        n.process_frame(p.envelope.row(inst.pos), &mut row);
+        m.extend_from_slice(&row);
+    }
+    Ok(Matrix {
+        rows: idx.len(),
+        cols: c,
+        data: m,
+    })
+}
+
+/// Ranks the channels by mRMR on the given instances.
+pub fn rank(
+    cfg: &ChainConfig,
+    task: Task,
+    data: &StudyData,
+    idx: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+) -> Result<MrmrRanking, PipelineError> {
+    let x = mrmr_rows(data, idx, scales)?;
+    let params = MrmrParams {
+        bins: cfg.model.mrmr_bins,
+        criterion: cfg.model.mrmr_criterion,
+    };
+    let r = match task {
+        Task::Gr => {
+            let y: Vec<u8> = idx.iter().map(|&i| data.instances[i].class).collect();
+            mrmr(&x, MrmrTarget::Classes(&y), &params)
+        }
+        Task::Fe => {
+            let y: Vec<f64> = idx.iter().map(|&i| data.instances[i].force).collect();
+            mrmr(&x, MrmrTarget::Continuous(&y), &params)
+        }
+    };
+    r.map_err(|e| PipelineError::learn("mrmr", e))
+}
+
+/// Features of the given instances (sorted by recording, then position) on `channels`,
+/// each recording's envelope divided by its subject's scales. Runs the shared
+/// [`FeatureStage`] over each involved recording's whole stream.
+pub fn features(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    idx: &[usize],
+    channels: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+) -> Result<Matrix, PipelineError> {
+    let k = channels.len();
+    let norms = normalisers(scales)?;
+    let mut rows: Vec<f64> = Vec::new();
+    let width = crate::chain::feature_spec(&cfg.features).len(k);
+    try_reserve(&mut rows, idx.len().saturating_mul(width), || {
+        format!(
+            "the feature matrix ({} instances x {width} features)",
+            idx.len()
+        )
+    })?;
+    let mut cols = 0;
+    let mut frame = vec![0.0; k];
+    let mut j = 0;
+    while j < idx.len() {
+        let prep_i = data.instances[idx[j]].prep;
+        let p = &data.preps[prep_i];
+        let sel = normaliser_of(&norms, &p.subject)?
+            .select(channels)
+            .map_err(|e| PipelineError::dsp(format!("subject {}", p.subject), e))?;
+        let mut stage = FeatureStage::new(&cfg.features, sel.scales().to_vec())?;
+        cols = stage.len();
+        let mut next = j;
+        for pos in 0..p.len() {
+            if next >= idx.len() || data.instances[idx[next]].prep != prep_i {
+                break;
+            }
+            let row = p.envelope.row(pos);
+            for (f, &c) in frame.iter_mut().zip(channels) {
+                *f = row[c];
+            }
+            let full = stage.push(&frame);
+            while next < idx.len()
+                && data.instances[idx[next]].prep == prep_i
+                && data.instances[idx[next]].pos == pos
+            {
+                if !full {
+                    return Err(PipelineError::Data(format!(
+                        "instance at sample {pos} precedes a full window"
+                    )));
+                }
+                rows.extend_from_slice(stage.features());
+                next += 1;
+            }
+        }
+        if next == j {
+            return Err(PipelineError::Data("instances out of order".into()));
+        }
+        j = next;
+    }
+    Matrix::new(idx.len(), cols, rows).map_err(|e| PipelineError::learn("features", e))
+}

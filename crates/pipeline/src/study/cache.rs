@@ -1,0 +1,144 @@
+//! The study's feature cache: window features computed once per instance, rescaled for each
+//! fold's normalisation constants.
+
+use crate::config::ChainConfig;
+use crate::dataset::StudyData;
+use crate::error::{PipelineError, try_filled, try_reserve};
+use crate::steps::{features, normaliser_of, normalisers};
+use std::collections::BTreeMap;
+use wristemg_dsp::Normaliser;
+use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
+use wristemg_learn::Matrix;
+
+/// Per-channel window features of every instance, computed once on the unnormalised
+/// envelope, then rescaled for each fold's normalisation constants.
+///
+/// Why: the study refits the normalisation in every fold, and recomputing the window features
+/// of every channel set in every fold was a third of the study's time (measured with `perf`
+/// on the simulated cohort). The per-channel features are homogeneous in the scale (MAV, RMS,
+/// STD, MAX, MIN and WL scale with it, VAR with its square, the AR coefficients not at all),
+/// so multiplying the cached values by the inverse scale (or its square) gives the features
+/// of the normalised envelope up to rounding (checked against [`features`] in the tests).
+/// The spatial features mix channels and are recomputed from the envelope at the instance,
+/// normalised by [`Normaliser`], with the features crate's own code. Training a model
+/// ([`crate::train`]) always uses [`features`], the shared streaming path.
+#[derive(Debug, Clone)]
+pub struct FeatureCache {
+    per_channel: usize,
+    channels: usize,
+    /// Scale exponent of each per-channel column.
+    exps: Vec<i32>,
+    spatial: bool,
+    data: Vec<f64>,
+}
+
+impl FeatureCache {
+    /// Computes the per-channel features of every instance of `data`.
+    pub fn build(cfg: &ChainConfig, data: &StudyData) -> Result<Self, PipelineError> {
+        let spec = crate::chain::feature_spec(&cfg.features);
+        let c = data.channels;
+        let all: Vec<usize> = (0..data.instances.len()).collect();
+        let ones: BTreeMap<String, Vec<f64>> = data
+            .subjects()
+            .into_iter()
+            .map(|s| (s, vec![1.0; c]))
+            .collect();
+        let chans: Vec<usize> = (0..c).collect();
+        let m = features(cfg, data, &all, &chans, &ones)?;
+        let pcl = spec.per_channel_len();
+        let mut exps = Vec::with_capacity(pcl);
+        for f in &spec.per_channel {
+            match f {
+                ChannelFeature::Var => exps.push(2),
+                ChannelFeature::Ar => exps.extend(std::iter::repeat_n(0, spec.ar_order)),
+                _ => exps.push(1),
+            }
+        }
+        debug_assert_eq!(exps.len(), pcl);
+        let mut d = Vec::new();
+        try_reserve(&mut d, m.rows.saturating_mul(c * pcl), || {
+            format!(
+                "the feature cache ({} instances x {} features)",
+                m.rows,
+                c * pcl
+            )
+        })?;
+        for r in m.iter_rows() {
+            d.extend_from_slice(&r[..c * pcl]);
+        }
+        Ok(Self {
+            per_channel: pcl,
+            channels: c,
+            exps,
+            spatial: spec.spatial,
+            data: d,
+        })
+    }
+
+    /// The feature rows of the given instances on `channels` with each subject's scales.
+    pub fn rows(
+        &self,
+        data: &StudyData,
+        idx: &[usize],
+        channels: &[usize],
+        scales: &BTreeMap<String, Vec<f64>>,
+    ) -> Result<Matrix, PipelineError> {
+        let k = channels.len();
+        let pcl = self.per_channel;
+        let spatial_spec = FeatureSpec {
+            window: 1,
+            per_channel: vec![],
+            spatial: self.spatial,
+            ..FeatureSpec::paper()
+        };
+        // Each subject's constants for the selected channels, in their order.
+        let selected: BTreeMap<&str, Normaliser> = normalisers(scales)?
+            .into_iter()
+            .map(|(s, n)| {
+                n.select(channels)
+                    .map(|n| (s, n))
+                    .map_err(|e| PipelineError::dsp(format!("subject {s}"), e))
+            })
+            .collect::<Result<_, _>>()?;
+        let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
+        let mut out = try_filled(idx.len().saturating_mul(cols), 0.0, || {
+            format!(
+                "a fold's feature matrix ({} instances x {cols} features)",
+                idx.len()
+            )
+        })?;
+        let mut raw = vec![0.0; k];
+        let mut last = vec![0.0; k];
+        for (row, &i) in out.chunks_exact_mut(cols).zip(idx) {
+            let inst = &data.instances[i];
+            let p = &data.preps[inst.prep];
+            let norm = normaliser_of(&selected, &p.subject)?;
+            let base = i * self.channels * pcl;
+            for (j, (&c, &s)) in channels.iter().zip(norm.scales()).enumerate() {
+                let src = &self.data[base + c * pcl..base + (c + 1) * pcl];
+                let inv = 1.0 / s;
+                for ((o, &v), &e) in row[j * pcl..(j + 1) * pcl]
+                    .iter_mut()
+                    .zip(src)
+                    .zip(&self.exps)
+                {
+                    *o = match e {
+                        0 => v,
+                        1 => v * inv,
+                        _ => v * inv * inv,
+                    };
+                }
+            }
+            if self.spatial {
+                let env = p.envelope.row(inst.pos);
+                for (r, &c) in raw.iter_mut().zip(channels) {
+                    *r = env[c];
+                }
+                norm.process_frame(&raw, &mut last);
+                let windows: Vec<&[f64]> = last.chunks(1).collect();
+                window_features(&spatial_spec, &windows, &mut row[k * pcl..]);
+            }
+        }
+        Matrix::new(idx.len(), cols, out).map_err(|e| PipelineError::learn("features", e))
+    }
+}

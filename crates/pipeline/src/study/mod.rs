@@ -1,0 +1,233 @@
+//! The paper's channel study: metric against the number of mRMR-ranked channels, under a
+//! cross-validation scheme, per subject and on average.
+//!
+//! For each fold, every fitted step sees the training part only: the normalisation constants
+//! (unless they come from separate MVC recordings), the mRMR ranking, the standardiser, the
+//! PCA and the model. Windows are causal and computed on each recording's whole stream, so a
+//! test instance's window may reach back into training samples of the same recording (which
+//! the `blocked` scheme's purge gap prevents), but never forward.
+//!
+//! Modules, in the order the study runs them: [`scheme`] (which folds), [`cache`] (window
+//! features once per instance), `folds` (fit and predict in every fold), `aggregate`
+//! (metrics per subject and their mean), [`results`] (what is reported). The steps that
+//! training shares (ranking, feature matrices) are in [`crate::steps`].
+
+mod aggregate;
+pub mod cache;
+mod folds;
+pub mod results;
+pub mod scheme;
+
+pub use cache::FeatureCache;
+pub use results::{
+    BestSubset, ChannelList, ChannelSet, ChannelSetParseError, Confusion, DataSummary, Metric,
+    RankingOut, StudyResult, SubjectResult,
+};
+pub use scheme::{SchemeName, SchemeSpec};
+
+use crate::config::ChainConfig;
+use crate::dataset::StudyData;
+use crate::error::PipelineError;
+use crate::model::Task;
+use crate::steps::rank;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// Study settings.
+#[derive(Debug, Clone)]
+pub struct StudyOptions {
+    /// GR or FE.
+    pub task: Task,
+    /// The scheme.
+    pub scheme: SchemeSpec,
+    /// Channel counts for the top-k sets.
+    pub counts: Vec<usize>,
+    /// Fixed channel sets (0-based), e.g. the paper's {2,5,8} = [1, 4, 7].
+    pub fixed: Vec<Vec<usize>>,
+    /// Also evaluate every channel subset.
+    pub exhaustive: bool,
+}
+
+/// The channel sets of `opts` that fit `channels` channels.
+fn sets_for(opts: &StudyOptions, channels: usize) -> Vec<ChannelSet> {
+    let mut v: Vec<ChannelSet> = opts
+        .counts
+        .iter()
+        .filter(|&&k| k >= 1 && k <= channels)
+        .map(|&k| ChannelSet::TopK(k))
+        .collect();
+    for f in &opts.fixed {
+        if f.iter().all(|&c| c < channels) {
+            v.push(ChannelSet::Fixed(ChannelList(f.clone())));
+        }
+    }
+    v
+}
+
+/// Runs the study under one scheme.
+pub fn run_study(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    opts: &StudyOptions,
+) -> Result<StudyResult, PipelineError> {
+    cfg.validate()?;
+    let units: Vec<Vec<usize>> = if opts.scheme.per_subject {
+        data.subjects()
+            .iter()
+            .map(|s| {
+                (0..data.instances.len())
+                    .filter(|&i| &*data.preps[data.instances[i].prep].subject == s)
+                    .collect()
+            })
+            .collect()
+    } else {
+        vec![(0..data.instances.len()).collect()]
+    };
+    let cache = FeatureCache::build(cfg, data)?;
+    let sets = sets_for(opts, data.channels);
+    let results: Vec<Vec<SubjectResult>> = units
+        .par_iter()
+        .map(|u| {
+            let preds = folds::evaluate_unit(cfg, opts, data, &cache, u, &sets)?;
+            aggregate::score_unit(cfg, opts.task, data, u, &preds, &sets)
+        })
+        .collect::<Result<_, _>>()?;
+    let per_subject: Vec<SubjectResult> = results.into_iter().flatten().collect();
+    if per_subject.is_empty() {
+        return Err(PipelineError::Data(
+            "no subject could be evaluated under this scheme".into(),
+        ));
+    }
+    let (mean_by_k, fixed, pca) = aggregate::mean_over_subjects(&per_subject, &sets);
+    // Pooled ranking, each subject normalised by its own constants.
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    let mut scales = BTreeMap::new();
+    let mut norm = "";
+    for s in data.subjects() {
+        let (sc, src) = data.scales(cfg, &s, &all)?;
+        norm = src;
+        scales.insert(s, sc);
+    }
+    let ranking = RankingOut::from(&rank(cfg, opts.task, data, &all, &scales)?);
+    Ok(StudyResult {
+        task: opts.task.name().into(),
+        cv: opts.scheme.name.to_string(),
+        leakage_free: opts.scheme.leakage_free(),
+        envelope: cfg.preprocess.filter.name().into(),
+        mean_by_k,
+        fixed,
+        pca_components: pca,
+        per_subject,
+        ranking,
+        data: DataSummary {
+            subjects: data.subjects().len(),
+            recordings: data.preps.len(),
+            instances: data.instances.len(),
+            stride: data.stride,
+            normalisation: norm.into(),
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Selection;
+    use crate::steps::features;
+    use wristemg_core::{Dataset, Gesture, LabelSource, Meta, Recording, Signals};
+
+    fn toy_dataset() -> Dataset {
+        // Two subjects, two recordings each, 3 channels of deterministic pseudo-EMG whose
+        // amplitude depends on the gesture.
+        let mut recs = Vec::new();
+        let mut state = 12345u64;
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64) - 0.5
+        };
+        for subj in ["A", "B"] {
+            for (t, g) in [("rest", Gesture::Neutral), ("flex", Gesture::WristFlexion)] {
+                let n = 300;
+                let amp = if g == Gesture::Neutral {
+                    [2.0, 3.0, 1.0]
+                } else {
+                    [20.0, 5.0, 12.0]
+                };
+                let data: Vec<f64> = (0..n * 3).map(|i| amp[i % 3] * noise()).collect();
+                let mut r = Recording::new(
+                    Meta {
+                        subject: subj.into(),
+                        task: t.into(),
+                        ..Meta::default()
+                    },
+                    100.0,
+                    Signals::new(3, data).unwrap(),
+                );
+                r.label_all(g, LabelSource::Stored);
+                recs.push(r);
+            }
+        }
+        Dataset {
+            recordings: recs,
+            ..Dataset::default()
+        }
+    }
+
+    /// The toy data set prepared for GR.
+    fn toy_gr_data(cfg: &ChainConfig) -> StudyData {
+        let gr = Selection {
+            task: Some(Task::Gr),
+            ..Selection::default()
+        };
+        StudyData::build(&toy_dataset(), cfg, &gr).unwrap()
+    }
+
+    #[test]
+    fn cached_features_equal_direct_features() {
+        let cfg = ChainConfig::reference();
+        let data = toy_gr_data(&cfg);
+        let cache = FeatureCache::build(&cfg, &data).unwrap();
+        let mut scales = BTreeMap::new();
+        scales.insert("A".to_string(), vec![3.0, 0.5, 7.0]);
+        scales.insert("B".to_string(), vec![1.5, 2.5, 0.25]);
+        let idx: Vec<usize> = (0..data.instances.len()).step_by(7).collect();
+        for chans in [vec![0], vec![2, 0], vec![1, 2, 0]] {
+            let a = cache.rows(&data, &idx, &chans, &scales).unwrap();
+            let b = features(&cfg, &data, &idx, &chans, &scales).unwrap();
+            assert_eq!((a.rows, a.cols), (b.rows, b.cols));
+            for (x, y) in a.data.iter().zip(&b.data) {
+                assert!(
+                    (x - y).abs() <= 1e-9 * y.abs().max(1e-12) + 1e-12,
+                    "{x} vs {y}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn study_separates_toy_gestures() {
+        let cfg = ChainConfig::reference();
+        let data = toy_gr_data(&cfg);
+        let scheme = SchemeSpec::parse("blocked5", &cfg, 0, &[], &[]).unwrap();
+        let r = run_study(
+            &cfg,
+            &data,
+            &StudyOptions {
+                task: Task::Gr,
+                scheme,
+                counts: vec![1, 3],
+                fixed: vec![],
+                exhaustive: false,
+            },
+        )
+        .unwrap();
+        let Metric::Accuracy(a) = r.mean_by_k[&3] else {
+            panic!("GR gives accuracy")
+        };
+        assert!(a > 0.95, "accuracy {a}");
+        assert_eq!(r.per_subject.len(), 2);
+        assert_eq!(r.ranking.order.len(), 3);
+    }
+}
