@@ -535,3 +535,67 @@ fn train_then_predict_on_p1() {
         "{err}"
     );
 }
+
+/// `predict --labels onset` reads the recording through the same library path as `study`
+/// and `train`: the `label` column holds the onset-detection labels (before, the flag was
+/// ignored and the protocol's equal fifths came out), the predictions themselves do not
+/// depend on the labels.
+#[test]
+fn predict_labels_onset_relabels_the_recording() {
+    use wristemg_pipeline::{ChainConfig, LabelChoice, ReadSpec};
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("m.json");
+    let p1 = data_path("wrist-effort-pilot/P1");
+    ok(&[
+        "train",
+        s(&p1),
+        "--task",
+        "gr",
+        "--train-tasks",
+        "neutral,flexion,extension",
+        "--cv",
+        "none",
+        "--out",
+        s(&model),
+    ]);
+    let rec = std::fs::read_dir(&p1)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("dynamic"))
+        .unwrap();
+    let rows = |labels: &str| -> Vec<Vec<String>> {
+        let text = ok(&["predict", s(&model), s(&rec), "--labels", labels]);
+        text.lines()
+            .skip(1)
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect()
+    };
+    let protocol = rows("protocol");
+    let onset = rows("onset");
+    assert_eq!(protocol.len(), onset.len());
+    // Same predictions (sample, time, gesture, share) either way.
+    for (a, b) in protocol.iter().zip(&onset) {
+        assert_eq!(a[..4], b[..4]);
+    }
+    // The label column is the library's onset labelling of the recording...
+    let pre = ChainConfig::reference().preprocess;
+    let relabelled = ReadSpec {
+        labels: LabelChoice::Onset,
+        ..ReadSpec::default()
+    }
+    .read_recording(&rec, &pre)
+    .unwrap();
+    assert_eq!(
+        relabelled.labels.source,
+        wristemg_core::LabelSource::Onset,
+        "P1's dynamic file fits the protocol's two segments"
+    );
+    for r in &onset {
+        let i: usize = r[0].parse().unwrap();
+        let want = relabelled.gesture_at(i).map_or("", |g| g.name());
+        assert_eq!(r[7], want, "sample {i}");
+    }
+    // ... which differs from the protocol timing on some samples.
+    let differ = protocol.iter().zip(&onset).filter(|(a, b)| a[7] != b[7]).count();
+    assert!(differ > 0, "onset labels equal the protocol labels everywhere");
+}

@@ -220,22 +220,42 @@ impl StudyData {
         s
     }
 
-    /// Per-channel normalisation constants of one subject.
+    /// Per-channel normalisation constants of one subject, and where they came from.
     ///
     /// With MVC recordings (and `Auto` or `Mvc`): the 95th percentile of their concatenated
     /// envelopes. Otherwise of the envelope samples at the given training instances of the
     /// subject; when the subject has none (it is the left-out subject of `loso`), at all its
-    /// instances, as a new user's own calibration would be.
+    /// instances, as a new user's own calibration would be. With `None`: all ones.
     pub fn scales(
         &self,
         cfg: &ChainConfig,
         subject: &str,
         train: &[usize],
     ) -> Result<(Vec<f64>, &'static str), PipelineError> {
-        let c = self.channels;
-        let q = cfg.preprocess.norm_percentile;
+        match self.calibration(cfg, subject, train)? {
+            None => Ok((vec![1.0; self.channels], "none")),
+            Some(cal) => {
+                let scales = column_scales(
+                    cal.values,
+                    cfg.preprocess.norm_percentile,
+                    &format!("subject {subject}"),
+                )?;
+                Ok((scales, cal.source.describe()))
+            }
+        }
+    }
+
+    /// The envelope values, per channel, that one subject's normalisation constants are
+    /// the percentile of ([`StudyData::scales`]); `None` when the settings ask for no
+    /// normalisation. Training pools these over subjects ([`crate::train`]).
+    pub(crate) fn calibration(
+        &self,
+        cfg: &ChainConfig,
+        subject: &str,
+        train: &[usize],
+    ) -> Result<Option<Calibration>, PipelineError> {
         if cfg.preprocess.norm_source == NormSource::None {
-            return Ok((vec![1.0; c], "none"));
+            return Ok(None);
         }
         let mvc = self.mvc.get(subject).filter(|m| !m.is_empty());
         let use_mvc = matches!(
@@ -247,7 +267,7 @@ impl StudyData {
                 "subject {subject} has no MVC recording (task mvc*) to normalise with"
             )));
         }
-        let mut cols: Vec<Vec<f64>> = vec![Vec::new(); c];
+        let mut cols: Vec<Vec<f64>> = vec![Vec::new(); self.channels];
         let source;
         if use_mvc {
             for p in mvc.into_iter().flatten() {
@@ -257,7 +277,7 @@ impl StudyData {
                     }
                 }
             }
-            source = "mvc recordings";
+            source = CalibrationSource::Mvc;
         } else {
             let mut pick = |i: usize| {
                 let inst = &self.instances[i];
@@ -279,14 +299,47 @@ impl StudyData {
                         pick(i);
                     }
                 }
-                source = "the subject's own data (left out)";
+                source = CalibrationSource::OwnLeftOut;
             } else {
-                source = "training data";
+                source = CalibrationSource::Training;
             }
         }
-        let scales = column_scales(cols, q, &format!("subject {subject}"))?;
-        Ok((scales, source))
+        Ok(Some(Calibration {
+            values: cols,
+            source,
+        }))
     }
+}
+
+/// Where a subject's calibration values came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum CalibrationSource {
+    /// Its MVC recordings.
+    Mvc,
+    /// The training instances.
+    Training,
+    /// All its instances (it had no training instance: the left-out subject).
+    OwnLeftOut,
+}
+
+impl CalibrationSource {
+    /// As the study and the model file report it.
+    pub(crate) fn describe(self) -> &'static str {
+        match self {
+            CalibrationSource::Mvc => "mvc recordings",
+            CalibrationSource::Training => "training data",
+            CalibrationSource::OwnLeftOut => "the subject's own data (left out)",
+        }
+    }
+}
+
+/// One subject's calibration values, per channel, and their source.
+#[derive(Debug, Clone)]
+pub(crate) struct Calibration {
+    /// Envelope values of each channel.
+    pub values: Vec<Vec<f64>>,
+    /// Where they came from.
+    pub source: CalibrationSource,
 }
 
 /// The `q`th percentile of each channel's calibration values (`cols[c]`), refusing a zero or

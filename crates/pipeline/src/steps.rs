@@ -15,23 +15,49 @@ use std::collections::BTreeMap;
 use wristemg_dsp::Normaliser;
 use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr};
 
-/// Each subject's constants as a [`Normaliser`]; a subject's constants that are not positive
-/// and finite are refused, naming the subject.
-pub(crate) fn normalisers(
+/// The [`Normaliser`] of `subject` restricted to `channels` (in their order), or of every
+/// channel with `channels = None`. Only the constants used are checked (positive, finite):
+/// a caller may leave the others unset.
+pub(crate) fn normaliser_of(
     scales: &BTreeMap<String, Vec<f64>>,
-) -> Result<BTreeMap<&str, Normaliser>, PipelineError> {
+    subject: &str,
+    channels: Option<&[usize]>,
+) -> Result<Normaliser, PipelineError> {
+    let all = scales.get(subject).ok_or_else(|| {
+        PipelineError::Data(format!("no normalisation constants for subject {subject}"))
+    })?;
+    let picked = match channels {
+        None => all.clone(),
+        Some(chans) => chans
+            .iter()
+            .map(|&c| {
+                all.get(c).copied().ok_or_else(|| {
+                    PipelineError::Data(format!(
+                        "subject {subject} has {} normalisation constants, channel {} was asked for",
+                        all.len(),
+                        c + 1
+                    ))
+                })
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    Normaliser::from_scales(picked)
+        .map_err(|e| PipelineError::dsp(format!("subject {subject}'s normalisation"), e))
+}
+
+/// [`normaliser_of`] for every subject of `scales`.
+pub(crate) fn normalisers<'a>(
+    scales: &'a BTreeMap<String, Vec<f64>>,
+    channels: Option<&[usize]>,
+) -> Result<BTreeMap<&'a str, Normaliser>, PipelineError> {
     scales
-        .iter()
-        .map(|(s, v)| {
-            Normaliser::from_scales(v.clone())
-                .map(|n| (s.as_str(), n))
-                .map_err(|e| PipelineError::dsp(format!("subject {s}'s normalisation"), e))
-        })
+        .keys()
+        .map(|s| Ok((s.as_str(), normaliser_of(scales, s, channels)?)))
         .collect()
 }
 
-/// The normaliser of `subject`, or an error when `scales` has none for it.
-pub(crate) fn normaliser_of<'a>(
+/// The normaliser of `subject` in a map built by [`normalisers`].
+pub(crate) fn lookup<'a>(
     norms: &'a BTreeMap<&str, Normaliser>,
     subject: &str,
 ) -> Result<&'a Normaliser, PipelineError> {
@@ -47,7 +73,7 @@ fn mrmr_rows(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<Matrix, PipelineError> {
     let c = data.channels;
-    let norms = normalisers(scales)?;
+    let norms = normalisers(scales, None)?;
     let mut m = Vec::new();
     try_reserve(&mut m, idx.len().saturating_mul(c), || {
         format!("the mRMR matrix ({} instances x {c} channels)", idx.len())
@@ -56,7 +82,7 @@ fn mrmr_rows(
     for &i in idx {
         let inst = &data.instances[i];
         let p = &data.preps[inst.prep];
-        let n = normaliser_of(&norms, &p.subject)?;
+        let n = lookup(&norms, &p.subject)?;
         n.process_frame(p.envelope.row(inst.pos), &mut row);
         m.extend_from_slice(&row);
     }
@@ -104,7 +130,7 @@ pub fn features(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<Matrix, PipelineError> {
     let k = channels.len();
-    let norms = normalisers(scales)?;
+    let norms = normalisers(scales, Some(channels))?;
     let mut rows: Vec<f64> = Vec::new();
     let width = crate::chain::feature_spec(&cfg.features).len(k);
     try_reserve(&mut rows, idx.len().saturating_mul(width), || {
@@ -119,9 +145,7 @@ pub fn features(
     while j < idx.len() {
         let prep_i = data.instances[idx[j]].prep;
         let p = &data.preps[prep_i];
-        let sel = normaliser_of(&norms, &p.subject)?
-            .select(channels)
-            .map_err(|e| PipelineError::dsp(format!("subject {}", p.subject), e))?;
+        let sel = lookup(&norms, &p.subject)?;
         let mut stage = FeatureStage::new(&cfg.features, sel.scales().to_vec())?;
         cols = stage.len();
         let mut next = j;

@@ -2,7 +2,7 @@
 
 use crate::chain::OnlineChain;
 use crate::config::ChainConfig;
-use crate::dataset::{Selection, StudyData};
+use crate::dataset::{CalibrationSource, Selection, StudyData, column_scales};
 use crate::error::PipelineError;
 use crate::model::{Fitted, Model, Target, Task, TrainingSummary};
 use crate::steps;
@@ -27,7 +27,8 @@ pub struct TrainOptions {
 }
 
 /// Pooled normalisation constants for a model: one subject's own, or, over several
-/// subjects, the percentile of all their calibration (or training) envelopes together.
+/// subjects, the percentile of all their calibration (or training) envelopes together
+/// (each subject's values as [`StudyData::scales`] takes them).
 fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String), PipelineError> {
     let subjects = data.subjects();
     let all: Vec<usize> = (0..data.instances.len()).collect();
@@ -35,38 +36,21 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
         let (s, src) = data.scales(cfg, &subjects[0], &all)?;
         return Ok((s, src.to_string()));
     }
-    // Several subjects: concatenate what each subject's constants would be computed from.
     let c = data.channels;
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); c];
     let mut src = "training data of all subjects";
     for s in &subjects {
-        match data.mvc.get(s).filter(|m| !m.is_empty()) {
-            Some(m) if cfg.preprocess.norm_source != crate::config::NormSource::Train => {
-                src = "mvc recordings of all subjects";
-                for p in m {
-                    for row in p.envelope.rows() {
-                        for (col, &v) in cols.iter_mut().zip(row) {
-                            col.push(v);
-                        }
-                    }
-                }
-            }
-            _ => {
-                for inst in data
-                    .instances
-                    .iter()
-                    .filter(|i| &*data.preps[i.prep].subject == s.as_str())
-                {
-                    let row = data.preps[inst.prep].envelope.row(inst.pos);
-                    for (col, &v) in cols.iter_mut().zip(row) {
-                        col.push(v);
-                    }
-                }
-            }
+        let Some(cal) = data.calibration(cfg, s, &all)? else {
+            return Ok((vec![1.0; c], "none".into()));
+        };
+        if cal.source == CalibrationSource::Mvc {
+            src = "mvc recordings of all subjects";
+        }
+        for (col, v) in cols.iter_mut().zip(cal.values) {
+            col.extend(v);
         }
     }
-    let scales =
-        crate::dataset::column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
+    let scales = column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
     Ok((scales, src.into()))
 }
 

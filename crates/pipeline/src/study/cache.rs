@@ -4,7 +4,7 @@
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
 use crate::error::{PipelineError, try_filled, try_reserve};
-use crate::steps::{features, normaliser_of, normalisers};
+use crate::steps::{features, lookup, normalisers};
 use std::collections::BTreeMap;
 use wristemg_dsp::Normaliser;
 use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
@@ -92,14 +92,7 @@ impl FeatureCache {
             ..FeatureSpec::paper()
         };
         // Each subject's constants for the selected channels, in their order.
-        let selected: BTreeMap<&str, Normaliser> = normalisers(scales)?
-            .into_iter()
-            .map(|(s, n)| {
-                n.select(channels)
-                    .map(|n| (s, n))
-                    .map_err(|e| PipelineError::dsp(format!("subject {s}"), e))
-            })
-            .collect::<Result<_, _>>()?;
+        let selected: BTreeMap<&str, Normaliser> = normalisers(scales, Some(channels))?;
         let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
         let mut out = try_filled(idx.len().saturating_mul(cols), 0.0, || {
             format!(
@@ -112,7 +105,7 @@ impl FeatureCache {
         for (row, &i) in out.chunks_exact_mut(cols).zip(idx) {
             let inst = &data.instances[i];
             let p = &data.preps[inst.prep];
-            let norm = normaliser_of(&selected, &p.subject)?;
+            let norm = lookup(&selected, &p.subject)?;
             let base = i * self.channels * pcl;
             for (j, (&c, &s)) in channels.iter().zip(norm.scales()).enumerate() {
                 let src = &self.data[base + c * pcl..base + (c + 1) * pcl];

@@ -31,15 +31,10 @@ impl ChannelList {
 }
 
 impl fmt::Display for ChannelList {
+    /// Honours width and alignment (`{:>8}`), as a string label would.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("{")?;
-        for (i, c) in self.0.iter().enumerate() {
-            if i > 0 {
-                f.write_str(",")?;
-            }
-            write!(f, "{}", c + 1)?;
-        }
-        f.write_str("}")
+        let inner: Vec<String> = self.0.iter().map(|c| (c + 1).to_string()).collect();
+        f.pad(&format!("{{{}}}", inner.join(",")))
     }
 }
 
@@ -99,7 +94,7 @@ impl ChannelSet {
 impl fmt::Display for ChannelSet {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ChannelSet::TopK(k) => write!(f, "{k}"),
+            ChannelSet::TopK(k) => f.pad(&k.to_string()),
             ChannelSet::Fixed(c) => c.fmt(f),
         }
     }
@@ -352,6 +347,7 @@ mod tests {
         ];
         let labels: Vec<String> = sets.iter().map(ChannelSet::label).collect();
         assert_eq!(labels, ["2", "10", "{2,5,8}"]);
+        assert_eq!(format!("[{:>8}]", sets[2]), "[ {2,5,8}]");
         for (s, l) in sets.iter().zip(&labels) {
             assert_eq!(&l.parse::<ChannelSet>().unwrap(), s);
         }

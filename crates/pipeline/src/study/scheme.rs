@@ -66,14 +66,15 @@ impl FromStr for SchemeName {
 
 impl fmt::Display for SchemeName {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SchemeName::Shuffled(k) => write!(f, "shuffled{k}"),
-            SchemeName::Blocked(k) => write!(f, "blocked{k}"),
-            SchemeName::Loco => f.write_str("loco"),
-            SchemeName::Sessions => f.write_str("sessions"),
-            SchemeName::Loso => f.write_str("loso"),
-            SchemeName::Tasks => f.write_str("tasks"),
-        }
+        let s = match self {
+            SchemeName::Shuffled(k) => format!("shuffled{k}"),
+            SchemeName::Blocked(k) => format!("blocked{k}"),
+            SchemeName::Loco => "loco".into(),
+            SchemeName::Sessions => "sessions".into(),
+            SchemeName::Loso => "loso".into(),
+            SchemeName::Tasks => "tasks".into(),
+        };
+        f.pad(&s)
     }
 }
 
