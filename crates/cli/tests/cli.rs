@@ -596,6 +596,13 @@ fn predict_labels_onset_relabels_the_recording() {
         assert_eq!(r[7], want, "sample {i}");
     }
     // ... which differs from the protocol timing on some samples.
-    let differ = protocol.iter().zip(&onset).filter(|(a, b)| a[7] != b[7]).count();
-    assert!(differ > 0, "onset labels equal the protocol labels everywhere");
+    let differ = protocol
+        .iter()
+        .zip(&onset)
+        .filter(|(a, b)| a[7] != b[7])
+        .count();
+    assert!(
+        differ > 0,
+        "onset labels equal the protocol labels everywhere"
+    );
 }

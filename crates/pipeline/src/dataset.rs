@@ -247,7 +247,7 @@ impl StudyData {
 
     /// The envelope values, per channel, that one subject's normalisation constants are
     /// the percentile of ([`StudyData::scales`]); `None` when the settings ask for no
-    /// normalisation. Training pools these over subjects ([`crate::train`]).
+    /// normalisation. Training pools these over subjects ([`crate::train()`]).
     pub(crate) fn calibration(
         &self,
         cfg: &ChainConfig,

@@ -68,3 +68,38 @@ pub fn relabel_onset(rec: &mut Recording, cfg: &PreprocessConfig) -> Result<bool
     rec.labels.source = LabelSource::Onset;
     Ok(true)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ChainConfig;
+    use wristemg_core::testing::data_path;
+
+    fn p1_dynamic() -> Recording {
+        let dir = data_path("wrist-effort-pilot/P1");
+        let path = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().contains("dynamic"))
+            .unwrap();
+        wristemg_io::read_recording(&path, &wristemg_io::ReadOptions::default()).unwrap()
+    }
+
+    /// The onset envelope is the chain's: its low-pass comes from the config (it was a
+    /// hard-coded 4th-order 5 Hz filter), so another cut-off moves the segment boundaries.
+    #[test]
+    fn onset_envelope_follows_the_configured_low_pass() {
+        let reference = ChainConfig::reference().preprocess;
+        let mut a = p1_dynamic();
+        assert!(relabel_onset(&mut a, &reference).unwrap());
+        assert_eq!(a.labels.source, LabelSource::Onset);
+        let mut slow = reference.clone();
+        slow.envelope_cutoff_hz = 0.5;
+        let mut b = p1_dynamic();
+        let relabelled = relabel_onset(&mut b, &slow).unwrap();
+        assert!(
+            !relabelled || a.labels.gesture != b.labels.gesture,
+            "a 0.5 Hz envelope gave the 5 Hz envelope's labels"
+        );
+    }
+}

@@ -4,7 +4,8 @@
 //! Data flow (Pitzalis et al., sections 3-4):
 //!
 //! ```text
-//! Dataset -> prepare (keep every 2nd sample to 100 Hz, |x|, 5 Hz Butterworth) -> StudyData
+//! path -> ReadSpec (reader, then protocol or onset labels) -> Dataset
+//!   -> prepare (keep every 2nd sample to 100 Hz, |x|, 5 Hz Butterworth) -> StudyData
 //!   -> per fold: normalisation constants (95th percentile of MVC or training envelopes)
 //!   -> mRMR channel ranking -> FeatureStage (window features) -> Fitted (standardise, PCA 95 %,
 //!      KNN k = 10 | regression tree min leaf 10) -> metrics (accuracy | RMSE, MdAPE after a
@@ -13,8 +14,10 @@
 //! ```
 //!
 //! Principal types: [`ChainConfig`] (every setting; [`ChainConfig::reference`] is the
-//! reference implementation's), [`StudyData`], [`run_study`] / [`StudyResult`], [`Model`]
-//! (the model file), [`OnlineChain`] (per-sample, allocation-free).
+//! reference implementation's), [`ReadSpec`] (how every command reads recordings),
+//! [`StudyData`] (module `dataset`), [`steps`] (ranking and features shared by study and
+//! training), [`run_study`] / [`StudyResult`] (keyed by [`ChannelSet`]), [`Model`] (the
+//! model file), [`OnlineChain`] (per-sample, allocation-free).
 //!
 //! # Conventions
 //! - Channels are 0-based in code and 1-based in [`StudyResult`] rankings and labels.

@@ -1,5 +1,5 @@
 //! The fitted steps that the channel study ([`crate::study`]) and model training
-//! ([`crate::train`]) both run on a [`StudyData`]: the mRMR channel ranking and the feature
+//! ([`crate::train()`]) both run on a [`StudyData`]: the mRMR channel ranking and the feature
 //! matrix of a set of instances.
 //!
 //! Both take each subject's normalisation constants (`scales`, one per channel of the
