@@ -155,7 +155,7 @@ impl StudyData {
         });
         if stride == 0 {
             return Err(PipelineError::Setting {
-                name: "instance-stride",
+                name: "instance_stride",
                 value: "0".into(),
                 expected: "1 or more".into(),
             });

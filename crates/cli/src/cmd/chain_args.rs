@@ -257,6 +257,9 @@ impl SelectArgs {
 
     /// The selection; `tasks` restricts to train and test tasks when any are given.
     pub fn selection(&self) -> Result<Selection> {
+        if self.instance_stride == Some(0) {
+            bail!("--instance-stride 0: expected a stride of 1 or more");
+        }
         let mut tasks: Vec<String> = self.train_tasks.clone();
         tasks.extend(self.test_tasks.iter().cloned());
         Ok(Selection {
