@@ -352,7 +352,7 @@ mod tests {
         assert_eq!(c.preprocess.filter, FilterMode::ZeroPhase);
         assert_eq!(c.preprocess.norm_source, NormSource::None);
         assert_eq!(c.model.mrmr_criterion, MrmrCriterion::Mid);
-        // Before, an unlisted value fell back to the default (`_ =>`): now a usage error.
+        // An unlisted value is a usage error (the enums' matches are exhaustive: no `_ =>`).
         for (flag, bad) in [
             ("--envelope", "acausal"),
             ("--norm", "mvcs"),
