@@ -4,7 +4,8 @@
 //! Data flow (Pitzalis et al., sections 3-4):
 //!
 //! ```text
-//! Dataset -> prepare (keep every 2nd sample to 100 Hz, |x|, 5 Hz Butterworth) -> StudyData
+//! path -> ReadSpec (reader, then protocol or onset labels) -> Dataset
+//!   -> prepare (keep every 2nd sample to 100 Hz, |x|, 5 Hz Butterworth) -> StudyData
 //!   -> per fold: normalisation constants (95th percentile of MVC or training envelopes)
 //!   -> mRMR channel ranking -> FeatureStage (window features) -> Fitted (standardise, PCA 95 %,
 //!      KNN k = 10 | regression tree min leaf 10) -> metrics (accuracy | RMSE, MdAPE after a
@@ -12,7 +13,9 @@
 //! Model (a Fitted plus settings) -> OnlineChain::push(raw frame) -> Estimate
 //! ```
 //!
-//! Principal types: [`StudyData`], [`run_study`] / [`StudyResult`], [`train()`] and
+//! Principal types: [`ReadSpec`] (how every command reads recordings), [`StudyData`]
+//! (module `dataset`), [`steps`] (ranking and features shared by study and training),
+//! [`run_study`] / [`StudyResult`] (keyed by [`ChannelSet`]), [`train()`] and
 //! [`predict_recording`]. The per-sample chain they build on lives in `wristemg-chain` and is
 //! re-exported here under its former paths ([`chain`], [`config`], [`model`] and the crate
 //! root): [`ChainConfig`] (every setting; [`ChainConfig::reference`] is the reference
@@ -30,19 +33,24 @@
 
 pub mod chain;
 pub mod config;
-pub mod data;
+pub mod dataset;
 mod error;
 pub mod labels;
 pub mod model;
 pub mod prepare;
+pub mod read;
 pub mod simulated;
+pub mod steps;
 pub mod study;
 pub mod train;
 
-pub use data::{Selection, StudyData};
+pub use dataset::{Selection, StudyData};
 pub use error::PipelineError;
+pub use read::{LabelChoice, ReadError, ReadSpec};
 pub use simulated::sim_models;
-pub use study::{ChannelSet, Metric, SchemeSpec, StudyOptions, StudyResult, run_study};
+pub use study::{
+    ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyOptions, StudyResult, run_study,
+};
 pub use train::{PredictionRow, TrainOptions, predict_recording, train};
 pub use wristemg_chain::{
     ChainConfig, ChainError, ChainFault, Estimate, FeatureConfig, FeatureStage, FilterMode, Fitted,

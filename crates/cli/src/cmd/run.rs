@@ -5,8 +5,8 @@
 //! own thread around the engine (bounded lock-free queues, drops counted, never blocking; see
 //! `wristemg-stream`).
 
-use super::common::ReadArgs;
-use anyhow::{Context, Result, bail};
+use super::read_args::ReadArgs;
+use anyhow::{Result, bail};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -186,8 +186,11 @@ fn build_source(
     };
     Ok(match &args.source {
         SourceSpec::Replay(path) => {
-            let rec = wristemg_io::read_recording(path, &args.read.options()?)
-                .with_context(|| format!("reading {}", path.display()))?;
+            // Labels do not reach the engine; the recording is read as every command reads it.
+            let rec = args.read.read_recording(
+                path,
+                &wristemg_pipeline::ChainConfig::reference().preprocess,
+            )?;
             if let Some(u) = unit
                 && rec.meta.emg_unit != u
             {
