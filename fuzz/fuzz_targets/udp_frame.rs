@@ -10,7 +10,11 @@ fuzz_target!(|data: &[u8]| {
         Ok((frame, used)) => {
             assert!((HEADER_LEN..=MAX_FRAME_LEN).contains(&used));
             assert!(used <= data.len());
-            assert_eq!(declared.ok(), Some(used), "frame_len and decode_frame disagree");
+            assert_eq!(
+                declared.ok(),
+                Some(used),
+                "frame_len and decode_frame disagree"
+            );
             if let Frame::Sample(s) = frame {
                 wristemg_fuzz::check_sample(&s);
             }

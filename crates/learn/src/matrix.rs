@@ -13,7 +13,11 @@ use serde::{Deserialize, Serialize};
 /// assert_eq!(m.row(1), &[3.0, 4.0]);
 /// assert_eq!(m.column(0), vec![1.0, 3.0]);
 /// ```
+///
+/// Deserialising checks the shape as [`Matrix::new`] does, so a stored matrix (a model
+/// file's training set, PCA components) whose `data` is not `rows * cols` long is refused.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(try_from = "StoredMatrix")]
 pub struct Matrix {
     /// Number of rows (instances).
     pub rows: usize,
@@ -21,6 +25,21 @@ pub struct Matrix {
     pub cols: usize,
     /// The values, row-major.
     pub data: Vec<f64>,
+}
+
+/// [`Matrix`] as stored, before its shape is checked.
+#[derive(Deserialize)]
+struct StoredMatrix {
+    rows: usize,
+    cols: usize,
+    data: Vec<f64>,
+}
+
+impl TryFrom<StoredMatrix> for Matrix {
+    type Error = LearnError;
+    fn try_from(m: StoredMatrix) -> Result<Self, LearnError> {
+        Matrix::new(m.rows, m.cols, m.data)
+    }
 }
 
 impl Matrix {

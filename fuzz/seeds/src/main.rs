@@ -83,7 +83,13 @@ fn stem(p: &Path) -> String {
 /// The first `rows` lines of a text file, and its header with its last `rows` lines.
 fn text_cuts(bytes: &[u8], rows: usize) -> (Vec<u8>, Vec<u8>) {
     let lines: Vec<&[u8]> = bytes.split_inclusive(|&b| b == b'\n').collect();
-    let first = lines.iter().take(rows + 1).copied().flatten().copied().collect();
+    let first = lines
+        .iter()
+        .take(rows + 1)
+        .copied()
+        .flatten()
+        .copied()
+        .collect();
     let mut last: Vec<u8> = lines.first().copied().unwrap_or_default().to_vec();
     for l in &lines[lines.len().saturating_sub(rows).max(1)..] {
         last.extend_from_slice(l);
@@ -171,7 +177,8 @@ fn frames(samples: &[Sample], enc: SampleEncoding, end: bool) -> Vec<u8> {
 /// element stored plainly or zlib-compressed.
 fn mat_file(arrays: &[(&MatArray, usize)], compressed: bool) -> Vec<u8> {
     let mut out = Vec::new();
-    let mut text = b"MATLAB 5.0 MAT-file, written by wristemg-fuzz-seeds from a real recording".to_vec();
+    let mut text =
+        b"MATLAB 5.0 MAT-file, written by wristemg-fuzz-seeds from a real recording".to_vec();
     text.resize(116, b' ');
     out.extend_from_slice(&text);
     out.extend_from_slice(&[0; 8]);
@@ -204,7 +211,11 @@ fn mat_matrix(a: &MatArray, rows: usize) -> Vec<u8> {
     use MatClass::*;
     let (r0, c0) = (a.rows(), a.cols());
     // Keep the first `rows` samples along the longer axis (a row vector keeps its shape).
-    let (r, c) = if r0 >= c0 { (r0.min(rows), c0) } else { (r0, c0.min(rows)) };
+    let (r, c) = if r0 >= c0 {
+        (r0.min(rows), c0)
+    } else {
+        (r0, c0.min(rows))
+    };
     let mut vals = Vec::with_capacity(r * c);
     for j in 0..c {
         for i in 0..r {
@@ -213,19 +224,64 @@ fn mat_matrix(a: &MatArray, rows: usize) -> Vec<u8> {
     }
     let (class, mi, bytes): (u8, u32, Vec<u8>) = match a.class {
         Double => (6, 9, vals.iter().flat_map(|v| v.to_le_bytes()).collect()),
-        Single => (7, 7, vals.iter().flat_map(|&v| (v as f32).to_le_bytes()).collect()),
+        Single => (
+            7,
+            7,
+            vals.iter()
+                .flat_map(|&v| (v as f32).to_le_bytes())
+                .collect(),
+        ),
         Int8 => (8, 1, vals.iter().map(|&v| v as i8 as u8).collect()),
         UInt8 => (9, 2, vals.iter().map(|&v| v as u8).collect()),
-        Int16 => (10, 3, vals.iter().flat_map(|&v| (v as i16).to_le_bytes()).collect()),
-        UInt16 => (11, 4, vals.iter().flat_map(|&v| (v as u16).to_le_bytes()).collect()),
-        Int32 => (12, 5, vals.iter().flat_map(|&v| (v as i32).to_le_bytes()).collect()),
-        UInt32 => (13, 6, vals.iter().flat_map(|&v| (v as u32).to_le_bytes()).collect()),
-        Int64 => (14, 12, vals.iter().flat_map(|&v| (v as i64).to_le_bytes()).collect()),
-        UInt64 => (15, 13, vals.iter().flat_map(|&v| (v as u64).to_le_bytes()).collect()),
+        Int16 => (
+            10,
+            3,
+            vals.iter()
+                .flat_map(|&v| (v as i16).to_le_bytes())
+                .collect(),
+        ),
+        UInt16 => (
+            11,
+            4,
+            vals.iter()
+                .flat_map(|&v| (v as u16).to_le_bytes())
+                .collect(),
+        ),
+        Int32 => (
+            12,
+            5,
+            vals.iter()
+                .flat_map(|&v| (v as i32).to_le_bytes())
+                .collect(),
+        ),
+        UInt32 => (
+            13,
+            6,
+            vals.iter()
+                .flat_map(|&v| (v as u32).to_le_bytes())
+                .collect(),
+        ),
+        Int64 => (
+            14,
+            12,
+            vals.iter()
+                .flat_map(|&v| (v as i64).to_le_bytes())
+                .collect(),
+        ),
+        UInt64 => (
+            15,
+            13,
+            vals.iter()
+                .flat_map(|&v| (v as u64).to_le_bytes())
+                .collect(),
+        ),
     };
     let mut body = Vec::new();
     sub(&mut body, 6, &[class, 0, 0, 0, 0, 0, 0, 0]);
-    let dims: Vec<u8> = [r as i32, c as i32].iter().flat_map(|d| d.to_le_bytes()).collect();
+    let dims: Vec<u8> = [r as i32, c as i32]
+        .iter()
+        .flat_map(|d| d.to_le_bytes())
+        .collect();
     sub(&mut body, 5, &dims);
     sub(&mut body, 1, a.name.as_bytes());
     sub(&mut body, mi, &bytes);
@@ -259,11 +315,15 @@ fn main() {
         let bytes = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         let (first, last) = text_cuts(&bytes, 40);
         let name = stem(p);
-        if p.parent().and_then(|d| d.file_name()).is_some_and(|d| d == "P1") {
+        if p.parent()
+            .and_then(|d| d.file_name())
+            .is_some_and(|d| d == "P1")
+        {
             let dir = train.join("gr/P1");
             std::fs::create_dir_all(&dir).expect("creating the training folder");
             let (rows, _) = text_cuts(&bytes, TRAIN_ROWS);
-            std::fs::write(dir.join(p.file_name().unwrap()), rows).expect("writing a training file");
+            std::fs::write(dir.join(p.file_name().unwrap()), rows)
+                .expect("writing a training file");
         }
         corpus.put("pilot_csv", &format!("{name}-head"), &first);
         corpus.put("pilot_csv", &format!("{name}-tail"), &last);
@@ -280,13 +340,21 @@ fn main() {
     // Myo data set: the first 256 samples of the classes of two subjects.
     let mut dats = Vec::new();
     files_under(&data.join("myo-armband-dataset"), ".dat", &mut dats);
-    for (i, p) in dats.iter().enumerate().filter(|(i, _)| i % 11 == 0).take(40) {
+    for (i, p) in dats
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % 11 == 0)
+        .take(40)
+    {
         let bytes = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         let cut = &bytes[..bytes.len().min(256 * 16)];
         let name = format!("{i}-{}", stem(p));
         corpus.put("myo_dat", &name, cut);
         if i % 4 == 0 {
-            let short = std::env::temp_dir().join(format!("wristemg-seed-{}", p.file_name().unwrap().to_string_lossy()));
+            let short = std::env::temp_dir().join(format!(
+                "wristemg-seed-{}",
+                p.file_name().unwrap().to_string_lossy()
+            ));
             std::fs::write(&short, cut).expect("temp file");
             let myo = ReadOptions {
                 format: Some(wristemg_io::Format::MyoDat),
@@ -312,13 +380,17 @@ fn main() {
         let keep: Vec<(&MatArray, usize)> = m
             .arrays
             .iter()
-            .filter(|a| a.real.len() <= 16 || ["emg", "force"].contains(&a.name.to_ascii_lowercase().as_str()))
+            .filter(|a| {
+                a.real.len() <= 16
+                    || ["emg", "force"].contains(&a.name.to_ascii_lowercase().as_str())
+            })
             .map(|a| (a, SEED_SAMPLES))
             .collect();
         if name.starts_with("recording_force_v2_") {
             let dir = train.join("fe");
             std::fs::create_dir_all(&dir).expect("creating the training folder");
-            let rows: Vec<(&MatArray, usize)> = keep.iter().map(|&(a, _)| (a, TRAIN_ROWS * 4)).collect();
+            let rows: Vec<(&MatArray, usize)> =
+                keep.iter().map(|&(a, _)| (a, TRAIN_ROWS * 4)).collect();
             std::fs::write(dir.join("recording_force_v2.mat"), mat_file(&rows, true))
                 .expect("writing a training file");
         }
@@ -347,14 +419,43 @@ fn main() {
         }
         let samples = stream_samples(r);
         corpus.put("stream_csv", name, &stream_csv(&samples, false));
-        corpus.put("stream_csv", &format!("{name}-header"), &stream_csv(&samples[..samples.len().min(20)], true));
-        corpus.put("stream_binary", &format!("{name}-i16"), &frames(&samples, SampleEncoding::I16, true));
-        corpus.put("stream_binary", &format!("{name}-f32"), &frames(&samples[..samples.len().min(40)], SampleEncoding::F32, false));
+        corpus.put(
+            "stream_csv",
+            &format!("{name}-header"),
+            &stream_csv(&samples[..samples.len().min(20)], true),
+        );
+        corpus.put(
+            "stream_binary",
+            &format!("{name}-i16"),
+            &frames(&samples, SampleEncoding::I16, true),
+        );
+        corpus.put(
+            "stream_binary",
+            &format!("{name}-f32"),
+            &frames(
+                &samples[..samples.len().min(40)],
+                SampleEncoding::F32,
+                false,
+            ),
+        );
         for (j, s) in samples.iter().take(2).enumerate() {
-            corpus.put("udp_frame", &format!("{name}-{j}-i16"), &frames(std::slice::from_ref(s), SampleEncoding::I16, false));
-            corpus.put("udp_frame", &format!("{name}-{j}-f32"), &frames(std::slice::from_ref(s), SampleEncoding::F32, false));
+            corpus.put(
+                "udp_frame",
+                &format!("{name}-{j}-i16"),
+                &frames(std::slice::from_ref(s), SampleEncoding::I16, false),
+            );
+            corpus.put(
+                "udp_frame",
+                &format!("{name}-{j}-f32"),
+                &frames(std::slice::from_ref(s), SampleEncoding::F32, false),
+            );
         }
     }
     corpus.put("udp_frame", "end", &frames(&[], SampleEncoding::I16, true));
-    println!("wrote {} seeds under {} from {} recordings", corpus.written, corpus.root.display(), recs.len());
+    println!(
+        "wrote {} seeds under {} from {} recordings",
+        corpus.written,
+        corpus.root.display(),
+        recs.len()
+    );
 }

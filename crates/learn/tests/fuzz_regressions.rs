@@ -1,0 +1,43 @@
+//! Inputs found by the fuzzers (`fuzz/`, `.ci/fuzz run`) that crashed this crate, kept as
+//! tests. Each builds its input here from synthetic data (never from the shared data).
+
+use wristemg_learn::{Knn, KnnParams, Matrix, Pca};
+
+/// A matrix whose `data` holds fewer values than `rows * cols` says: the `model_load` fuzzer
+/// cut entries from a KNN training set in a model file, and building the search index on load
+/// indexed past the end (a panic in `KdTree::build_node`). Loading must refuse it instead.
+#[test]
+fn knn_with_a_short_training_matrix_is_refused_not_a_panic() {
+    let rows: Vec<[f64; 3]> = (0..40)
+        .map(|i| [i as f64, (i * 7 % 11) as f64, (i % 5) as f64 * 0.5])
+        .collect();
+    let x = Matrix::from_rows(&rows).unwrap();
+    let y: Vec<u8> = (0..40).map(|i| (i % 3) as u8).collect();
+    let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+    let mut json: serde_json::Value = serde_json::to_value(&knn).unwrap();
+    // Cut the stored training values short, as the fuzzer did (rows and cols unchanged).
+    json["train"]["data"].as_array_mut().unwrap().truncate(100);
+    let text = serde_json::to_string(&json).unwrap();
+    let r = std::panic::catch_unwind(|| serde_json::from_str::<Knn>(&text).map(|_| ()));
+    let r = r.expect("loading a KNN with a short training matrix panicked");
+    let e = r.expect_err("a KNN with 100 of 120 training values was accepted");
+    assert!(e.to_string().contains("matrix"), "unclear error: {e}");
+    // The unchanged file still loads (the check does not refuse good models).
+    let good = serde_json::to_string(&knn).unwrap();
+    assert_eq!(serde_json::from_str::<Knn>(&good).unwrap(), knn);
+}
+
+/// The same cut in any stored matrix (here a PCA's components, and a size whose product
+/// overflows) is refused when the file is read.
+#[test]
+fn stored_matrices_must_hold_rows_times_cols_values() {
+    let x = Matrix::from_rows(&[[0.0, 1.0], [1.0, 2.5], [2.0, 4.5], [3.0, 6.0]]).unwrap();
+    let pca = Pca::fit(&x, 1.0).unwrap();
+    let mut json = serde_json::to_value(&pca).unwrap();
+    json["components"]["data"].as_array_mut().unwrap().pop();
+    assert!(serde_json::from_value::<Pca>(json).is_err());
+    let huge = format!(r#"{{"rows":{},"cols":2,"data":[1.0,2.0]}}"#, usize::MAX);
+    assert!(serde_json::from_str::<Matrix>(&huge).is_err());
+    let ok: Matrix = serde_json::from_str(r#"{"rows":1,"cols":2,"data":[1.0,2.0]}"#).unwrap();
+    assert_eq!(ok, Matrix::new(1, 2, vec![1.0, 2.0]).unwrap());
+}
