@@ -169,6 +169,34 @@ impl OnlineChain {
         .map_err(|e| PipelineError::dsp("envelope", e))?;
         let decim = Decimator::new(factor).map_err(|e| PipelineError::dsp("decimator", e))?;
         let stage = FeatureStage::new(&cfg.features, fitted.scales.clone())?;
+        // Every step must take what the one before it gives (a model file can say otherwise).
+        let head_dims = match &fitted.head {
+            ModelHead::Gr { knn, .. } => knn.dims(),
+            ModelHead::Fe { tree } => tree.dims(),
+        };
+        let shapes = [
+            (
+                "features",
+                stage.len(),
+                "standardiser",
+                fitted.standardiser.dims(),
+            ),
+            (
+                "standardiser",
+                fitted.standardiser.dims(),
+                "PCA input",
+                fitted.pca.dims(),
+            ),
+            ("PCA", fitted.pca.n_components(), "model head", head_dims),
+        ];
+        for (from, n, to, m) in shapes {
+            if n != m {
+                return Err(PipelineError::Mismatch {
+                    path: "model".into(),
+                    reason: format!("the {from} step gives {n} values, the {to} takes {m}"),
+                });
+            }
+        }
         let head = match &fitted.head {
             ModelHead::Gr { knn, .. } => HeadState::Gr {
                 scratch: knn.scratch(),
