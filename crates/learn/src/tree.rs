@@ -78,10 +78,61 @@ struct TreeNode {
 /// assert_eq!(t.predict_one(&[2.6]), 5.0);
 /// assert_eq!(t.n_leaves(), 2);
 /// ```
+///
+/// A stored tree is checked when it is read: at least one node, every split's feature below
+/// `dims`, and both children after their parent and inside the node list (as fitting lays
+/// them out), so prediction always ends at a leaf.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "StoredTree")]
 pub struct RegressionTree {
     dims: usize,
     nodes: Vec<TreeNode>,
+}
+
+/// [`RegressionTree`] as stored, before it is checked.
+#[derive(Deserialize)]
+struct StoredTree {
+    dims: usize,
+    nodes: Vec<TreeNode>,
+}
+
+impl TryFrom<StoredTree> for RegressionTree {
+    type Error = LearnError;
+    fn try_from(t: StoredTree) -> Result<Self, LearnError> {
+        let n = t.nodes.len();
+        if n == 0 {
+            return Err(LearnError::InvalidParam {
+                name: "tree nodes",
+                value: "0".into(),
+                expected: "at least one node",
+            });
+        }
+        for (i, node) in t.nodes.iter().enumerate() {
+            if node.feature == LEAF {
+                continue;
+            }
+            if node.feature as usize >= t.dims {
+                return Err(LearnError::InvalidParam {
+                    name: "tree node feature",
+                    value: format!("{} (node {i})", node.feature),
+                    expected: "below the tree's dims",
+                });
+            }
+            for child in [node.left, node.right] {
+                if child as usize <= i || child as usize >= n {
+                    return Err(LearnError::InvalidParam {
+                        name: "tree node child",
+                        value: format!("{child} (node {i} of {n})"),
+                        expected: "a later node of the tree",
+                    });
+                }
+            }
+        }
+        Ok(Self {
+            dims: t.dims,
+            nodes: t.nodes,
+        })
+    }
 }
 
 struct Split {

@@ -41,3 +41,51 @@ fn stored_matrices_must_hold_rows_times_cols_values() {
     let ok: Matrix = serde_json::from_str(r#"{"rows":1,"cols":2,"data":[1.0,2.0]}"#).unwrap();
     assert_eq!(ok, Matrix::new(1, 2, vec![1.0, 2.0]).unwrap());
 }
+
+/// The `model_load` fuzzer turned a regression tree's right child into the node itself
+/// (`right: 2` on node 2): `leaf_of` then looped forever on the engine thread (a libFuzzer
+/// timeout). A stored tree must have its children after their parent and in range, and split
+/// features below its dimension.
+#[test]
+fn tree_with_a_child_pointing_back_is_refused_not_a_hang() {
+    use wristemg_learn::{RegressionTree, TreeParams};
+    let rows: Vec<[f64; 2]> = (0..60).map(|i| [i as f64, (i * 13 % 7) as f64]).collect();
+    let x = Matrix::from_rows(&rows).unwrap();
+    let y: Vec<f64> = (0..60)
+        .map(|i| if i < 30 { 1.0 } else { 4.0 + (i % 3) as f64 })
+        .collect();
+    let p = TreeParams {
+        min_samples_leaf: 5,
+        ..TreeParams::default()
+    };
+    let tree = RegressionTree::fit(&x, &y, p).unwrap();
+    let good = serde_json::to_value(&tree).unwrap();
+    assert!(
+        good["nodes"].as_array().unwrap().len() >= 3,
+        "the tree should split"
+    );
+    let edits: [(&str, &str, serde_json::Value); 4] = [
+        ("a child pointing at its own node", "right", 0.into()),
+        ("a child pointing back at the root", "left", 0.into()),
+        ("a child past the last node", "left", 10_000.into()),
+        ("a split feature past the dimension", "feature", 2.into()),
+    ];
+    for (what, field, value) in edits {
+        let mut v = good.clone();
+        v["nodes"][0][field] = value;
+        let text = v.to_string();
+        // On a thread, so that a regression shows as a timeout failure, not a hung test.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let r =
+                serde_json::from_str::<RegressionTree>(&text).map(|t| t.predict_one(&[0.0, 0.0]));
+            let _ = tx.send(r.is_err());
+        });
+        let refused = rx
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .unwrap_or_else(|_| panic!("{what}: loading or predicting hung or panicked"));
+        assert!(refused, "{what} was accepted");
+    }
+    let back: RegressionTree = serde_json::from_value(good).unwrap();
+    assert_eq!(back, tree);
+}
