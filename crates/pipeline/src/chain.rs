@@ -168,6 +168,20 @@ impl OnlineChain {
         )
         .map_err(|e| PipelineError::dsp("envelope", e))?;
         let decim = Decimator::new(factor).map_err(|e| PipelineError::dsp("decimator", e))?;
+        if let Some((i, s)) = fitted
+            .scales
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !(s.is_finite() && **s > 0.0))
+        {
+            return Err(PipelineError::Mismatch {
+                path: "model".into(),
+                reason: format!(
+                    "normalisation constant {} is {s}, expected a finite value > 0",
+                    i + 1
+                ),
+            });
+        }
         let stage = FeatureStage::new(&cfg.features, fitted.scales.clone())?;
         // Every step must take what the one before it gives (a model file can say otherwise).
         let head_dims = match &fitted.head {

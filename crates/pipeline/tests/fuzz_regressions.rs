@@ -50,3 +50,23 @@ fn model_whose_feature_count_disagrees_with_its_standardiser_is_refused() {
     let frame = vec![3.0; model.input_channels];
     assert!((0..200).any(|_| chain.push(&frame).ready));
 }
+
+/// The `model_load` fuzzer set a normalisation constant to 0: every feature of that channel
+/// became infinite or NaN, and the KNN vote indexed its "no neighbour" sentinel (a panic at
+/// `knn.rs`, index 4294967295). A model with a zero, negative or non-finite scale is refused.
+#[test]
+fn model_with_a_zero_normalisation_constant_is_refused() {
+    let model = fe_model();
+    for bad in [0.0, -1.0] {
+        let mut m = model.clone();
+        m.fitted.scales[0] = bad;
+        let refused = match OnlineChain::new(m, 200.0, model.input_channels) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("a model with a normalisation constant of {bad} was accepted"),
+        };
+        assert!(
+            refused.contains("normalisation constant 1"),
+            "unclear error: {refused}"
+        );
+    }
+}
