@@ -180,8 +180,8 @@ impl QuirkLog {
     }
 }
 
-/// Merges quirks of the same kind (see [`QuirkLog`]); a list with one entry per kind is
-/// returned unchanged.
+/// Merges quirks of the same kind into one entry with a count and the first few details, as
+/// the readers log them; a list with one entry per kind is returned unchanged.
 pub fn merge_quirks(quirks: Vec<Quirk>) -> Vec<Quirk> {
     let mut seen = std::collections::HashSet::new();
     if quirks.iter().all(|q| seen.insert(q.kind.clone())) {

@@ -6,7 +6,7 @@
 //! - [`golden`]: readers for the golden files of `shared/golden` (CSV tables, JSON, the
 //!   Butterworth sections), panicking with the file and row on anything unexpected.
 //! - [`myo`]: the raw Myo armband `.dat` files of the real data.
-//! - [`reference`]: an envelope written independently of `wristemg-dsp` (direct form II
+//! - [`reference`](mod@reference): an envelope written independently of `wristemg-dsp` (direct form II
 //!   transposed, from the golden filter coefficients), for tests that must not trust the crate
 //!   they check.
 //! - [`seeded`]: reproducible random numbers (`WRISTEMG_TEST_SEED`).
