@@ -29,6 +29,38 @@
 //! - GR classes are the Myo data set's codes ([`wristemg_core::Gesture::code`]).
 //! - FE targets and outputs are in units of the training force's 95th percentile above its
 //!   minimum (0 = no force, 1 = the 95th percentile).
+//!
+//! # Example: train, save, load, and run the per-sample chain
+//!
+//! Models trained on a simulated subject (the same path as `wristemg train`), one written to
+//! a model file and read back, then one of that subject's recordings pushed through the
+//! chain a raw sample at a time, as the real-time engine does:
+//!
+//! ```
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use wristemg_pipeline::{Model, OnlineChain, Task, sim_models};
+//! let (gr, _fe, recordings) = sim_models(3, 7)?;
+//! let dir = tempfile::tempdir()?;
+//! let path = dir.path().join("gr.json");
+//! gr.save(&path)?;
+//! let model = Model::load(&path)?; // format, version, every shape and the checksum checked
+//! assert_eq!(model.task, Task::Gr);
+//! let rec = &recordings[0];
+//! let mut chain = OnlineChain::new(model, rec.rate_hz, rec.channels())?;
+//! let mut predictions = 0;
+//! for frame in rec.emg.rows() {
+//!     let e = chain.push(frame); // allocates nothing
+//!     assert!(e.fault.is_none());
+//!     if e.ready && e.kept {
+//!         assert!(e.class.is_some() && e.share > 0.0);
+//!         predictions += 1;
+//!     }
+//! }
+//! // 200 Hz in, 100 Hz chain: one prediction per kept sample once the window is full.
+//! assert!(predictions > rec.len() / 2 - 20);
+//! # Ok(())
+//! # }
+//! ```
 #![deny(missing_docs)]
 
 pub mod chain;

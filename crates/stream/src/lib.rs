@@ -28,8 +28,36 @@
 //!   check finiteness, clipping, channel count -> GR model, FE model -> Controller::step
 //!   --SinkMsg(OutputRecord)--> [SPSC per sink] --> sink thread (JSON lines, CSV, UDP)
 //! ```
-//! [`run_threads`] wires one source and any number of sinks to an engine and runs it on the
-//! calling thread.
+//! [`run_threads`] wires one source and any number of sinks to an engine, runs the engine on
+//! a thread of its own and the safety monitor ([`safety`]) on the calling thread:
+//!
+//! ```
+//! use std::sync::{Arc, atomic::AtomicBool};
+//! use wristemg_control::{Controller, ControllerConfig, State};
+//! use wristemg_stream::source::ReplaySource;
+//! use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
+//! use wristemg_stream::{Engine, EngineConfig, Event, RunOptions, StopReason, run_threads};
+//!
+//! let ctl = Controller::new(ControllerConfig::default()).unwrap();
+//! let model = MockModel::new(3, 20);
+//! let mut engine = Engine::new(EngineConfig::default(), ctl, Some(Box::new(model)), None).unwrap();
+//! engine.enable().unwrap();
+//! // Two seconds of a 3-channel, 200 Hz stream, replayed as fast as the engine takes it.
+//! let replay = ReplaySource::new(synthetic(400, 3, 200.0, 100), None);
+//! let sink = CollectSink::default();
+//! let records = sink.records.clone();
+//! let stop = Arc::new(AtomicBool::new(false));
+//! let (report, engine) =
+//!     run_threads(engine, Box::new(replay), vec![Box::new(sink)], RunOptions::default(), stop)
+//!         .unwrap();
+//! assert_eq!(report.stop, StopReason::End);
+//! assert_eq!(report.samples, 400);
+//! let records = records.lock().unwrap();
+//! assert_eq!(records.len(), 401); // every sample, then the end record
+//! assert_eq!(records[400].event, Event::End);
+//! assert_eq!(records[400].command.torque_nm, 0.0);
+//! assert_eq!(engine.unwrap().controller().state(), State::Disabled);
+//! ```
 //!
 //! # Conventions
 //! - Times: `t_s` is the sample's own timestamp in seconds (from the source). The controller
