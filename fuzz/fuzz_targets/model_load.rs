@@ -13,7 +13,7 @@
 use libfuzzer_sys::fuzz_target;
 use sha2::{Digest, Sha256};
 use wristemg_pipeline::Model;
-use wristemg_stream::{ChainModel, Estimate, SampleModel};
+use wristemg_stream::{ChainModel, ModelOutput, SampleModel};
 
 const TRAILER_HEAD: &[u8] = b",\"checksum\":\"";
 const TRAILER_LEN: usize = TRAILER_HEAD.len() + 64 + 2;
@@ -46,7 +46,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let k = chain.channels();
     let mut emg = vec![0.0; k];
-    let mut out = Estimate::default();
+    let mut out = ModelOutput::default();
     for i in 0..400u32 {
         for (c, v) in emg.iter_mut().enumerate() {
             // A deterministic signal in the Myo's range, different per channel.

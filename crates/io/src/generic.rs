@@ -28,10 +28,10 @@
 //! stem; hand and session are unknown. Labels, when a label or phase column exists, have
 //! `LabelSource::Stored`.
 
+use crate::csv_input::{csv_reader, next_record, parse_num};
 use crate::limits::{
     MAX_CHANNELS, MAX_RATE_HZ, MAX_SAMPLES, MIN_RATE_HZ, check_count, check_rate, clip,
 };
-use crate::text::{csv_reader, next_record, parse_num};
 use crate::{IoError, ReadOptions};
 use std::path::Path;
 use std::str::FromStr;
@@ -259,7 +259,7 @@ pub(crate) fn sniff(first_line: &str) -> bool {
 
 /// Reads one generic CSV file.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
-    let bytes = crate::text::read_bytes(path)?;
+    let bytes = crate::csv_input::read_bytes(path)?;
     parse(path, &bytes, opts)
 }
 

@@ -165,15 +165,15 @@ fn summarize_one(rec: &Recording) -> RecordingSummary {
             .count();
         c as f64 / rec.emg.data.len() as f64
     };
-    let mut nan = crate::text::count_non_finite(&rec.emg.data);
+    let mut nan = crate::csv_input::count_non_finite(&rec.emg.data);
     for f in &rec.force {
-        nan += crate::text::count_non_finite(&f.values);
+        nan += crate::csv_input::count_non_finite(&f.values);
     }
     if let Some(i) = &rec.imu {
-        nan += crate::text::count_non_finite(&i.signals.data);
+        nan += crate::csv_input::count_non_finite(&i.signals.data);
     }
     if let Some(t) = &rec.time_s {
-        nan += crate::text::count_non_finite(t);
+        nan += crate::csv_input::count_non_finite(t);
     }
     let mut labels = BTreeMap::new();
     if let Some(g) = &rec.labels.gesture {

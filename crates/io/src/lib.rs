@@ -65,6 +65,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod csv_input;
 mod error;
 pub mod generic;
 pub mod inspect;
@@ -72,7 +73,6 @@ pub mod limits;
 pub mod mat;
 pub mod myo;
 pub mod pilot;
-mod text;
 pub mod wemg;
 
 pub use error::IoError;
@@ -172,15 +172,15 @@ pub struct ReadOptions {
 
 /// Adds a `nan` quirk when a recording holds non-finite values.
 pub(crate) fn non_finite_quirk(rec: &Recording, quirks: &mut Vec<Quirk>) {
-    let mut n = text::count_non_finite(&rec.emg.data);
+    let mut n = csv_input::count_non_finite(&rec.emg.data);
     for f in &rec.force {
-        n += text::count_non_finite(&f.values);
+        n += csv_input::count_non_finite(&f.values);
     }
     if let Some(i) = &rec.imu {
-        n += text::count_non_finite(&i.signals.data);
+        n += csv_input::count_non_finite(&i.signals.data);
     }
     if let Some(t) = &rec.time_s {
-        n += text::count_non_finite(t);
+        n += csv_input::count_non_finite(t);
     }
     if n > 0 {
         quirks.push(Quirk {
@@ -456,8 +456,8 @@ pub(crate) fn timestamp_quirks(t: &[f64], nominal_hz: f64, quirks: &mut Vec<Quir
 /// `-` (or `/dev/stdin`) reads standard input, bounded like a file; its format is recognised
 /// from the content when `opts.format` does not name it. Devices, FIFOs and sockets are refused.
 pub fn read_recording(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
-    let bytes = text::read_bytes(path)?;
-    let detected = if text::is_stdin(path) {
+    let bytes = csv_input::read_bytes(path)?;
+    let detected = if csv_input::is_stdin(path) {
         detect_content(&bytes)
     } else {
         detect_format(path, &bytes)
@@ -587,7 +587,7 @@ fn walk(dir: &Path, depth: u32, w: &mut Walk) {
                 format!(
                     "{} is a {}; skipped",
                     p.display(),
-                    text::kind_of(&md.file_type())
+                    csv_input::kind_of(&md.file_type())
                 ),
             );
         }
@@ -618,14 +618,14 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
         root: path.to_path_buf(),
         ..Dataset::default()
     };
-    let md = if text::is_stdin(path) {
+    let md = if csv_input::is_stdin(path) {
         None
     } else {
         let md = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
         if !md.is_file() && !md.is_dir() {
             return Err(IoError::NotRegular {
                 path: path.to_path_buf(),
-                kind: text::kind_of(&md.file_type()),
+                kind: csv_input::kind_of(&md.file_type()),
             });
         }
         Some(md)
@@ -664,7 +664,7 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
             None => {
                 // Detection needs only the start of the file; read it whole only if it is a
                 // recording.
-                match text::read_head(f, 8192) {
+                match csv_input::read_head(f, 8192) {
                     Ok(head) => detect_format(f, &head),
                     Err(e) => {
                         w.warnings
@@ -680,11 +680,13 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
             }
             continue;
         };
-        let bytes = text::read_bytes(f)?;
+        let bytes = csv_input::read_bytes(f)?;
         let mut rec = parse_as(format, f, &bytes, opts)?;
         let key = (bytes.len(), hash_bytes(&bytes));
         if let Some(first) = seen.get(&key) {
-            let same = text::read_bytes(first).map(|b| b == bytes).unwrap_or(false);
+            let same = csv_input::read_bytes(first)
+                .map(|b| b == bytes)
+                .unwrap_or(false);
             if same {
                 let q = Quirk {
                     kind: "duplicate_file".into(),

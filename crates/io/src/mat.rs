@@ -707,7 +707,7 @@ fn unit_of(values: &[f64]) -> &'static str {
 
 /// Reads a grip-force MAT-file into a recording.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
-    let bytes = crate::text::read_bytes(path)?;
+    let bytes = crate::csv_input::read_bytes(path)?;
     parse_recording(path, &bytes, opts)
 }
 

@@ -56,7 +56,7 @@ pub fn parse_experiment(text: &str) -> (Vec<(String, String)>, Vec<String>) {
 /// Reads one `classe_<i>.dat` file.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
     let _ = opts;
-    let bytes = crate::text::read_bytes(path)?;
+    let bytes = crate::csv_input::read_bytes(path)?;
     parse(path, &bytes)
 }
 
@@ -130,7 +130,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, IoError> {
     let mut quirks = Vec::new();
     if let Some(dir) = subject_dir {
         let exp = dir.join("experiment.csv");
-        match crate::text::read_bytes(&exp) {
+        match crate::csv_input::read_bytes(&exp) {
             Ok(b) => {
                 let (kv, odd) = parse_experiment(&String::from_utf8_lossy(&b));
                 for (k, v) in kv {

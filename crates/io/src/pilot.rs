@@ -16,8 +16,8 @@
 //! `n*k/m .. n*(k+1)/m` (integer division). This is the authors' convention and only an
 //! approximation: the `dynamic` files last 27.5-35.9 s, not 25 s.
 
+use crate::csv_input::{csv_reader, next_record, parse_num};
 use crate::limits::MAX_SAMPLES;
-use crate::text::{csv_reader, next_record, parse_num};
 use crate::{IoError, ReadOptions};
 use std::path::Path;
 use wristemg_core::{
@@ -94,7 +94,7 @@ pub fn start_time_from_file_name(name: &str) -> Option<(String, bool)> {
     // A URL-decoded `HH:MM:SS` is the regular case; `.dat` may follow it in irregular names.
     let time = time.strip_suffix(".dat").unwrap_or(time);
     if time.contains("%3A") || time.contains("%3a") {
-        let dec = crate::text::percent_decode(time)?;
+        let dec = crate::csv_input::percent_decode(time)?;
         if is_hms(&dec, ':') {
             return Some((format!("{date}T{dec}"), false));
         }
@@ -177,7 +177,7 @@ pub fn protocol_labels(task: &str, n: usize) -> Option<Labels> {
 
 /// Reads one logger CSV file.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<Recording, IoError> {
-    let bytes = crate::text::read_bytes(path)?;
+    let bytes = crate::csv_input::read_bytes(path)?;
     parse(path, &bytes, opts)
 }
 

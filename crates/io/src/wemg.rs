@@ -32,11 +32,11 @@
 //! (`float_precision="round_trip"` makes pandas parse the last digit exactly as written; the
 //! default parser can differ in the last bit.) The full description is in `crates/io/FORMAT.md`.
 
+use crate::csv_input::{csv_reader, next_record, parse_num, read_bytes};
 use crate::limits::{
     MAX_CHANNELS, MAX_RATE_HZ, MAX_SAMPLES, MAX_VALUES, MIN_RATE_HZ, check_count, check_rate, clip,
     try_vec,
 };
-use crate::text::{csv_reader, next_record, parse_num, read_bytes};
 use crate::{IoError, ReadOptions};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;

@@ -6,8 +6,8 @@ use crate::safety::{
 use crate::sink::{RecordSink, spawn_sink};
 use crate::source::{Source, SourceCounts, spawn_source};
 use crate::{
-    Estimate, Event, LatencyStats, LatencySummary, MAX_CHANNELS, OutputRecord, Sample, SampleModel,
-    SinkMsg, SourceMsg, StreamError,
+    Event, LatencyStats, LatencySummary, MAX_CHANNELS, ModelOutput, OutputRecord, Sample,
+    SampleModel, SinkMsg, SourceMsg, StreamError,
 };
 use rtrb::{Consumer, Producer, RingBuffer};
 use std::sync::Arc;
@@ -121,8 +121,8 @@ pub struct Engine {
     channels: usize,
     gr: Option<Box<dyn SampleModel>>,
     fe: Option<Box<dyn SampleModel>>,
-    gr_est: Estimate,
-    fe_est: Estimate,
+    gr_est: ModelOutput,
+    fe_est: ModelOutput,
     controller: Controller,
     clip_run: u32,
     latency: LatencyStats,
@@ -219,8 +219,8 @@ impl Engine {
             channels,
             gr,
             fe,
-            gr_est: Estimate::default(),
-            fe_est: Estimate::default(),
+            gr_est: ModelOutput::default(),
+            fe_est: ModelOutput::default(),
             controller,
             clip_run: 0,
             latency: LatencyStats::default(),
@@ -285,8 +285,8 @@ impl Engine {
         self.controller.reset();
         self.clip_run = 0;
         self.time.reset();
-        self.gr_est = Estimate::default();
-        self.fe_est = Estimate::default();
+        self.gr_est = ModelOutput::default();
+        self.fe_est = ModelOutput::default();
         if let Some(m) = self.gr.as_mut() {
             m.reset();
         }
@@ -370,7 +370,7 @@ impl Engine {
                 m.process(emg, &mut self.fe_est);
             }
         }
-        let bad_output = |e: &Estimate, limit: f64| {
+        let bad_output = |e: &ModelOutput, limit: f64| {
             e.fault
                 || !(0.0..=1.0).contains(&e.vote_share)
                 || e.force.is_some_and(|f| !(0.0..=limit).contains(&f))

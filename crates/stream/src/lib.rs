@@ -13,9 +13,9 @@
 //! sink; with the mock model of `testing` (feature `testing`) that is well under a microsecond
 //! (`benches/engine.rs`).
 //!
-//! Principal types: [`Sample`] (fixed size, `Copy`), [`SampleModel`] and [`Estimate`] (what a
+//! Principal types: [`Sample`] (fixed size, `Copy`), [`SampleModel`] and [`ModelOutput`] (what a
 //! fitted model does per sample), [`ChainModel`] (a trained `wristemg_chain::Model` as a
-//! `SampleModel`; its hold / not-ready / force-unit conventions are in [`chain`]),
+//! `SampleModel`; its hold / not-ready / force-unit conventions are in [`chain_model`]),
 //! [`Engine`] and [`EngineConfig`], [`OutputRecord`],
 //! [`LatencyStats`]; the sources in [`source`] ([`source::ReplaySource`],
 //! [`source::ReaderSource`], [`source::UdpSource`], [`source::FnSource`]) and the sinks in
@@ -67,7 +67,7 @@
 //!   A sample is "clipped" when any `|x| >= clip_level` (127 by default).
 //! - Force: `force_meas` is whatever the source measured (e.g. newtons); `force_est` is the
 //!   model's estimate normalised to MVC (for a [`ChainModel`]: the FE output, in units of the
-//!   training force's 95th percentile, times its force scale, default 1; see [`chain`]).
+//!   training force's 95th percentile, times its force scale, default 1; see [`chain_model`]).
 //! - Rates: the engine and the controller step once per *source* sample; a model that runs
 //!   at a lower rate (the chain's 100 Hz from a 200 Hz source) repeats its last estimate on
 //!   the samples it skips.
@@ -87,7 +87,7 @@
 #![deny(missing_debug_implementations)]
 #![forbid(unsafe_code)]
 
-pub mod chain;
+pub mod chain_model;
 mod engine;
 pub mod frame;
 mod latency;
@@ -98,7 +98,7 @@ pub mod spec;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use chain::{ChainModel, load_model};
+pub use chain_model::{ChainModel, load_model};
 pub use engine::{Engine, EngineConfig, MAX_QUEUE, RunOptions, RunReport, StopReason, run_threads};
 pub use ipnet::IpNet;
 pub use latency::{LatencyStats, LatencySummary};
@@ -246,7 +246,7 @@ pub enum SourceMsg {
 
 /// A model's per-sample output.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Estimate {
+pub struct ModelOutput {
     /// The predicted gesture (GR models); `None` if the model has no prediction.
     pub gesture: Option<Gesture>,
     /// The model's confidence in `gesture`, `[0, 1]` (e.g. KNN neighbour share).
@@ -269,7 +269,7 @@ pub trait SampleModel: Send {
     /// is not given to the model and faults the controller.
     fn channels(&self) -> usize;
     /// Consumes one sample (`emg.len() == self.channels()`) and writes the current estimate.
-    fn process(&mut self, emg: &[f64], out: &mut Estimate);
+    fn process(&mut self, emg: &[f64], out: &mut ModelOutput);
     /// Forgets all history (called by [`Engine::reset`] after a fault); the next estimates
     /// are not ready until the model's window refills. The default does nothing (a model
     /// without history).

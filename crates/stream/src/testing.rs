@@ -6,7 +6,7 @@
 
 use crate::sink::RecordSink;
 use crate::{
-    ChainModel, Engine, EngineConfig, Estimate, MAX_CHANNELS, OutputRecord, Sample, SampleModel,
+    ChainModel, Engine, EngineConfig, MAX_CHANNELS, ModelOutput, OutputRecord, Sample, SampleModel,
     StreamError,
 };
 use std::sync::{Arc, Mutex};
@@ -67,7 +67,7 @@ impl SampleModel for MockModel {
         self.channels
     }
 
-    fn process(&mut self, emg: &[f64], out: &mut Estimate) {
+    fn process(&mut self, emg: &[f64], out: &mut ModelOutput) {
         debug_assert_eq!(emg.len(), self.channels);
         let base = self.pos * self.channels;
         for (c, &x) in emg.iter().enumerate() {

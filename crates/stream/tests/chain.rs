@@ -75,7 +75,7 @@ fn streaming_equals_offline_gr_on_pilot_dynamic() {
     let mut m = ChainModel::new(gr.clone(), rec.rate_hz).unwrap();
     let prep = wristemg_pipeline::prepare::prepare(0, &rec, &gr.config.preprocess).unwrap();
     let mut stage = FeatureStage::new(&gr.config.features, gr.fitted.scales.clone()).unwrap();
-    let mut est = wristemg_stream::Estimate::default();
+    let mut est = wristemg_stream::ModelOutput::default();
     let mut pick = vec![0.0; gr.fitted.channels.len()];
     let mut checked = 0;
     for (i, raw) in rec.emg.rows().enumerate() {

@@ -13,7 +13,7 @@ use wristemg_stream::sink::RecordSink;
 use wristemg_stream::source::{FnSource, ReplaySource};
 use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
 use wristemg_stream::{
-    Engine, EngineConfig, Estimate, Event, OutputRecord, RunOptions, Sample, SampleModel,
+    Engine, EngineConfig, Event, ModelOutput, OutputRecord, RunOptions, Sample, SampleModel,
     StopReason, StreamError, run_threads,
 };
 
@@ -376,7 +376,7 @@ impl SampleModel for StuckModel {
         self.inner.channels()
     }
 
-    fn process(&mut self, emg: &[f64], out: &mut Estimate) {
+    fn process(&mut self, emg: &[f64], out: &mut ModelOutput) {
         self.n += 1;
         if self.n == self.at {
             match self.pause {

@@ -389,8 +389,8 @@ fn soak(args: SoakArgs) -> Result<()> {
     let mut offline = Digest::default();
     let mut next = stream()?;
     let (mut ge, mut fe_est) = (
-        wristemg_stream::Estimate::default(),
-        wristemg_stream::Estimate::default(),
+        wristemg_stream::ModelOutput::default(),
+        wristemg_stream::ModelOutput::default(),
     );
     while let Some(s) = next() {
         g1.process(s.emg(), &mut ge);

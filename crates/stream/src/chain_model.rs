@@ -30,7 +30,7 @@
 //! Nothing here allocates after [`ChainModel::new`]; the chain's `OnlineChain::push` is
 //! allocation-free (tested with real models in `tests/chain.rs`).
 
-use crate::{Estimate, MAX_CHANNELS, SampleModel, StreamError};
+use crate::{MAX_CHANNELS, ModelOutput, SampleModel, StreamError};
 use std::path::Path;
 use wristemg_chain::{Model, OnlineChain, Task};
 use wristemg_core::Gesture;
@@ -59,7 +59,7 @@ pub struct ChainModel {
     task: Task,
     channels: usize,
     force_scale: f64,
-    current: Estimate,
+    current: ModelOutput,
     last: wristemg_chain::Estimate,
 }
 
@@ -98,7 +98,7 @@ impl ChainModel {
             task,
             channels,
             force_scale: 1.0,
-            current: Estimate::default(),
+            current: ModelOutput::default(),
             last: wristemg_chain::Estimate::default(),
         })
     }
@@ -149,26 +149,26 @@ impl ChainModel {
     /// Forgets all history: the next estimates are not ready until the window refills.
     pub fn reset(&mut self) {
         self.chain.reset();
-        self.current = Estimate::default();
+        self.current = ModelOutput::default();
         self.last = wristemg_chain::Estimate::default();
     }
 
-    /// Maps the chain's output to the engine's [`Estimate`].
-    fn map(&self, e: &wristemg_chain::Estimate) -> Estimate {
+    /// Maps the chain's output to the engine's [`ModelOutput`].
+    fn map(&self, e: &wristemg_chain::Estimate) -> ModelOutput {
         if e.fault.is_some() {
             // A stage produced something unusable: no gesture, no force, and the engine
             // latches a model fault.
-            return Estimate {
+            return ModelOutput {
                 ready: true,
                 fault: true,
-                ..Estimate::default()
+                ..ModelOutput::default()
             };
         }
         if !e.ready {
-            return Estimate::default();
+            return ModelOutput::default();
         }
         let gesture = e.class.and_then(Gesture::from_code);
-        Estimate {
+        ModelOutput {
             gesture,
             vote_share: if gesture.is_some() { e.share } else { 0.0 },
             // `max` would turn a NaN into 0; keep it so that the controller faults on it.
@@ -187,7 +187,7 @@ impl SampleModel for ChainModel {
         self.channels
     }
 
-    fn process(&mut self, emg: &[f64], out: &mut Estimate) {
+    fn process(&mut self, emg: &[f64], out: &mut ModelOutput) {
         debug_assert_eq!(emg.len(), self.channels);
         let e = self.chain.push(emg);
         if e.kept || e.fault.is_some() {
