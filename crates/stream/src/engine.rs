@@ -629,6 +629,23 @@ impl Default for RunOptions {
     }
 }
 
+/// The zero-torque record the safety layer sends itself for `reason`, stamped with the last
+/// processed sample.
+fn safety_record(safety: &Safety, reason: FaultReason) -> OutputRecord {
+    let (t_s, seq) = safety.last_sample();
+    OutputRecord {
+        event: Event::Safety,
+        seq,
+        t_s,
+        gesture: None,
+        vote_share: 0.0,
+        force_est: None,
+        force_meas: None,
+        command: Command::idle(State::Fault(reason)),
+        latency_ns: 0,
+    }
+}
+
 /// How long [`run_threads`] waits for a source or sink thread to finish at the end of a run.
 /// A thread still blocked then (a read from a terminal that never comes, a write to a
 /// stalled pipe) is left behind and reported, rather than hanging the run's end.
@@ -700,18 +717,7 @@ pub fn run_threads(
                     // actuator. Latch, send zero torque and the end through the engine's own
                     // queues (still alive here), and drop the engine, whose state is unknown.
                     safety.latch(FaultReason::ModelFault);
-                    let (t_s, seq) = safety.last_sample();
-                    let rec = OutputRecord {
-                        event: Event::Safety,
-                        seq,
-                        t_s,
-                        gesture: None,
-                        vote_share: 0.0,
-                        force_est: None,
-                        force_meas: None,
-                        command: Command::idle(State::Fault(FaultReason::ModelFault)),
-                        latency_ns: 0,
-                    };
+                    let rec = safety_record(&safety, FaultReason::ModelFault);
                     for p in producers.iter_mut() {
                         for msg in [SinkMsg::Record(rec), SinkMsg::End] {
                             let t0 = Instant::now();
@@ -737,18 +743,7 @@ pub fn run_threads(
         if let Some(r) = safety.check(&watches)
             && safety.latch(r)
         {
-            let (t_s, seq) = safety.last_sample();
-            let rec = OutputRecord {
-                event: Event::Safety,
-                seq,
-                t_s,
-                gesture: None,
-                vote_share: 0.0,
-                force_est: None,
-                force_meas: None,
-                command: Command::idle(State::Fault(r)),
-                latency_ns: 0,
-            };
+            let rec = safety_record(&safety, r);
             for m in monitors.iter_mut() {
                 let _ = m.push(SinkMsg::Record(rec));
             }

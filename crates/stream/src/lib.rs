@@ -183,6 +183,18 @@ impl StreamError {
     }
 }
 
+/// Waits at most `wait` for a thread to finish; false if it is still running then.
+pub(crate) fn wait_finished<T>(h: &std::thread::JoinHandle<T>, wait: std::time::Duration) -> bool {
+    let deadline = std::time::Instant::now() + wait;
+    while !h.is_finished() {
+        if std::time::Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    true
+}
+
 /// At most `max` characters of `s`, with `...` when cut: for echoing input in errors.
 pub(crate) fn clip_text(s: &str, max: usize) -> String {
     match s.char_indices().nth(max) {

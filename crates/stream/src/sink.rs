@@ -184,15 +184,11 @@ impl SinkHandle {
     /// Waits at most `wait` for the sink (a write to a stalled pipe may never return); a
     /// thread still running then is left behind and reported as an error.
     pub fn join_within(self, wait: Duration) -> Result<u64, StreamError> {
-        let deadline = std::time::Instant::now() + wait;
-        while !self.join.is_finished() {
-            if std::time::Instant::now() >= deadline {
-                return Err(StreamError::Stuck {
-                    what: "sink",
-                    waited: wait,
-                });
-            }
-            std::thread::sleep(Duration::from_millis(2));
+        if !crate::wait_finished(&self.join, wait) {
+            return Err(StreamError::Stuck {
+                what: "sink",
+                waited: wait,
+            });
         }
         self.join()
     }

@@ -147,18 +147,14 @@ impl SourceHandle {
     /// Waits at most `wait` for the thread (a source blocked in a read may never return);
     /// a thread still running then is left behind and reported as an error.
     pub fn join_within(self, wait: Duration) -> (SourceCounts, Result<(), StreamError>) {
-        let deadline = Instant::now() + wait;
-        while !self.join.is_finished() {
-            if Instant::now() >= deadline {
-                return (
-                    self.stats.snapshot(),
-                    Err(StreamError::Stuck {
-                        what: "source",
-                        waited: wait,
-                    }),
-                );
-            }
-            std::thread::sleep(Duration::from_millis(2));
+        if !crate::wait_finished(&self.join, wait) {
+            return (
+                self.stats.snapshot(),
+                Err(StreamError::Stuck {
+                    what: "source",
+                    waited: wait,
+                }),
+            );
         }
         self.join()
     }
