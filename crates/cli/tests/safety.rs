@@ -111,7 +111,10 @@ fn predict_with_a_tampered_model_names_the_file_and_field() {
     std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
     let err = fails(&wristemg(&["predict", s(&bad), s(&grip)]), "predict");
     assert!(
-        err.contains("cyclic.json") && err.contains("fitted.head.fe.tree.nodes[0].right"),
+        err.contains("cyclic.json")
+            && err.contains("fitted.head.fe.tree")
+            && err.contains("node 0")
+            && err.contains("expected a later node"),
         "{err}"
     );
     // One changed digit somewhere: the checksum.
