@@ -1,5 +1,8 @@
 //! High-level exoskeleton control: recognised gesture + force estimate -> torque command.
 //!
+//! (Over 600 lines on purpose: the state machine, its vocabulary and its safety rules are read
+//! and reviewed together; the configuration is in `config.rs`, the tests in `tests.rs`.)
+//!
 //! The paper's control idea (Pitzalis et al., section 2.1): "the classified movement determines
 //! the direction of the force/torque and, thus, which motor to activate, while EMG signal
 //! amplitude determines the output force/torque intensity". This crate turns that into a

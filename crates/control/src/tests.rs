@@ -1,3 +1,5 @@
+//! Unit tests of the controller state machine (test code only; over 600 lines because each
+//! safety rule has its own cases).
 #![allow(clippy::field_reassign_with_default)] // tests tweak one field of a default config at a time
 use super::*;
 use Gesture::*;

@@ -1,5 +1,8 @@
 //! The recording model shared by every stage of wristemg.
 //!
+//! (Over 600 lines on purpose: these types are the vocabulary of every other crate and are
+//! kept on one page, with their validation and unit tests.)
+//!
 //! Data flow: a reader in `wristemg-io` (or the simulator in `wristemg-sim`, or a device) produces
 //! a [`Recording`]; recordings are grouped into a [`Dataset`]; the signal chain (`wristemg-dsp`),
 //! the window features (`wristemg-features`) and the models (`wristemg-learn`) consume them.

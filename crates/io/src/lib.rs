@@ -1,6 +1,9 @@
 //! Readers and the writer of wristemg: every recording format the project meets, into one
 //! [`wristemg_core::Recording`] model.
 //!
+//! (Over 600 lines on purpose: format detection, the dispatching readers and the folder
+//! walk with its cycle and depth checks are the crate's one entry point.)
+//!
 //! # Principal items
 //! - [`read_path`]: a file or a whole folder (recursive) -> [`Dataset`], format recognised
 //!   automatically ([`ReadOptions::format`] overrides), recordings in a stable order (subject,

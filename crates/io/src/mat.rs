@@ -1,5 +1,9 @@
 //! A MATLAB 5.0 MAT-file (level 5, incl. the compressed v7 variant) reader of our own.
 //!
+//! (Over 600 lines on purpose: the element parser, the bounded inflation and the recording
+//! mapping share the tag and size checks; splitting them would spread one format's limits
+//! over several files.)
+//!
 //! # Why not the `matfile` crate
 //! The grip-force recordings (`recording_force_v*.mat`) were saved by a MATLAB session that
 //! also held MATLAB class objects (a `string` object `datalogs`, stored as an `mxOPAQUE_CLASS`

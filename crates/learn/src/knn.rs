@@ -1,4 +1,8 @@
 //! K-nearest-neighbour classification (Euclidean, uniform vote).
+//!
+//! (Over 600 lines on purpose: the classifier, its stored form and its three exact searches
+//! (scan, kd-tree, the single-precision screen's dispatch) must agree on one tie rule, kept
+//! here beside the tests that check they do.)
 
 use crate::neighbours::{dist2, dist2_bounded, offer};
 use crate::screen::{Screen, ScreenScratch};

@@ -91,6 +91,7 @@ pub mod chain_model;
 mod engine;
 pub mod frame;
 mod latency;
+mod run;
 pub mod safety;
 pub mod sink;
 pub mod source;
@@ -99,9 +100,10 @@ pub mod spec;
 pub mod testing;
 
 pub use chain_model::{ChainModel, load_model};
-pub use engine::{Engine, EngineConfig, MAX_QUEUE, RunOptions, RunReport, StopReason, run_threads};
+pub use engine::{Engine, EngineConfig, RunReport, StopReason};
 pub use ipnet::IpNet;
 pub use latency::{LatencyStats, LatencySummary};
+pub use run::{JOIN_WAIT, MAX_QUEUE, RunOptions, run_threads};
 
 use serde::Serialize;
 use wristemg_control::{Command, ControlError, FaultReason};
