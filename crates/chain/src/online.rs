@@ -18,7 +18,7 @@
 use crate::config::{ChainConfig, FeatureConfig};
 use crate::error::ChainError;
 use crate::model::{Fitted, Model, ModelHead};
-use wristemg_dsp::{Decimator, Envelope, SosFilter, butterworth_lowpass};
+use wristemg_dsp::{Decimator, Envelope, Normaliser, SosFilter, butterworth_lowpass};
 use wristemg_features::{FeatureExtractor, FeatureSpec};
 use wristemg_learn::KnnScratch;
 
@@ -35,22 +35,26 @@ pub fn feature_spec(cfg: &FeatureConfig) -> FeatureSpec {
 /// Normalisation and window features over envelope frames of the selected channels.
 #[derive(Debug, Clone)]
 pub struct FeatureStage {
-    scales: Vec<f64>,
+    norm: Normaliser,
     normed: Vec<f64>,
     window: FeatureExtractor,
     feat: Vec<f64>,
 }
 
 impl FeatureStage {
-    /// A stage for `scales.len()` channels (each envelope channel is divided by its scale).
+    /// A stage for `scales.len()` channels: each envelope channel is divided by its scale
+    /// ([`Normaliser`], the same step the study uses), then windowed. Errors: no channel, or
+    /// a scale that is zero, negative or not finite.
     pub fn new(cfg: &FeatureConfig, scales: Vec<f64>) -> Result<Self, ChainError> {
         let k = scales.len();
         let spec = feature_spec(cfg);
         let window = FeatureExtractor::new(spec.clone(), k).map_err(ChainError::Features)?;
+        let norm = Normaliser::from_scales(scales)
+            .map_err(|e| ChainError::dsp("normalisation constants", e))?;
         Ok(Self {
             feat: vec![0.0; spec.len(k)],
             normed: vec![0.0; k],
-            scales,
+            norm,
             window,
         })
     }
@@ -73,9 +77,7 @@ impl FeatureStage {
     /// Pushes one envelope frame (selected channels); true once the window is full, when
     /// [`features`](Self::features) holds the features of the window ending here.
     pub fn push(&mut self, env: &[f64]) -> bool {
-        for ((n, &e), &s) in self.normed.iter_mut().zip(env).zip(&self.scales) {
-            *n = e / s;
-        }
+        self.norm.process_frame(env, &mut self.normed);
         let full = self.window.push(&self.normed);
         if full {
             self.window.features(&mut self.feat);

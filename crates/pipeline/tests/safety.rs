@@ -237,24 +237,22 @@ fn fe_model_files_with_a_bad_tree_are_refused_naming_the_node() {
     let msg = tampered(m, d, |v| {
         v["fitted"]["head"]["fe"]["tree"]["nodes"][0]["left"] = json!(0)
     });
+    // Refused while the tree is read (the stored tree is checked as it is parsed), naming
+    // the tree and the node.
+    let names_node =
+        |msg: &str| msg.contains("field fitted.head.fe.tree") && msg.contains("node 0");
     assert!(
-        msg.contains("field fitted.head.fe.tree.nodes[0].left") && msg.contains("loop"),
+        names_node(&msg) && msg.contains("expected a later node"),
         "{msg}"
     );
     let msg = tampered(m, d, |v| {
         v["fitted"]["head"]["fe"]["tree"]["nodes"][0]["right"] = json!(n)
     });
-    assert!(
-        msg.contains("field fitted.head.fe.tree.nodes[0].right"),
-        "{msg}"
-    );
+    assert!(names_node(&msg), "{msg}");
     let msg = tampered(m, d, |v| {
         v["fitted"]["head"]["fe"]["tree"]["nodes"][0]["feature"] = json!(999)
     });
-    assert!(
-        msg.contains("field fitted.head.fe.tree.nodes[0].feature") && msg.contains("999"),
-        "{msg}"
-    );
+    assert!(names_node(&msg) && msg.contains("999"), "{msg}");
     let msg = tampered(m, d, |v| {
         v["fitted"]["head"]["fe"]["tree"]["dims"] = json!(1)
     });
