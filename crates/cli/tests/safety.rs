@@ -113,8 +113,8 @@ fn predict_with_a_tampered_model_names_the_file_and_field() {
     assert!(
         err.contains("cyclic.json")
             && err.contains("fitted.head.fe.tree")
-            && err.contains("node 0")
-            && err.contains("expected a later node"),
+            && err.contains("nodes[0].right")
+            && err.contains("loop"),
         "{err}"
     );
     // One changed digit somewhere: the checksum.

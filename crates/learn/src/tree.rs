@@ -99,39 +99,15 @@ struct StoredTree {
 impl TryFrom<StoredTree> for RegressionTree {
     type Error = LearnError;
     fn try_from(t: StoredTree) -> Result<Self, LearnError> {
-        let n = t.nodes.len();
-        if n == 0 {
-            return Err(LearnError::InvalidParam {
-                name: "tree nodes",
-                value: "0".into(),
-                expected: "at least one node",
-            });
-        }
-        for (i, node) in t.nodes.iter().enumerate() {
-            if node.feature == LEAF {
-                continue;
-            }
-            if node.feature as usize >= t.dims {
-                return Err(LearnError::InvalidParam {
-                    name: "tree node feature",
-                    value: format!("{} (node {i})", node.feature),
-                    expected: "below the tree's dims",
-                });
-            }
-            for child in [node.left, node.right] {
-                if child as usize <= i || child as usize >= n {
-                    return Err(LearnError::InvalidParam {
-                        name: "tree node child",
-                        value: format!("{child} (node {i} of {n})"),
-                        expected: "a later node of the tree",
-                    });
-                }
-            }
-        }
-        Ok(Self {
+        // One set of rules for a stored tree: `check` (every index in range, children after
+        // their parent and with one parent each, finite numbers). A tree that fails it
+        // never exists, so no walk can loop.
+        let tree = Self {
             dims: t.dims,
             nodes: t.nodes,
-        })
+        };
+        tree.check()?;
+        Ok(tree)
     }
 }
 

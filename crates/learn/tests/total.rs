@@ -142,8 +142,13 @@ fn tree_json() -> (RegressionTree, Value) {
     (t, v)
 }
 
-fn tree_from(v: &Value) -> RegressionTree {
-    serde_json::from_value(v.clone()).unwrap()
+/// Why a stored tree is refused: reading it runs `RegressionTree::check`, so a tree that
+/// fails it is never built.
+fn refusal(v: &Value) -> String {
+    match serde_json::from_value::<RegressionTree>(v.clone()) {
+        Ok(t) => panic!("accepted: {t:?}"),
+        Err(e) => e.to_string(),
+    }
 }
 
 #[test]
@@ -152,14 +157,8 @@ fn a_cyclic_tree_is_refused_by_check_and_cannot_loop() {
     // The root's left child points back at the root.
     v["nodes"][0]["left"] = json!(0);
     v["nodes"][0]["right"] = json!(0);
-    let t = tree_from(&v);
-    let e = t.check().unwrap_err().to_string();
+    let e = refusal(&v);
     assert!(e.contains("nodes[0].left") && e.contains("loop"), "{e}");
-    // The walk is bounded: NaN, not a hang.
-    assert!(t.predict_one(&[0.0, 0.0, 0.0]).is_nan());
-    assert!(t.predict_one(&[100.0, 100.0, 100.0]).is_nan());
-    assert_eq!(t.leaf_samples(&[0.0; 3]), 0);
-    assert!(t.depth() < t.n_nodes());
 }
 
 #[test]
@@ -187,18 +186,14 @@ fn stored_trees_with_bad_indices_or_numbers_are_refused() {
     for (edit, field) in cases {
         let mut w = v.clone();
         edit(&mut w);
-        let t = tree_from(&w);
-        let e = t.check().unwrap_err().to_string();
+        let e = refusal(&w);
         assert!(e.starts_with(&field), "{field}: {e}");
-        // Whatever it holds, prediction returns.
-        let p = t.predict_one(&[0.0, 5.0, 10.0]);
-        assert!(p.is_nan() || p.is_finite());
     }
     // A DAG (two parents for one node) is refused too.
     let mut w = v.clone();
     let right = w["nodes"][split]["right"].clone();
     w["nodes"][split]["left"] = right;
-    let e = tree_from(&w).check().unwrap_err().to_string();
+    let e = refusal(&w);
     assert!(e.contains("already the child"), "{e}");
     // JSON cannot hold NaN: serde_json reads a null number as an error.
     let mut w = v;

@@ -240,11 +240,8 @@ fn fe_model_files_with_a_bad_tree_are_refused_naming_the_node() {
     // Refused while the tree is read (the stored tree is checked as it is parsed), naming
     // the tree and the node.
     let names_node =
-        |msg: &str| msg.contains("field fitted.head.fe.tree") && msg.contains("node 0");
-    assert!(
-        names_node(&msg) && msg.contains("expected a later node"),
-        "{msg}"
-    );
+        |msg: &str| msg.contains("field fitted.head.fe.tree") && msg.contains("nodes[0]");
+    assert!(names_node(&msg) && msg.contains("loop"), "{msg}");
     let msg = tampered(m, d, |v| {
         v["fitted"]["head"]["fe"]["tree"]["nodes"][0]["right"] = json!(n)
     });
