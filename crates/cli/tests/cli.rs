@@ -339,13 +339,28 @@ fn study_fe_on_the_pilot_is_a_clear_error() {
         "fe",
     ]);
     assert!(err.contains("force"), "{err}");
-    let err = fails(&[
-        "study",
-        s(&data_path("wrist-effort-pilot/P1")),
-        "--task",
-        "xyz",
-    ]);
-    assert!(err.contains("xyz"), "{err}");
+    // An unknown choice is a usage error (exit 2) that lists the accepted values, for
+    // --task and --format alike.
+    for (flag, value) in [("--task", "xyz"), ("--format", "xlsx")] {
+        let o = wristemg(&[
+            "study",
+            s(&data_path("wrist-effort-pilot/P1")),
+            "--task",
+            if flag == "--task" { value } else { "gr" },
+            "--format",
+            if flag == "--format" {
+                value
+            } else {
+                "pilot-csv"
+            },
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+        assert!(
+            err.contains(value) && err.contains("possible values"),
+            "{err}"
+        );
+    }
 }
 
 #[test]

@@ -224,12 +224,30 @@ impl ChainArgs {
     }
 }
 
+/// The `--task` choice.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskArg {
+    /// Gesture recognition (KNN).
+    Gr,
+    /// Force estimation (regression tree).
+    Fe,
+}
+
+impl From<TaskArg> for Task {
+    fn from(t: TaskArg) -> Self {
+        match t {
+            TaskArg::Gr => Task::Gr,
+            TaskArg::Fe => Task::Fe,
+        }
+    }
+}
+
 /// Which recordings and instances to use.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SelectArgs {
     /// gr (gesture recognition, KNN) or fe (force estimation, regression tree).
-    #[arg(long, value_name = "gr|fe")]
-    pub task: String,
+    #[arg(long, value_enum)]
+    pub task: TaskArg,
     /// Keep every gesture class (e.g. the Myo data set's hand open); by default the paper's
     /// five gestures plus rest.
     #[arg(long)]
@@ -252,7 +270,7 @@ pub struct SelectArgs {
 impl SelectArgs {
     /// The task.
     pub fn task(&self) -> Result<Task> {
-        Ok(self.task.parse()?)
+        Ok(self.task.into())
     }
 
     /// The selection; `tasks` restricts to train and test tasks when any are given.

@@ -7,6 +7,33 @@ use wristemg_core::{Dataset, Recording};
 use wristemg_io::{Format, ReadOptions};
 use wristemg_pipeline::{LabelChoice, PreprocessConfig, ReadSpec};
 
+/// The `--format` choice (the readers of `wristemg-io`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FormatArg {
+    /// The acquisition logger's CSV (`dm_log_*.dat.csv`).
+    PilotCsv,
+    /// The Myo data set's raw int16 `.dat`.
+    MyoDat,
+    /// MATLAB 5.0 MAT-file.
+    Mat,
+    /// Generic CSV with a column mapping (`--columns`).
+    GenericCsv,
+    /// wristemg's own `.wemg`.
+    Wemg,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::PilotCsv => Format::PilotCsv,
+            FormatArg::MyoDat => Format::MyoDat,
+            FormatArg::Mat => Format::Mat,
+            FormatArg::GenericCsv => Format::GenericCsv,
+            FormatArg::Wemg => Format::Wemg,
+        }
+    }
+}
+
 /// The `--labels` choice.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LabelsArg {
@@ -39,9 +66,8 @@ impl From<LabelChoice> for LabelsArg {
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReadArgs {
     /// Input format; recognised from the file or folder when not given.
-    /// One of: pilot-csv, myo-dat, mat, generic-csv, wemg.
-    #[arg(long, value_name = "FORMAT")]
-    pub format: Option<String>,
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
     /// Drop the logger's sample-and-hold repeated rows (rows whose 8 EMG values equal the
     /// previous row's). They are kept by default and reported by `inspect`.
     #[arg(long)]
@@ -63,14 +89,11 @@ pub struct ReadArgs {
 impl ReadArgs {
     /// The library's reading settings these flags describe.
     pub fn spec(&self) -> Result<ReadSpec> {
-        let mut o = ReadOptions::default();
-        if let Some(f) = &self.format {
-            o.format = Some(
-                f.parse::<Format>()
-                    .with_context(|| format!("--format {f}"))?,
-            );
-        }
-        o.drop_repeated = self.drop_repeated;
+        let mut o = ReadOptions {
+            format: self.format.map(Format::from),
+            drop_repeated: self.drop_repeated,
+            ..ReadOptions::default()
+        };
         if let Some(c) = &self.columns {
             o.columns = Some(c.parse().with_context(|| format!("--columns {c}"))?);
         }
