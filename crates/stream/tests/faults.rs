@@ -679,3 +679,61 @@ fn udp_accepts_loopback_and_allowed_networks_only() {
     assert_eq!(rep.samples, 100);
     assert_eq!(records(&recs).len(), 101);
 }
+
+/// A model that panics at sample `at` (a bug in a model).
+struct PanickingModel {
+    inner: MockModel,
+    n: u64,
+    at: u64,
+}
+
+impl SampleModel for PanickingModel {
+    fn channels(&self) -> usize {
+        self.inner.channels()
+    }
+
+    fn process(&mut self, emg: &[f64], out: &mut ModelOutput) {
+        self.n += 1;
+        assert!(self.n != self.at, "injected model bug");
+        self.inner.process(emg, out);
+    }
+}
+
+#[test]
+fn a_panicking_model_ends_the_run_with_zero_torque() {
+    let ctl = Controller::new(ControllerConfig::default()).unwrap();
+    let model = PanickingModel {
+        inner: MockModel::new(3, 20),
+        n: 0,
+        at: 500,
+    };
+    let mut e = Engine::new(EngineConfig::default(), ctl, Some(Box::new(model)), None).unwrap();
+    e.enable().unwrap();
+    let sink = CollectSink::default();
+    let recs = sink.records.clone();
+    let src = ReplaySource::new(synthetic(1000, 3, RATE, 100), None);
+    let (rep, e) = run_threads(
+        e,
+        Box::new(src),
+        vec![Box::new(sink)],
+        opts(),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    assert!(e.is_none(), "the engine is dropped after a panic");
+    assert_eq!(rep.stop, StopReason::EngineFailed);
+    // The panic path latches `model_fault`; while the panic unwinds (and prints its
+    // backtrace) the monitor can see the sample overrun its deadline first. Either way a
+    // fault is latched and the last record is zero torque.
+    let latched = rep.safety_fault.expect("a latched fault");
+    assert!(
+        matches!(latched, FaultReason::ModelFault | FaultReason::Overrun),
+        "{latched:?}"
+    );
+    let v = records(&recs);
+    assert!(v[..v.len() - 1].iter().any(|r| r.command.torque_nm != 0.0));
+    let last = v.last().unwrap();
+    assert_eq!(last.event, Event::Safety);
+    assert!(last.command.state.fault().is_some(), "{last:?}");
+    assert_eq!(last.command.torque_nm, 0.0);
+}
