@@ -7,8 +7,9 @@ use crate::sink::{RecordSink, spawn_sink};
 use crate::source::{Source, SourceCounts, spawn_source};
 use crate::{Event, LatencySummary, OutputRecord, SinkMsg, StreamError};
 use rtrb::RingBuffer;
-use std::sync::Arc;
+use std::cell::RefCell;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Once};
 use std::time::{Duration, Instant};
 use wristemg_control::{Command, FaultReason, State};
 
@@ -49,6 +50,35 @@ fn safety_record(safety: &Safety, reason: FaultReason) -> OutputRecord {
         command: Command::idle(State::Fault(reason)),
         latency_ns: 0,
     }
+}
+
+thread_local! {
+    /// The engine thread's safety state, for the panic hook below.
+    static ENGINE_SAFETY: RefCell<Option<Arc<Safety>>> = const { RefCell::new(None) };
+}
+
+static PANIC_LATCH: Once = Once::new();
+
+/// Installs, once per process, a panic hook that latches `model_fault` when the panicking
+/// thread is an engine thread, then runs the hook that was there before (which prints the
+/// message and perhaps a backtrace). The latch has to come first: printing a backtrace can
+/// take longer than the compute deadline, and the monitor would otherwise latch `overrun`
+/// for what is a model bug (seen in `faults.rs::a_panicking_model_ends_the_run_with_zero_torque`).
+/// Other threads' panics pass straight to the previous hook.
+fn install_panic_latch() {
+    PANIC_LATCH.call_once(|| {
+        let prev = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let _ = ENGINE_SAFETY.try_with(|s| {
+                if let Ok(s) = s.try_borrow()
+                    && let Some(s) = s.as_ref()
+                {
+                    s.latch(FaultReason::ModelFault);
+                }
+            });
+            prev(info);
+        }));
+    });
 }
 
 /// How long [`run_threads`] waits for a source or sink thread to finish at the end of a run.
@@ -108,10 +138,12 @@ pub fn run_threads(
     }
     let src = spawn_source(source, prod)?;
     let engine_stop = stop.clone();
+    install_panic_latch();
     let eng = std::thread::Builder::new()
         .name("wristemg-engine".into())
         .spawn(move || {
             let safety = engine.safety().clone();
+            ENGINE_SAFETY.with(|s| *s.borrow_mut() = Some(safety.clone()));
             let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 engine.run(&mut cons, &mut producers, &engine_stop)
             }));

@@ -701,6 +701,16 @@ impl SampleModel for PanickingModel {
 
 #[test]
 fn a_panicking_model_ends_the_run_with_zero_torque() {
+    // Make the panic's report slow, as a backtrace on a loaded machine is: longer than the
+    // compute deadline. The previous hook (the default printer, or the engine's latch if an
+    // earlier test installed it) runs first, then the wait.
+    let prev = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        prev(info);
+        if std::thread::current().name() == Some("wristemg-engine") {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+        }
+    }));
     let ctl = Controller::new(ControllerConfig::default()).unwrap();
     let model = PanickingModel {
         inner: MockModel::new(3, 20),
@@ -722,16 +732,15 @@ fn a_panicking_model_ends_the_run_with_zero_torque() {
     .unwrap();
     assert!(e.is_none(), "the engine is dropped after a panic");
     assert_eq!(rep.stop, StopReason::EngineFailed);
-    // The panic path latches `model_fault`; while the panic unwinds (and prints its
-    // backtrace) the monitor can see the sample overrun its deadline first. Either way a
-    // fault is latched and the last record is zero torque.
-    let latched = rep.safety_fault.expect("a latched fault");
-    assert!(
-        matches!(latched, FaultReason::ModelFault | FaultReason::Overrun),
-        "{latched:?}"
-    );
+    // The engine thread's panic hook latches `model_fault` before the backtrace is printed,
+    // so the monitor cannot see the unwinding as an overrun first.
+    assert_eq!(rep.safety_fault, Some(FaultReason::ModelFault));
     let v = records(&recs);
-    assert!(v[..v.len() - 1].iter().any(|r| r.command.torque_nm != 0.0));
+    // Every sample before the panic reached the sink (the sink's gate may have zeroed the
+    // torque of those still queued when the latch came: that is its job), then the safety
+    // record.
+    let seqs: Vec<u64> = v[..v.len() - 1].iter().map(|r| r.seq).collect();
+    assert_eq!(seqs, (0..499).collect::<Vec<u64>>());
     let last = v.last().unwrap();
     assert_eq!(last.event, Event::Safety);
     assert!(last.command.state.fault().is_some(), "{last:?}");
