@@ -25,7 +25,7 @@
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use wristemg_core::testing::data_path;
+use wristemg_testkit::data::{p1_gr_train, p1_recording};
 
 fn bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
@@ -41,31 +41,10 @@ fn ok(cmd: &mut Command) -> std::process::Output {
     out
 }
 
-fn p1_dynamic() -> PathBuf {
-    let dir = data_path("wrist-effort-pilot/P1");
-    std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .find(|p| p.to_string_lossy().contains("dynamic"))
-        .expect("P1 dynamic recording")
-}
-
 /// Trains P1's GR model and a simulated subject's FE model into `dir`.
 fn train(dir: &Path) -> (PathBuf, PathBuf) {
     let gr = dir.join("gr.json");
-    ok(Command::new(bin())
-        .args(["train", "--task", "gr"])
-        .arg(data_path("wrist-effort-pilot"))
-        .args([
-            "--subjects",
-            "P1",
-            "--train-tasks",
-            "neutral,flexion,extension",
-            "--cv",
-            "none",
-            "--out",
-        ])
-        .arg(&gr));
+    ok(&mut p1_gr_train(&bin(), &gr));
     // The pilot data has no force: the FE model comes from one simulated subject.
     let sim = dir.join("sim");
     ok(Command::new(bin())
@@ -101,7 +80,7 @@ fn movement(r: &Value) -> String {
 fn run_replay_follows_the_protocol_with_zero_torque_at_rest() {
     let dir = tempfile::tempdir().unwrap();
     let (gr, fe) = train(dir.path());
-    let dynamic = p1_dynamic();
+    let dynamic = p1_recording("dynamic");
     let out = ok(Command::new(bin())
         .args(["run", "--gr-model"])
         .arg(&gr)
@@ -282,7 +261,7 @@ fn run_reports_a_channel_mismatch_on_the_sink_and_bench_prints_figures() {
         .arg("--fe-model")
         .arg(&fe)
         .arg("--recording")
-        .arg(p1_dynamic())
+        .arg(p1_recording("dynamic"))
         .args(["--repeat", "1"]));
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text

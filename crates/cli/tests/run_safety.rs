@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-use wristemg_core::testing::data_path;
+use wristemg_testkit::data::{p1_gr_train, p1_recording};
 
 fn bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
@@ -21,21 +21,7 @@ fn gr_model() -> &'static PathBuf {
         .get_or_init(|| {
             let dir = tempfile::tempdir().unwrap();
             let gr = dir.path().join("gr.json");
-            let out = Command::new(bin())
-                .args(["train", "--task", "gr"])
-                .arg(data_path("wrist-effort-pilot"))
-                .args([
-                    "--subjects",
-                    "P1",
-                    "--train-tasks",
-                    "neutral,flexion,extension",
-                    "--cv",
-                    "none",
-                    "--out",
-                ])
-                .arg(&gr)
-                .output()
-                .unwrap();
+            let out = p1_gr_train(&bin(), &gr).output().unwrap();
             assert!(
                 out.status.success(),
                 "{}",
@@ -44,15 +30,6 @@ fn gr_model() -> &'static PathBuf {
             (dir, gr)
         })
         .1
-}
-
-fn p1_dynamic() -> PathBuf {
-    let dir = data_path("wrist-effort-pilot/P1");
-    std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.to_string_lossy().contains("dynamic"))
-        .expect("P1 dynamic recording")
 }
 
 /// Eight-channel CSV lines of a plausible contraction (what P1's model drives torque on is
@@ -184,7 +161,7 @@ fn replay_at_max_speed_is_lossless_with_a_slow_reader() {
         .args(["run", "--gr-model"])
         .arg(gr_model())
         .arg("--source")
-        .arg(format!("replay:{}", p1_dynamic().display()))
+        .arg(format!("replay:{}", p1_recording("dynamic").display()))
         .args(["--speed", "max", "--queue", "8"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

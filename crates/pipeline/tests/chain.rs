@@ -15,12 +15,7 @@ use wristemg_pipeline::{
     ChainConfig, ChainError, Model, ModelHead, OnlineChain, PipelineError, Selection, StudyData,
     Task, TrainOptions, predict_recording, train,
 };
-
-fn read(rel: &str) -> Dataset {
-    let p = data_path(rel);
-    wristemg_io::read_path(&p, &wristemg_io::ReadOptions::default())
-        .unwrap_or_else(|e| panic!("reading {}: {e}", p.display()))
-}
+use wristemg_testkit::data::read_dataset;
 
 fn only(ds: &Dataset, pred: impl Fn(&Recording) -> bool) -> Dataset {
     Dataset {
@@ -41,7 +36,7 @@ fn opts(task: Task, channels: Option<Vec<usize>>) -> TrainOptions {
 
 fn pilot_p1() -> &'static Dataset {
     static DS: OnceLock<Dataset> = OnceLock::new();
-    DS.get_or_init(|| read("wrist-effort-pilot/P1"))
+    DS.get_or_init(|| read_dataset("wrist-effort-pilot/P1"))
 }
 
 /// A GR model on P1 (MVC-normalised, mRMR top 3), trained once.
@@ -168,7 +163,7 @@ fn online_features_equal_offline_features_pilot() {
 #[test]
 fn online_features_equal_offline_features_myo_200hz() {
     // 200 Hz input: the chain keeps every 2nd sample, as prepare does.
-    let ds = read("myo-armband-dataset/PreTrainingDataset/Male0");
+    let ds = read_dataset("myo-armband-dataset/PreTrainingDataset/Male0");
     let train_set = only(&ds, |r| r.meta.cycle.is_some_and(|c| c <= 2));
     let model = train(
         &ChainConfig::reference(),
@@ -246,7 +241,7 @@ fn reset_forgets_history() {
 
 #[test]
 fn fe_chain_matches_the_tree_and_the_causal_output_filter() {
-    let ds = read("grip-force/recording_force_v5.mat");
+    let ds = read_dataset("grip-force/recording_force_v5.mat");
     let cfg = ChainConfig::reference();
     let model = train(&cfg, &ds, &Selection::default(), &opts(Task::Fe, None)).unwrap();
     assert_eq!(model.task, Task::Fe);

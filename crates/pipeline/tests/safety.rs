@@ -5,21 +5,15 @@
 use serde_json::{Value, json};
 use std::path::Path;
 use std::sync::OnceLock;
-use wristemg_core::testing::data_path;
 use wristemg_core::{Dataset, EmgUnit, Recording};
 use wristemg_pipeline::{
     ChainConfig, ChainError, ChainFault, Model, OnlineChain, Selection, Task, TrainOptions,
     predict_recording, train,
 };
+use wristemg_testkit::data::read_dataset;
 
 /// An edit of a stored object's JSON.
 type Edit = Box<dyn Fn(&mut Value)>;
-
-fn read(rel: &str) -> Dataset {
-    let p = data_path(rel);
-    wristemg_io::read_path(&p, &wristemg_io::ReadOptions::default())
-        .unwrap_or_else(|e| panic!("reading {}: {e}", p.display()))
-}
 
 fn opts(task: Task) -> TrainOptions {
     TrainOptions {
@@ -33,12 +27,12 @@ fn opts(task: Task) -> TrainOptions {
 
 fn pilot_p1() -> &'static Dataset {
     static DS: OnceLock<Dataset> = OnceLock::new();
-    DS.get_or_init(|| read("wrist-effort-pilot/P1"))
+    DS.get_or_init(|| read_dataset("wrist-effort-pilot/P1"))
 }
 
 fn grip_v5() -> &'static Dataset {
     static DS: OnceLock<Dataset> = OnceLock::new();
-    DS.get_or_init(|| read("grip-force/recording_force_v5.mat"))
+    DS.get_or_init(|| read_dataset("grip-force/recording_force_v5.mat"))
 }
 
 fn gr_model() -> &'static Model {

@@ -12,26 +12,20 @@
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
 use wristemg_core::Dataset;
-use wristemg_core::testing::data_path;
 use wristemg_learn::{CvScheme, Fold};
 use wristemg_pipeline::steps::{features, rank};
 use wristemg_pipeline::{
     ChainConfig, ChannelSet, Metric, NormSource, SchemeSpec, Selection, StudyData, StudyOptions,
     StudyResult, Task, run_study,
 };
-
-fn read(rel: &str) -> Dataset {
-    let p = data_path(rel);
-    wristemg_io::read_path(&p, &wristemg_io::ReadOptions::default())
-        .unwrap_or_else(|e| panic!("reading {}: {e}", p.display()))
-}
+use wristemg_testkit::data::read_dataset;
 
 /// P1 and P2 of the pilot (read once per test binary).
 fn pilot12() -> &'static Dataset {
     static DS: OnceLock<Dataset> = OnceLock::new();
     DS.get_or_init(|| {
-        let mut a = read("wrist-effort-pilot/P1");
-        let b = read("wrist-effort-pilot/P2");
+        let mut a = read_dataset("wrist-effort-pilot/P1");
+        let b = read_dataset("wrist-effort-pilot/P2");
         a.recordings.extend(b.recordings);
         a
     })
@@ -174,9 +168,9 @@ fn study_is_deterministic() {
 #[test]
 fn grip_force_fe() {
     let cfg = ChainConfig::reference();
-    let mut ds = read("grip-force/recording_force_v1.mat");
+    let mut ds = read_dataset("grip-force/recording_force_v1.mat");
     ds.recordings
-        .extend(read("grip-force/recording_force_v5.mat").recordings);
+        .extend(read_dataset("grip-force/recording_force_v5.mat").recordings);
     let sel = Selection {
         task: Some(Task::Fe),
         ..Selection::default()

@@ -5,6 +5,8 @@
 //!   offending element.
 //! - [`golden`]: readers for the golden files of `shared/golden` (CSV tables, JSON, the
 //!   Butterworth sections), panicking with the file and row on anything unexpected.
+//! - [`data`]: real data sets read from `../shared/data`, pilot P1's recordings, and the
+//!   command that trains P1's GR model (shared by the pipeline and CLI tests).
 //! - [`myo`]: the raw Myo armband `.dat` files of the real data.
 //! - [`reference`](mod@reference): an envelope written independently of `wristemg-dsp` (direct form II
 //!   transposed, from the golden filter coefficients), for tests that must not trust the crate
@@ -19,6 +21,7 @@
 
 pub use wristemg_core::testing::{data_path, golden_path, shared_dir};
 
+pub mod data;
 pub mod golden;
 pub mod myo;
 pub mod reference;
