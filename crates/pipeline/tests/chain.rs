@@ -6,7 +6,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::OnceLock;
-use wristemg_core::testing::data_path;
 use wristemg_core::{Dataset, Meta, Recording, Signals};
 use wristemg_learn::Matrix;
 use wristemg_pipeline::model::{MODEL_FORMAT, MODEL_VERSION, MODEL_VERSION_OLDEST};
