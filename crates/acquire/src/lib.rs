@@ -11,6 +11,10 @@
 
 #![forbid(unsafe_code)]
 
+pub mod bgapi;
+pub mod myo;
+pub mod sim;
+
 use std::fmt;
 use std::time::{Duration, Instant};
 use wristemg_core::Hand;
@@ -204,6 +208,14 @@ pub enum AcquireError {
         what: String,
         /// Why.
         reason: String,
+    },
+    /// The device works but cannot be used as it is (e.g. the Myo's legacy firmware).
+    #[error("{what}: {message}")]
+    Unsupported {
+        /// The device.
+        what: String,
+        /// Why, and what to do.
+        message: String,
     },
     /// An I/O error on the port.
     #[error("{what}: {source}")]
