@@ -184,21 +184,21 @@ pub fn layout(dir: Direction, kind: Kind, class: u8, id: u8) -> Option<Layout> {
     match (dir, kind, class, id) {
         // Host to dongle.
         (ToDongle, Event, _, _) => None,
-        (ToDongle, Command, 0, 0) => fixed(1),           // system_reset
-        (ToDongle, Command, 0, 1) => fixed(0),           // system_hello
-        (ToDongle, Command, 0, 8) => fixed(0),           // system_get_info
-        (ToDongle, Command, 3, 0) => fixed(1),           // connection_disconnect
-        (ToDongle, Command, 3, 7) => fixed(1),           // connection_get_status
-        (ToDongle, Command, 4, 1) => with_array(5),      // read_by_group_type
-        (ToDongle, Command, 4, 3) => fixed(5),           // find_information
-        (ToDongle, Command, 4, 4) => fixed(3),           // read_by_handle
-        (ToDongle, Command, 4, 5 | 6) => with_array(3),  // attribute_write, write_command
-        (ToDongle, Command, 4, 7) => fixed(1),           // indicate_confirm
-        (ToDongle, Command, 6, 1) => fixed(2),           // gap_set_mode
-        (ToDongle, Command, 6, 2) => fixed(1),           // gap_discover
-        (ToDongle, Command, 6, 3) => fixed(15),          // gap_connect_direct
-        (ToDongle, Command, 6, 4) => fixed(0),           // gap_end_procedure
-        (ToDongle, Command, 6, 7) => fixed(5),           // gap_set_scan_parameters
+        (ToDongle, Command, 0, 0) => fixed(1), // system_reset
+        (ToDongle, Command, 0, 1) => fixed(0), // system_hello
+        (ToDongle, Command, 0, 8) => fixed(0), // system_get_info
+        (ToDongle, Command, 3, 0) => fixed(1), // connection_disconnect
+        (ToDongle, Command, 3, 7) => fixed(1), // connection_get_status
+        (ToDongle, Command, 4, 1) => with_array(5), // read_by_group_type
+        (ToDongle, Command, 4, 3) => fixed(5), // find_information
+        (ToDongle, Command, 4, 4) => fixed(3), // read_by_handle
+        (ToDongle, Command, 4, 5 | 6) => with_array(3), // attribute_write, write_command
+        (ToDongle, Command, 4, 7) => fixed(1), // indicate_confirm
+        (ToDongle, Command, 6, 1) => fixed(2), // gap_set_mode
+        (ToDongle, Command, 6, 2) => fixed(1), // gap_discover
+        (ToDongle, Command, 6, 3) => fixed(15), // gap_connect_direct
+        (ToDongle, Command, 6, 4) => fixed(0), // gap_end_procedure
+        (ToDongle, Command, 6, 7) => fixed(5), // gap_set_scan_parameters
         // Dongle to host: responses.
         (FromDongle, Command, 0, 1) => fixed(0),
         (FromDongle, Command, 0, 8) => fixed(12),
@@ -532,9 +532,8 @@ impl std::str::FromStr for BdAddr {
         }
         let mut b = [0u8; 6];
         for (i, p) in parts.iter().enumerate() {
-            b[5 - i] = u8::from_str_radix(p, 16).map_err(|_| {
-                format!("'{s}': part {} ('{p}') is not a hex byte", i + 1)
-            })?;
+            b[5 - i] = u8::from_str_radix(p, 16)
+                .map_err(|_| format!("'{s}': part {} ('{p}') is not a hex byte", i + 1))?;
         }
         Ok(BdAddr(b))
     }

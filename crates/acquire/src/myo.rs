@@ -68,9 +68,7 @@ pub mod gatt {
     /// Their CCCDs.
     pub const EMG_CCCD: [u16; 4] = [0x002C, 0x002F, 0x0032, 0x0035];
     /// Every CCCD handle of the table in devices.md §1.2.
-    pub const CCCDS: [u16; 10] = [
-        0x12, 0x1D, 0x20, 0x24, 0x28, 0x2C, 0x2F, 0x32, 0x35, 0x39,
-    ];
+    pub const CCCDS: [u16; 10] = [0x12, 0x1D, 0x20, 0x24, 0x28, 0x2C, 0x2F, 0x32, 0x35, 0x39];
     /// Bytes of one EMG notification: 2 samples x 8 channels, int8 (devices.md §1.5).
     pub const EMG_VALUE_LEN: usize = 16;
     /// Bytes of one IMU notification: ten int16 (devices.md §1.5).
@@ -366,6 +364,11 @@ pub struct MyoDriver {
     stats: MyoStats,
     last_imu: Option<Imu>,
     last_char: Option<u8>,
+    /// Notifications count as data (from `set_mode` on); before, they are an old
+    /// session's leftovers.
+    accept_stream: bool,
+    /// When the last `set_mode` was sent: streaming (re)started then.
+    stream_since: f64,
     buf: Vec<u8>,
 }
 
@@ -426,6 +429,8 @@ impl MyoDriver {
             stats: MyoStats::default(),
             last_imu: None,
             last_char: None,
+            accept_stream: false,
+            stream_since: 0.0,
             buf: vec![0; READ_CHUNK],
         };
         d.setup()?;
@@ -499,7 +504,9 @@ impl MyoDriver {
             let Some(io) = self.io.as_mut() else {
                 return Wire::Gone("the port is closed".into());
             };
-            let slice = (deadline - now).min(READ_SLICE).max(Duration::from_millis(1));
+            let slice = (deadline - now)
+                .min(READ_SLICE)
+                .max(Duration::from_millis(1));
             if let Err(e) = io.set_read_timeout(slice) {
                 return Wire::Gone(format!("setting the read timeout: {e}"));
             }
@@ -531,7 +538,7 @@ impl MyoDriver {
     fn background(&mut self, ev: Event, t: f64, during_setup: bool) -> bool {
         match ev {
             Event::Disconnected { conn, .. } if !during_setup && conn == self.conn => true,
-            Event::AttributeValue { handle, value, .. } if !during_setup => {
+            Event::AttributeValue { handle, value, .. } if self.accept_stream => {
                 if let Some(e) = self.on_value(handle, &value, t) {
                     self.pending.push_back(e);
                 }
@@ -725,6 +732,7 @@ impl MyoDriver {
     fn setup(&mut self) -> Result<(), AcquireError> {
         self.framer.clear();
         self.last_char = None;
+        self.accept_stream = false;
         let t = self.cfg.step_timeout;
         let step = "ending any GAP procedure (gap_end_procedure)";
         self.command(cmd::end_procedure(), step, true)
@@ -747,7 +755,9 @@ impl MyoDriver {
         let conn = self.conn;
         let step = format!("connecting to {addr} (waiting for connection_status)");
         self.wait_for(t, true, |ev| match ev {
-            Event::ConnectionStatus { conn: c, flags, .. } if *c == conn && flags & 0x05 == 0x05 => {
+            Event::ConnectionStatus { conn: c, flags, .. }
+                if *c == conn && flags & 0x05 == 0x05 =>
+            {
                 Some(())
             }
             _ => None,
@@ -782,12 +792,7 @@ impl MyoDriver {
             self.pending.push_back(DeviceEvent::Battery(pct));
         }
         if self.cfg.imu {
-            self.write_attr(
-                gatt::IMU_CCCD,
-                &[1, 0],
-                "enabling IMU notifications",
-                true,
-            )?;
+            self.write_attr(gatt::IMU_CCCD, &[1, 0], "enabling IMU notifications", true)?;
         }
         for (i, h) in gatt::EMG_CCCD.iter().enumerate() {
             self.write_attr(
@@ -804,6 +809,9 @@ impl MyoDriver {
             u8::from(self.cfg.imu),
             0,
         ];
+        // The armband streams as soon as it takes this command.
+        self.accept_stream = true;
+        self.stream_since = self.cfg.clock.now_s();
         self.write_attr(
             gatt::COMMAND,
             &mode,
@@ -932,8 +940,10 @@ impl MyoDriver {
         match self.setup() {
             Ok(()) => {
                 self.stats.reconnects += 1;
+                // Stamped when the armband was told to stream again, so that every sample
+                // after the gap arrives after this time.
                 Ok(Some(DeviceEvent::Reconnected {
-                    at_s: self.cfg.clock.now_s(),
+                    at_s: self.stream_since,
                 }))
             }
             Err(e) => {

@@ -280,7 +280,8 @@ impl Sim {
             let Some(master) = self.master.as_mut() else {
                 continue;
             };
-            let _ = serialport::SerialPort::set_timeout(master, wait.max(Duration::from_micros(200)));
+            let _ =
+                serialport::SerialPort::set_timeout(master, wait.max(Duration::from_micros(200)));
             match master.read(&mut buf) {
                 Ok(n) if n > 0 => {
                     let _ = self.framer.push(&buf[..n]);
@@ -520,7 +521,10 @@ impl Sim {
         }
         let idx = self.tick;
         let mut value = [0u8; 16];
-        for (k, s) in self.cfg.emg[self.cursor..self.cursor + 2].iter().enumerate() {
+        for (k, s) in self.cfg.emg[self.cursor..self.cursor + 2]
+            .iter()
+            .enumerate()
+        {
             for (c, &x) in s.iter().enumerate() {
                 value[8 * k + c] = x as u8;
             }
@@ -622,13 +626,15 @@ pub fn emg_counts(rec: &wristemg_core::Recording) -> Result<Vec<[i8; 8]>, String
     if rec.emg.channels != 8 {
         return Err(format!(
             "{}: {} EMG channels, a Myo has 8",
-            rec.meta.source.display(), rec.emg.channels
+            rec.meta.source.display(),
+            rec.emg.channels
         ));
     }
     if rec.meta.emg_unit != wristemg_core::EmgUnit::MyoCounts {
         return Err(format!(
             "{}: its EMG is in {}, the simulated Myo sends counts",
-            rec.meta.source.display(), rec.meta.emg_unit
+            rec.meta.source.display(),
+            rec.meta.emg_unit
         ));
     }
     let mut out = Vec::with_capacity(rec.emg.data.len() / 8);
