@@ -9,15 +9,19 @@
 //! | `udp:PORT` | binary frames, one per datagram, bound on 127.0.0.1 |
 //! | `udp:HOST:PORT` | the same, bound on `HOST` |
 //! | `sim`, `sim:SEED` | the simulator, live (seed 1 by default) |
+//! | `myo:PORT` | a Myo Armband through the BLED112 dongle on serial port `PORT` (e.g. `/dev/ttyACM0`), 200 Hz raw EMG |
+//! | `myo:PORT@left,PORT2@right` | one armband per dongle, each tagged with its forearm (`left`/`right`); the first listed drives the engine, the others must stay connected |
 //!
 //! Sinks: `stdout` (JSON lines), `csv:FILE`, `udp:HOST:PORT` (one JSON object per datagram).
 //!
-//! Building the source itself is the caller's business for `replay:` and `sim` (reading a
-//! recording or running the simulator needs crates the real-time side does not depend on).
+//! Building the source itself is the caller's business for `replay:`, `sim` and `myo:`
+//! (reading a recording, running the simulator or a serial port needs crates the real-time
+//! side does not depend on).
 
 use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
+use wristemg_core::Hand;
 
 /// Where samples come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -33,6 +37,50 @@ pub enum SourceSpec {
     Udp(String),
     /// The simulator with this seed.
     Sim(u64),
+    /// Myo Armbands through their BLED112 dongles, one per port (1 or 2; the first drives
+    /// the engine).
+    Myo(Vec<MyoPort>),
+}
+
+/// One armband of a [`SourceSpec::Myo`]: its dongle's serial port and its forearm.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MyoPort {
+    /// The dongle's serial port (e.g. `/dev/ttyACM0`).
+    pub port: String,
+    /// The forearm ([`Hand::Unknown`] when not given).
+    pub hand: Hand,
+}
+
+/// The most armbands a `myo:` spec lists (one per forearm).
+pub const MAX_MYO_ARMBANDS: usize = 2;
+
+fn parse_myo(s: &str, list: &str) -> Result<SourceSpec, SpecError> {
+    let mut out: Vec<MyoPort> = Vec::new();
+    for item in list.split(',') {
+        let (port, hand) = match item.rsplit_once('@') {
+            Some((p, h)) => match h.to_ascii_lowercase().as_str() {
+                "left" => (p, Hand::Left),
+                "right" => (p, Hand::Right),
+                _ => return Err(err(s, MYO)),
+            },
+            None => (item, Hand::Unknown),
+        };
+        if port.is_empty() || out.iter().any(|m| m.port == port) {
+            return Err(err(s, MYO));
+        }
+        out.push(MyoPort {
+            port: port.to_string(),
+            hand,
+        });
+    }
+    // Two armbands: each names its forearm, and they differ.
+    if out.len() > MAX_MYO_ARMBANDS
+        || (out.len() > 1
+            && (out.iter().any(|m| m.hand == Hand::Unknown) || out[0].hand == out[1].hand))
+    {
+        return Err(err(s, MYO));
+    }
+    Ok(SourceSpec::Myo(out))
 }
 
 /// A source or sink spec that does not parse.
@@ -45,7 +93,10 @@ pub struct SpecError {
     pub expected: &'static str,
 }
 
-const SOURCES: &str = "replay:FILE, stdin, stdin:binary, udp:PORT, udp:HOST:PORT, sim or sim:SEED";
+const SOURCES: &str =
+    "replay:FILE, stdin, stdin:binary, udp:PORT, udp:HOST:PORT, sim, sim:SEED or myo:PORT";
+const MYO: &str = "myo:PORT, myo:PORT@left or myo:PORT@left,PORT2@right (one dongle port per \
+                   armband, each with its forearm, left or right)";
 const SINKS: &str = "stdout, csv:FILE or udp:HOST:PORT";
 
 fn err(given: &str, expected: &'static str) -> SpecError {
@@ -58,6 +109,9 @@ fn err(given: &str, expected: &'static str) -> SpecError {
 impl FromStr for SourceSpec {
     type Err = SpecError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Some(list) = s.strip_prefix("myo:") {
+            return parse_myo(s, list);
+        }
         if let Some(file) = s.strip_prefix("replay:") {
             if file.is_empty() {
                 return Err(err(s, SOURCES));
@@ -98,6 +152,19 @@ impl fmt::Display for SourceSpec {
             SourceSpec::StdinBinary => f.write_str("stdin:binary"),
             SourceSpec::Udp(a) => write!(f, "udp:{a}"),
             SourceSpec::Sim(seed) => write!(f, "sim:{seed}"),
+            SourceSpec::Myo(ports) => {
+                f.write_str("myo:")?;
+                for (i, m) in ports.iter().enumerate() {
+                    if i > 0 {
+                        f.write_str(",")?;
+                    }
+                    f.write_str(&m.port)?;
+                    if m.hand != Hand::Unknown {
+                        write!(f, "@{}", m.hand)?;
+                    }
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -189,6 +256,50 @@ mod tests {
         }
         let long = "x".repeat(10_000);
         assert!(long.parse::<SourceSpec>().unwrap_err().to_string().len() < 300);
+    }
+
+    #[test]
+    fn myo_sources_parse_and_print_back() {
+        let one = |port: &str, hand| MyoPort {
+            port: port.into(),
+            hand,
+        };
+        let cases = [
+            ("myo:/dev/ttyACM0", vec![one("/dev/ttyACM0", Hand::Unknown)]),
+            (
+                "myo:/dev/ttyACM0@left",
+                vec![one("/dev/ttyACM0", Hand::Left)],
+            ),
+            (
+                "myo:/dev/ttyACM0@left,/dev/ttyACM1@Right",
+                vec![
+                    one("/dev/ttyACM0", Hand::Left),
+                    one("/dev/ttyACM1", Hand::Right),
+                ],
+            ),
+        ];
+        for (text, want) in cases {
+            let got: SourceSpec = text.parse().unwrap();
+            assert_eq!(got, SourceSpec::Myo(want.clone()), "{text}");
+            assert_eq!(got.to_string().parse::<SourceSpec>().unwrap(), got);
+            assert!(!got.is_offline());
+        }
+        for bad in [
+            "myo:",
+            "myo:@left",
+            "myo:/dev/a@up",
+            "myo:/dev/a,",
+            "myo:/dev/a@left,/dev/a@right",
+            "myo:/dev/a@left,/dev/b@left",
+            "myo:/dev/a,/dev/b@right",
+            "myo:/dev/a@left,/dev/b@right,/dev/c@left",
+        ] {
+            let e = bad.parse::<SourceSpec>().unwrap_err();
+            assert!(
+                e.to_string().contains("myo:PORT@left,PORT2@right"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod chain_args;
 pub mod demo;
 pub mod inspect;
+pub mod myo_source;
 pub mod predict;
 pub mod read_args;
 pub mod run;

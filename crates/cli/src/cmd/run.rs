@@ -270,6 +270,16 @@ fn build_source(
                 what: format!("binary frames on stdin ({rate} Hz)"),
             }
         }
+        SourceSpec::Myo(ports) => {
+            let myo = super::myo_source::MyoSource::connect(ports)?;
+            BuiltSource {
+                lossless: false,
+                what: format!("Myo Armband: {}", myo.describe()),
+                source: Box::new(myo),
+                rate_hz: wristemg_acquire::MYO_EMG_RATE_HZ,
+                channels: Some(wristemg_acquire::MYO_CHANNELS),
+            }
+        }
         SourceSpec::Udp(addr) => {
             let rate = live_rate()?;
             let udp = UdpSource::bind(addr, None)?.allow(args.allow_from.iter().copied());

@@ -1,0 +1,176 @@
+//! `wristemg run --source myo:PTY` against the simulated BLED112 + Myo (started in this test
+//! process on a pty), streaming Male0's wrist-flexion recording of the Myo data set in real
+//! time; the link drops after 2.5 s. The run must end with a `disconnected` record carrying
+//! zero torque and a latched fault, and exit with the source-failure code (4).
+//!
+//! The GR model is trained by `wristemg train` on Male0's real recordings; the FE model on
+//! one simulated subject (the Myo data set has no force), as in `tests/run.rs`.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use wristemg_acquire::sim::bled112::{Faults, SimBled112, SimConfig, emg_counts};
+use wristemg_core::testing::data_path;
+
+fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
+}
+
+fn ok(cmd: &mut Command) {
+    let out = cmd.output().expect("running wristemg");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn train(dir: &Path) -> (PathBuf, PathBuf) {
+    let gr = dir.join("gr.json");
+    ok(Command::new(bin())
+        .args(["train", "--task", "gr"])
+        .arg(data_path("myo-armband-dataset"))
+        .args(["--subjects", "Male0", "--cv", "none", "--out"])
+        .arg(&gr));
+    let sim = dir.join("sim");
+    ok(Command::new(bin())
+        .args(["simulate", "--subjects", "1", "--out"])
+        .arg(&sim));
+    let fe = dir.join("fe.json");
+    ok(Command::new(bin())
+        .args(["train", "--task", "fe"])
+        .arg(&sim)
+        .args(["--cv", "none", "--out"])
+        .arg(&fe));
+    (gr, fe)
+}
+
+/// Runs the child with a deadline (a hang fails the test instead of blocking it), reading
+/// its output as it comes (a full pipe would stall its sink).
+fn run_bounded(mut cmd: Command, limit: Duration) -> std::process::Output {
+    use std::io::Read;
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawning wristemg");
+    let drain = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            let _ = r.read_to_end(&mut v);
+            v
+        })
+    };
+    let out = drain(Box::new(child.stdout.take().unwrap()));
+    let err = drain(Box::new(child.stderr.take().unwrap()));
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let e = err.join().unwrap();
+            panic!(
+                "wristemg run did not end within {limit:?}: {}",
+                String::from_utf8_lossy(&e)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::process::Output {
+        status,
+        stdout: out.join().unwrap(),
+        stderr: err.join().unwrap(),
+    }
+}
+
+#[test]
+fn run_on_a_myo_that_drops_its_link_ends_with_zero_torque_and_a_latched_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let (gr, fe) = train(dir.path());
+    let path = data_path("myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_2.dat");
+    let rec = wristemg_io::read_recording(&path, &Default::default()).unwrap();
+    let emg = emg_counts(&rec).unwrap();
+    // 250 notifications (500 samples, 2.5 s) then the link drops (reason 0x0208).
+    let sim = SimBled112::start(SimConfig {
+        faults: Faults {
+            disconnect_after: Some(250),
+            ..Faults::default()
+        },
+        ..SimConfig::new(emg)
+    })
+    .unwrap();
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", "--gr-model"])
+        .arg(&gr)
+        .arg("--fe-model")
+        .arg(&fe)
+        .arg("--source")
+        .arg(format!("myo:{}@right", sim.path()))
+        .arg("--enable");
+    let out = run_bounded(cmd, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains("66:55:44:33:22:11") && err.contains("1.5.1970"),
+        "{err}"
+    );
+    assert!(err.contains("0x0208"), "the reason reaches the user: {err}");
+
+    let recs: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    let samples: Vec<&Value> = recs.iter().filter(|r| r["event"] == "sample").collect();
+    // Every sample the armband sent before the drop, in order, on a 200 Hz clock.
+    assert_eq!(samples.len(), 500, "{err}");
+    for (i, r) in samples.iter().enumerate() {
+        assert_eq!(r["seq"].as_u64(), Some(i as u64));
+    }
+    let dt = samples[499]["t_s"].as_f64().unwrap() - samples[0]["t_s"].as_f64().unwrap();
+    assert!((dt - 499.0 / 200.0).abs() < 1e-9, "{dt}");
+    // The controller was armed and worked on the stream (flexion: an active state).
+    assert!(
+        samples.iter().any(|r| r["state"] == "active"),
+        "the controller never became active"
+    );
+    let last = recs.last().unwrap();
+    assert_eq!(last["event"], "disconnected", "{last}");
+    assert_eq!(last["torque_nm"].as_f64(), Some(0.0), "{last}");
+    assert_eq!(last["state"], "fault");
+    assert_eq!(last["fault"], "disconnected");
+    // The driver asked the armband to stream raw EMG and to stay awake; it connected once.
+    let st = sim.stop();
+    assert_eq!(st.connects, 1);
+    assert_eq!(st.emg_sent, 250);
+
+    // No dongle at the port: the message names it and says what to check.
+    let out = Command::new(bin())
+        .args(["run", "--gr-model"])
+        .arg(&gr)
+        .args(["--source", "myo:/dev/wristemg-no-dongle"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("/dev/wristemg-no-dongle") && err.contains("plugged in"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_bad_myo_spec_is_a_usage_error_naming_the_accepted_forms() {
+    let out = Command::new(bin())
+        .args(["run", "--gr-model", "m.json", "--source", "myo:/dev/a@up"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("myo:/dev/a@up") && err.contains("myo:PORT@left,PORT2@right"),
+        "{err}"
+    );
+}
