@@ -15,6 +15,9 @@ use std::fmt;
 use std::time::{Duration, Instant};
 use wristemg_core::Hand;
 
+pub mod godirect;
+pub mod sim;
+
 /// Samples per second of the Myo's raw EMG stream (devices.md §1.4, `set_mode` emg 0x02/0x03).
 pub const MYO_EMG_RATE_HZ: f64 = 200.0;
 /// EMG channels (pods) of one Myo Armband.
@@ -22,9 +25,14 @@ pub const MYO_CHANNELS: usize = 8;
 
 /// One monotonic clock for every device of a session: arrival times are seconds since the
 /// clock was made. Cloning keeps the same origin.
+///
+/// A clock can run faster than real time ([`AcqClock::scaled`]) for simulated sessions: the
+/// simulators produce their samples by this clock, so a whole protocol runs in seconds while
+/// every timestamp stays consistent.
 #[derive(Debug, Clone, Copy)]
 pub struct AcqClock {
     origin: Instant,
+    speed: f64,
 }
 
 impl AcqClock {
@@ -32,12 +40,37 @@ impl AcqClock {
     pub fn new() -> Self {
         AcqClock {
             origin: Instant::now(),
+            speed: 1.0,
         }
+    }
+
+    /// A clock whose zero is now and that advances `speed` seconds per real second (only for
+    /// simulated devices; real devices need `speed` 1). A `speed` that is not a positive finite
+    /// number is taken as 1.
+    pub fn scaled(speed: f64) -> Self {
+        AcqClock {
+            origin: Instant::now(),
+            speed: if speed.is_finite() && speed > 0.0 {
+                speed
+            } else {
+                1.0
+            },
+        }
+    }
+
+    /// Clock seconds per real second (1 for a real-time clock).
+    pub fn speed(&self) -> f64 {
+        self.speed
     }
 
     /// Seconds since the origin.
     pub fn now_s(&self) -> f64 {
-        self.origin.elapsed().as_secs_f64()
+        self.origin.elapsed().as_secs_f64() * self.speed
+    }
+
+    /// The real time that `clock_s` seconds of this clock take.
+    pub fn real_duration(&self, clock_s: f64) -> Duration {
+        Duration::from_secs_f64((clock_s / self.speed).clamp(0.0, 1e6))
     }
 }
 
