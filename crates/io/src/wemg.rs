@@ -51,6 +51,18 @@ use wristemg_core::{
 /// The first line of every `.wemg` file.
 pub const MAGIC: &str = "# wristemg-recording v1";
 const META_PREFIX: &str = "# meta: ";
+/// The start of the last line of a finished incremental file (`# end: {"samples":N,...}`).
+pub const END_PREFIX: &str = "# end: ";
+
+/// The JSON object on the `# end:` line that closes an incremental file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct End {
+    /// Number of data rows written.
+    pub samples: usize,
+    /// Quirks found while recording (gaps from disconnects, ...), added to the header's.
+    #[serde(default)]
+    pub quirks: Vec<Quirk>,
+}
 
 /// A force channel's description in the header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,6 +98,74 @@ pub struct Header {
     pub phase_labels: bool,
     /// Quirks found when the recording was first read.
     pub quirks: Vec<Quirk>,
+    /// True for a file written incrementally (by `wristemg record`): `samples` is 0 when it
+    /// is written, the rows follow as they are recorded, and a finished file ends with an
+    /// [`END_PREFIX`] line holding the real count. A file without that line (the recorder was
+    /// killed) is read up to its last complete row, with quirks saying so.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub incremental: bool,
+}
+
+/// The header a recording is written with (its `samples` is the recording's length).
+pub fn header_of(rec: &Recording) -> Header {
+    Header {
+        meta: rec.meta.clone(),
+        rate_hz: format!("{}", rec.rate_hz),
+        real_timestamps: rec.time_s.is_some(),
+        samples: rec.len(),
+        channels: rec.channels(),
+        force: rec
+            .force
+            .iter()
+            .map(|f| ForceInfo {
+                name: f.name.clone(),
+                unit: f.unit.clone(),
+            })
+            .collect(),
+        imu: rec.imu.as_ref().map(|i| i.names.clone()),
+        label_source: rec.labels.source,
+        gesture_labels: rec.labels.gesture.is_some(),
+        phase_labels: rec.labels.phase.is_some(),
+        quirks: rec.quirks.clone(),
+        incremental: false,
+    }
+}
+
+/// The first three lines of a file with this header: the format line, the `# meta:` line and
+/// the column names.
+pub fn preamble(header: &Header) -> Result<Vec<u8>, String> {
+    let json = serde_json::to_string(header)
+        .map_err(|e| format!("metadata cannot be written as JSON: {e}"))?;
+    let mut out = Vec::new();
+    writeln!(out, "{MAGIC}").map_err(|e| e.to_string())?;
+    writeln!(out, "{META_PREFIX}{json}").map_err(|e| e.to_string())?;
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(out);
+    w.write_record(column_names(header))
+        .map_err(|e| e.to_string())?;
+    w.into_inner().map_err(|e| e.to_string())
+}
+
+/// One data row as written in a file: `time`, the EMG, force and IMU values, the labels,
+/// with Rust's shortest round-trip number formatting, ending in `\n`.
+pub fn write_row(
+    out: &mut Vec<u8>,
+    values: &[f64],
+    gesture: Option<Gesture>,
+    phase: Option<Phase>,
+) {
+    for v in values {
+        let _ = write!(out, "{v},");
+    }
+    if let Some(g) = gesture {
+        out.extend_from_slice(g.name().as_bytes());
+    }
+    out.push(b',');
+    if let Some(p) = phase {
+        out.extend_from_slice(p.name().as_bytes());
+    }
+    out.push(b'\n');
 }
 
 fn column_names(h: &Header) -> Vec<String> {
@@ -126,26 +206,7 @@ pub fn to_bytes(rec: &Recording) -> Result<Vec<u8>, String> {
         ));
     }
     let n = rec.len();
-    let header = Header {
-        meta: rec.meta.clone(),
-        rate_hz: format!("{}", rec.rate_hz),
-        real_timestamps: rec.time_s.is_some(),
-        samples: n,
-        channels: rec.channels(),
-        force: rec
-            .force
-            .iter()
-            .map(|f| ForceInfo {
-                name: f.name.clone(),
-                unit: f.unit.clone(),
-            })
-            .collect(),
-        imu: rec.imu.as_ref().map(|i| i.names.clone()),
-        label_source: rec.labels.source,
-        gesture_labels: rec.labels.gesture.is_some(),
-        phase_labels: rec.labels.phase.is_some(),
-        quirks: rec.quirks.clone(),
-    };
+    let header = header_of(rec);
     if let Some(imu) = &rec.imu {
         if imu.names.len() != imu.signals.channels {
             return Err(format!(
@@ -257,6 +318,12 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
         return Err(syntax(2, "channels is 0 (expected at least 1)".into()));
     }
     let body = lines.next().unwrap_or_default();
+    // An incremental file has a row count only when it was closed with its end line.
+    let (body, end_quirks, counted) = if h.incremental {
+        incremental_body(path, body, &mut h)?
+    } else {
+        (body, Vec::new(), Some(h.samples))
+    };
     // Every size the metadata claims is checked against the limits and the file's real size
     // before anything of that size is built.
     let field = |f: &str| format!("field '{f}' of the metadata (line 2)");
@@ -324,7 +391,26 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
     let mut rows = 0usize;
     while let Some(l) = next_record(&mut rdr, &mut rec, path)? {
         let line = line_of(l);
-        if rows == n {
+        if h.incremental {
+            // The end line's count, or for an unclosed file the limits, bound the rows.
+            let over = match counted {
+                Some(c) => rows == c,
+                None => rows >= MAX_SAMPLES || (rows + 1).saturating_mul(width) > MAX_VALUES,
+            };
+            if over {
+                return Err(IoError::Invalid {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "line {line}: more data rows than {}; the file was edited",
+                        match counted {
+                            Some(c) => format!("the {c} its '# end:' line announces"),
+                            None => format!("the limit of {MAX_SAMPLES} samples"),
+                        }
+                    ),
+                });
+            }
+        }
+        if rows == n && !h.incremental {
             return Err(IoError::Invalid {
                 path: path.to_path_buf(),
                 message: format!(
@@ -382,7 +468,7 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
         });
         rows += 1;
     }
-    if rows != n {
+    if rows != n && counted.is_some() {
         return Err(IoError::Invalid {
             path: path.to_path_buf(),
             message: format!(
@@ -423,12 +509,70 @@ pub fn parse(path: &Path, bytes: &[u8], allow_non_finite: bool) -> Result<Record
         source: h.label_source,
     };
     out.quirks = h.quirks;
+    out.quirks.extend(end_quirks);
     if let Some(factor) = legacy_factor {
         for v in &mut out.emg.data {
             *v *= factor;
         }
     }
     Ok(out)
+}
+
+/// The rows' bytes, the end line's quirks and its row count (none for an unclosed file).
+type IncrementalBody<'a> = (&'a [u8], Vec<Quirk>, Option<usize>);
+
+/// The rows of an incremental file: with its `# end:` line removed (its count becomes
+/// `h.samples` and its quirks are returned), or, for a file that was never closed, up to the
+/// last complete line, with an `unfinished` quirk and a `torn_last_row` quirk when the last
+/// line was cut in the middle.
+fn incremental_body<'a>(
+    path: &Path,
+    body: &'a [u8],
+    h: &mut Header,
+) -> Result<IncrementalBody<'a>, IoError> {
+    let trimmed = body.strip_suffix(b"\n").unwrap_or(body);
+    let last_start = trimmed
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    let last = &trimmed[last_start..];
+    if body.ends_with(b"\n") && last.starts_with(END_PREFIX.as_bytes()) {
+        let json = std::str::from_utf8(&last[END_PREFIX.len()..]).map_err(|_| {
+            IoError::invalid(path, "the '# end:' line is not UTF-8 text".to_string())
+        })?;
+        let end: End = serde_json::from_str(json)
+            .map_err(|e| IoError::invalid(path, format!("the '# end:' line's JSON: {e}")))?;
+        check_count(
+            path,
+            "field 'samples' of the '# end:' line",
+            end.samples,
+            MAX_SAMPLES,
+        )?;
+        h.samples = end.samples;
+        return Ok((&body[..last_start], end.quirks, Some(end.samples)));
+    }
+    h.samples = 0;
+    let mut quirks = vec![Quirk {
+        kind: "unfinished".into(),
+        detail: "no '# end:' line: the recording stopped before it was closed (the recorder                  was killed or the machine stopped); the rows written up to then are kept"
+            .into(),
+    }];
+    let complete = match body.iter().rposition(|&b| b == b'\n') {
+        Some(i) => i + 1,
+        None => 0,
+    };
+    if complete < body.len() {
+        let lines_before = body[..complete].iter().filter(|&&b| b == b'\n').count();
+        quirks.push(Quirk {
+            kind: "torn_last_row".into(),
+            detail: format!(
+                "line {}: {} bytes without a line end, cut when the recording stopped; ignored",
+                lines_before + 3,
+                body.len() - complete
+            ),
+        });
+    }
+    Ok((&body[..complete], quirks, None))
 }
 
 /// Files written before `meta.emg_unit` existed keep the unit in `meta.extra["emg_unit"]`
