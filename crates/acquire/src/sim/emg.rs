@@ -43,19 +43,13 @@ impl Default for Cue {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default)]
-struct State {
-    cue: Cue,
-    since_s: f64,
-    from_effort: f64,
-    from_force: f64,
-    from_gesture: Option<Gesture>,
-}
-
 /// A simulated participant, shared (cheap clone) between the recorder and the simulators.
+///
+/// It holds a plan: cues with their start times. At time `t` it performs the latest cue that
+/// started at or before `t`, reached from the previous cue with the lag [`Participant::TAU_S`].
 #[derive(Debug, Clone, Default)]
 pub struct Participant {
-    state: Arc<Mutex<State>>,
+    plan: Arc<Mutex<Vec<(f64, Cue)>>>,
 }
 
 fn lag(from: f64, to: f64, dt: f64) -> f64 {
@@ -71,48 +65,56 @@ impl Participant {
         Self::default()
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<(f64, Cue)>> {
         // A poisoned lock only means another thread panicked mid-update of plain numbers.
-        self.state.lock().unwrap_or_else(|e| e.into_inner())
+        self.plan.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Gives a new cue at clock time `at_s`.
+    /// Gives a new cue from clock time `at_s` on (later planned cues are dropped).
     pub fn set_cue(&self, at_s: f64, cue: Cue) {
-        let mut s = self.lock();
-        let (e, f, g) = Self::eval(&s, at_s);
-        *s = State {
-            cue,
-            since_s: at_s,
-            from_effort: e,
-            from_force: f,
-            from_gesture: Some(g),
-        };
+        let mut p = self.lock();
+        p.retain(|(t, _)| *t < at_s);
+        p.push((at_s, cue));
     }
 
-    fn eval(s: &State, t: f64) -> (f64, f64, Gesture) {
-        let dt = t - s.since_s;
-        let e = lag(s.from_effort, s.cue.effort, dt);
-        let f = lag(s.from_force, s.cue.force_n, dt);
+    /// Replaces the plan: cues with their start times, in time order.
+    pub fn set_plan(&self, plan: Vec<(f64, Cue)>) {
+        *self.lock() = plan;
+    }
+
+    fn eval(plan: &[(f64, Cue)], t: f64) -> (f64, f64, Gesture) {
+        let i = plan.partition_point(|(s, _)| *s <= t);
+        if i == 0 {
+            return (0.0, 0.0, Gesture::Neutral);
+        }
+        let (start, cue) = plan[i - 1];
+        let prev = if i >= 2 {
+            plan[i - 2].1
+        } else {
+            Cue::default()
+        };
+        let dt = t - start;
+        let e = lag(prev.effort, cue.effort, dt);
+        let f = lag(prev.force_n, cue.force_n, dt);
         // The muscles of the old gesture relax while the new one builds up; the pattern
         // switches once the new gesture dominates (after about one time constant).
-        let g = match s.from_gesture {
-            Some(old) if dt < Self::TAU_S && old != Gesture::Neutral => old,
-            _ => s.cue.gesture,
+        let g = if dt < Self::TAU_S && prev.gesture != Gesture::Neutral {
+            prev.gesture
+        } else {
+            cue.gesture
         };
         (e, f, g)
     }
 
     /// Effort (0..1) and the gesture whose muscle pattern is active, at time `t_s`.
     pub fn effort_at(&self, t_s: f64) -> (f64, Gesture) {
-        let s = self.lock();
-        let (e, _, g) = Self::eval(&s, t_s);
+        let (e, _, g) = Self::eval(&self.lock(), t_s);
         (e, g)
     }
 
     /// Grip force at time `t_s`, N.
     pub fn force_at(&self, t_s: f64) -> f64 {
-        let s = self.lock();
-        Self::eval(&s, t_s).1
+        Self::eval(&self.lock(), t_s).1
     }
 }
 
