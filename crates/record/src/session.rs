@@ -199,6 +199,24 @@ impl Session {
         if emg.is_empty() {
             return Err(SessionError::Setup("no EMG device".into()));
         }
+        let sub = &cfg.subject;
+        if sub.is_empty()
+            || sub.len() > 64
+            || !sub
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        {
+            return Err(SessionError::Setup(format!(
+                "subject id '{sub}': expected 1..=64 characters of A-Z, a-z, 0-9, _ and - (it is \
+                 part of the file names)"
+            )));
+        }
+        if !cfg.out_dir.is_dir() {
+            return Err(SessionError::Setup(format!(
+                "output folder {} does not exist (create it first)",
+                cfg.out_dir.display()
+            )));
+        }
         let mut hands: Vec<Hand> = emg.iter().map(|d| d.id().hand).collect();
         hands.sort();
         hands.dedup();
@@ -491,25 +509,21 @@ impl Session {
                                 guide,
                             )?);
                         }
+                        let stem = format!(
+                            "{}_{}_{}",
+                            self.cfg.subject,
+                            a.hand.name(),
+                            self.cfg.protocol.tasks[slot.task].name
+                        );
                         let w = IncrementalWriter::create(
                             &self.cfg.out_dir,
-                            &format!(
-                                "{}_{}_{}",
-                                self.cfg.subject,
-                                a.hand.name(),
-                                self.cfg.protocol.tasks[slot.task].name
-                            ),
+                            &stem,
                             &headers[a.device][slot.task],
                         )?;
                         if w.was_renamed() {
                             guide.note(&format!(
-                                "{} exists already: writing {} instead",
-                                format!(
-                                    "{}_{}_{}.wemg",
-                                    self.cfg.subject,
-                                    a.hand.name(),
-                                    self.cfg.protocol.tasks[slot.task].name
-                                ),
+                                "{stem}.wemg exists already (never overwritten): writing {} \
+                                 instead",
                                 w.path().display()
                             ));
                         }

@@ -1,0 +1,178 @@
+//! A whole guided session against the simulators: the simulated armband (participant following
+//! the cues) and the simulated Go Direct through the real Go Direct driver.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use wristemg_acquire::godirect::{GoDirect, GoDirectOptions};
+use wristemg_acquire::sim::emg::{EmgFaults, Participant, SimEmg};
+use wristemg_acquire::sim::godirect::SimGoDirect;
+use wristemg_acquire::{AcqClock, AcquireError, Device, DeviceEvent, DeviceId, MYO_CHANNELS};
+use wristemg_core::{Gesture, Hand, Phase};
+use wristemg_record::guide::LineGuide;
+use wristemg_record::{Protocol, Session, SessionConfig};
+
+/// Passes events through and keeps a copy of every EMG sample streamed.
+struct Tap {
+    inner: Box<dyn Device>,
+    seen: Arc<Mutex<Vec<[i8; MYO_CHANNELS]>>>,
+}
+
+impl Device for Tap {
+    fn id(&self) -> &DeviceId {
+        self.inner.id()
+    }
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<DeviceEvent>, AcquireError> {
+        let e = self.inner.next_event(timeout)?;
+        if let Some(DeviceEvent::Emg(b)) = &e {
+            self.seen.lock().unwrap().extend(b.samples.iter().copied());
+        }
+        Ok(e)
+    }
+    fn stop(&mut self) -> Result<(), AcquireError> {
+        self.inner.stop()
+    }
+}
+
+const PROTOCOL: &str = r#"
+name = "test"
+[[task]]
+name = "grip"
+[[task.step]]
+instruction = "rest"
+duration_s = 1.0
+gesture = "neutral"
+phase = "rest"
+[[task.step]]
+instruction = "squeeze to 40 N"
+duration_s = 1.5
+gesture = "hand_close"
+phase = "step40"
+effort = 0.3
+force_n = 40
+[[task]]
+name = "flex"
+[[task.step]]
+instruction = "flex"
+duration_s = 1.0
+gesture = "wrist_flexion"
+phase = "hold"
+effort = 1.0
+"#;
+
+fn run(speed: f64, faults: EmgFaults) -> (Vec<wristemg_record::Written>, Vec<[i8; 8]>, String) {
+    let dir = tempfile::tempdir().unwrap().keep();
+    let clock = AcqClock::scaled(speed);
+    let who = Participant::new();
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let emg = Tap {
+        inner: Box::new(SimEmg::new(clock, Hand::Right, who.clone(), 7).with_faults(faults)),
+        seen: seen.clone(),
+    };
+    let w2 = who.clone();
+    let gdx = SimGoDirect::with_force(clock, Box::new(move |t| w2.force_at(t)));
+    let mut gd = GoDirect::open(gdx, clock, GoDirectOptions::default()).unwrap();
+    gd.set_period_us(10_000).unwrap();
+    gd.start().unwrap();
+    let mut cfg = SessionConfig::new("S9", Protocol::from_toml(PROTOCOL).unwrap(), &dir);
+    cfg.lead_in_s = 0.5;
+    let s = Session::new(cfg, clock, vec![Box::new(emg)], Some(Box::new(gd)))
+        .unwrap()
+        .with_participant(who);
+    let mut out = Vec::new();
+    let written = s.run(&mut LineGuide::new(&mut out)).unwrap();
+    let streamed = seen.lock().unwrap().clone();
+    (written, streamed, String::from_utf8(out).unwrap())
+}
+
+#[test]
+fn the_files_hold_the_streamed_samples_with_the_protocol_labels_and_the_force() {
+    let (written, streamed, log) = run(5.0, EmgFaults::default());
+    assert_eq!(written.len(), 2, "{log}");
+    assert!(
+        log.contains("task 1/2 grip, step 2/2 (1.5 s): squeeze to 40 N [target 40 N]"),
+        "{log}"
+    );
+    let recs: Vec<_> = written
+        .iter()
+        .map(|w| wristemg_io::read_recording(&w.path, &Default::default()).unwrap())
+        .collect();
+    let mut all = Vec::new();
+    for (w, r) in written.iter().zip(&recs) {
+        assert_eq!(r.len(), w.rows);
+        assert!(r.quirks.is_empty(), "{:?}", r.quirks);
+        assert_eq!(r.meta.subject, "S9");
+        assert_eq!(r.meta.hand, Hand::Right);
+        for i in 0..r.len() {
+            all.push(r.emg.row(i).iter().map(|&v| v as i8).collect::<Vec<_>>());
+        }
+    }
+    // 2.5 s and 1.0 s at 200 Hz, give or take the sample at each edge.
+    assert!((499..=501).contains(&recs[0].len()), "{}", recs[0].len());
+    assert!((199..=201).contains(&recs[1].len()), "{}", recs[1].len());
+    assert_eq!(recs[0].meta.task, "grip");
+    // Every row is a streamed sample, in order, none skipped: a contiguous run of the stream.
+    let first = streamed
+        .iter()
+        .position(|s| s[..] == all[0][..])
+        .expect("first row streamed");
+    for (k, row) in all.iter().enumerate() {
+        assert_eq!(&streamed[first + k][..], &row[..], "row {k}");
+    }
+    // Labels follow the steps by time; force follows the participant to 40 N.
+    let r = &recs[0];
+    let t = r.time_s.as_ref().unwrap();
+    let g = r.labels.gesture.as_ref().unwrap();
+    let p = r.labels.phase.as_ref().unwrap();
+    let f = &r.primary_force().unwrap().values;
+    for i in 0..r.len() {
+        if t[i] < 0.99 {
+            assert_eq!(
+                (g[i], p[i]),
+                (Some(Gesture::Neutral), Some(Phase::Rest)),
+                "{}",
+                t[i]
+            );
+            assert!(f[i].abs() < 1.0, "rest force {}", f[i]);
+        } else if t[i] > 1.01 {
+            assert_eq!(
+                (g[i], p[i]),
+                (Some(Gesture::HandClose), Some(Phase::Step(40)))
+            );
+        }
+        if t[i] > 2.3 {
+            assert!((f[i] - 40.0).abs() < 1.0, "force {} at {}", f[i], t[i]);
+        }
+    }
+    // Times are the 200 Hz grid.
+    assert!(t.windows(2).all(|w| ((w[1] - w[0]) - 0.005).abs() < 1e-9));
+    assert_eq!(
+        recs[1].labels.gesture.as_ref().unwrap()[100],
+        Some(Gesture::WristFlexion)
+    );
+    // 100 Hz for the pipeline.
+    let d = wristemg_record::align::to_pipeline_rate(r).unwrap();
+    assert_eq!(d.len(), r.len().div_ceil(2));
+}
+
+#[test]
+fn a_disconnect_leaves_a_marked_gap_not_filled_samples() {
+    let (written, _, log) = run(
+        5.0,
+        EmgFaults {
+            disconnect: Some((1.5, 0.5)),
+        },
+    );
+    assert!(log.contains("link lost"), "{log}");
+    let r = wristemg_io::read_recording(&written[0].path, &Default::default()).unwrap();
+    let gap = r
+        .quirks
+        .iter()
+        .find(|q| q.kind == "gap")
+        .expect("gap quirk");
+    assert!(gap.detail.contains("not filled"), "{}", gap.detail);
+    // 0.5 s of the 2.5 s task is missing: about 400 rows, and one jump of about 0.5 s.
+    assert!((380..=420).contains(&r.len()), "{}", r.len());
+    let t = r.time_s.as_ref().unwrap();
+    let jumps = t.windows(2).filter(|w| w[1] - w[0] > 0.1).count();
+    assert_eq!(jumps, 1);
+}
