@@ -66,6 +66,10 @@ enum Command {
     /// The real-time engine: models and controller sample by sample, from a source (replay,
     /// stdin, UDP, the simulator) to sinks (JSON lines, UDP, CSV).
     Run(cmd::run::Args),
+    /// A guided, crash-safe recording session from the devices (or the simulators): what to
+    /// do now, a countdown, the next step, a level bar per channel; one labelled .wemg file
+    /// per task and forearm, synced every second.
+    Record(cmd::record::Args),
     /// Benchmarks: `bench latency` prints the per-sample compute of the whole chain.
     Bench(cmd::bench::Args),
 }
@@ -81,6 +85,7 @@ fn main() {
         Command::Predict(a) => cmd::predict::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Record(a) => cmd::record::run(a),
     };
     if let Err(err) = result {
         if let Some(f) = err.downcast_ref::<cmd::run::RunFailure>() {

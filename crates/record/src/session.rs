@@ -146,7 +146,11 @@ struct Arm {
     open: Option<Open>,
     level: [f64; MYO_CHANNELS],
     last_t: f64,
+    newest_t: f64,
 }
+
+/// Real time the session waits after the protocol's end for the last samples.
+const GRACE: Duration = Duration::from_secs(1);
 
 /// A guided recording session.
 pub struct Session {
@@ -329,6 +333,7 @@ impl Session {
                 open: None,
                 level: [0.0; MYO_CHANNELS],
                 last_t: f64::NEG_INFINITY,
+                newest_t: f64::NEG_INFINITY,
             })
             .collect();
         let headers: Vec<Vec<wemg::Header>> = arms
@@ -391,52 +396,69 @@ impl Session {
         let end = schedule.end();
         let mut failure: Option<SessionError> = None;
         let mut batch = Vec::new();
+        let mut ended: Option<Instant> = None;
         loop {
+            // Everything that arrived, then the rows: a backlog is handled in one go.
+            let mut msgs = Vec::new();
             match rx.recv_timeout(Duration::from_millis(20)) {
-                Ok(Msg::Event(d, e)) => {
-                    last_seen[d] = self.clock.now_s();
-                    match e {
-                        DeviceEvent::Emg(b) => {
-                            if let Some(a) = arms.iter_mut().find(|a| a.device == d) {
-                                batch.clear();
-                                a.timeline.push(&b, &mut batch);
-                                for s in &batch {
-                                    for (c, l) in a.level.iter_mut().enumerate() {
-                                        // Mean |x| over about 0.2 s (40 samples).
-                                        *l += ((s.emg[c] as f64).abs() - *l) / 40.0;
+                Ok(m) => {
+                    msgs.push(Ok(m));
+                    msgs.extend(rx.try_iter().map(Ok));
+                }
+                Err(e) => msgs.push(Err(e)),
+            }
+            for m in msgs {
+                match m {
+                    Ok(Msg::Event(d, e)) => {
+                        last_seen[d] = self.clock.now_s();
+                        match e {
+                            DeviceEvent::Emg(b) => {
+                                if let Some(a) = arms.iter_mut().find(|a| a.device == d) {
+                                    batch.clear();
+                                    a.timeline.push(&b, &mut batch);
+                                    for s in &batch {
+                                        for (c, l) in a.level.iter_mut().enumerate() {
+                                            // Mean |x| over about 0.2 s (40 samples).
+                                            *l += ((s.emg[c] as f64).abs() - *l) / 40.0;
+                                        }
                                     }
+                                    if let Some(l) = batch.last() {
+                                        a.newest_t = l.t_s;
+                                    }
+                                    a.queue.extend(batch.drain(..));
                                 }
-                                a.queue.extend(batch.drain(..));
                             }
-                        }
-                        DeviceEvent::Force(b) => {
-                            force.push(&b);
-                            last_force = b.newtons.last().map(|&v| v as f64);
-                        }
-                        DeviceEvent::Battery(p) => {
-                            guide.note(&format!("{}: battery {p} %", names[d]));
-                        }
-                        DeviceEvent::Disconnected { at_s, reason } => {
-                            link_down[d] = true;
-                            guide
-                                .note(&format!("{}: link lost ({reason}), reconnecting", names[d]));
-                            if let Some(a) = arms.iter_mut().find(|a| a.device == d) {
-                                a.timeline.disconnected(at_s);
+                            DeviceEvent::Force(b) => {
+                                force.push(&b);
+                                last_force = b.newtons.last().map(|&v| v as f64);
                             }
-                        }
-                        DeviceEvent::Reconnected { .. } => {
-                            link_down[d] = false;
-                            guide.note(&format!("{}: link back", names[d]));
+                            DeviceEvent::Battery(p) => {
+                                guide.note(&format!("{}: battery {p} %", names[d]));
+                            }
+                            DeviceEvent::Disconnected { at_s, reason } => {
+                                link_down[d] = true;
+                                guide.note(&format!(
+                                    "{}: link lost ({reason}), reconnecting",
+                                    names[d]
+                                ));
+                                if let Some(a) = arms.iter_mut().find(|a| a.device == d) {
+                                    a.timeline.disconnected(at_s);
+                                }
+                            }
+                            DeviceEvent::Reconnected { .. } => {
+                                link_down[d] = false;
+                                guide.note(&format!("{}: link back", names[d]));
+                            }
                         }
                     }
-                }
-                Ok(Msg::Failed(d, e)) => {
-                    guide.note(&format!("{}: {e}", names[d]));
-                    failure = Some(e.into());
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    failure.get_or_insert(SessionError::Setup("every device stopped".into()));
+                    Ok(Msg::Failed(d, e)) => {
+                        guide.note(&format!("{}: {e}", names[d]));
+                        failure = Some(e.into());
+                    }
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                    Err(mpsc::RecvTimeoutError::Disconnected) => {
+                        failure.get_or_insert(SessionError::Setup("every device stopped".into()));
+                    }
                 }
             }
             let now = self.clock.now_s();
@@ -485,10 +507,15 @@ impl Session {
                         None => None,
                         Some(_) => match force.at(s.t_s) {
                             ForceAt::Value(v) | ForceAt::BeforeFirst(v) => Some((v, false)),
+                            // Wait for the force around this sample while the EMG stream is less
+                            // than force_wait_s ahead of it (not by the clock: a backlog of
+                            // events must not count as waiting).
                             ForceAt::Pending(last)
-                                if now - s.t_s > self.cfg.force_wait_s || failure.is_some() =>
+                                if a.newest_t - s.t_s > self.cfg.force_wait_s
+                                    || failure.is_some()
+                                    || ended.is_some_and(|e: Instant| e.elapsed() > GRACE) =>
                             {
-                                Some((last.unwrap_or(f64::NAN), true))
+                                Some((last.unwrap_or(0.0), true))
                             }
                             ForceAt::Pending(_) => break,
                         },
@@ -562,7 +589,12 @@ impl Session {
                     force.prune(t - 1.0);
                 }
             }
-            let done = now >= end && arms.iter().all(|a| a.last_t >= end || now - end > 2.0);
+            if now >= end && ended.is_none() {
+                ended = Some(Instant::now());
+            }
+            // Done when every armband's samples have passed the end, or a grace period later.
+            let done = ended
+                .is_some_and(|e| arms.iter().all(|a| a.last_t >= end) || e.elapsed() > 2 * GRACE);
             if done || failure.is_some() {
                 break;
             }
@@ -631,7 +663,7 @@ fn close(
             kind: "force_held".into(),
             detail: format!(
                 "{} samples without a force measurement around them: the last force value \
-                 was held",
+                 was held (0 N before the first)",
                 o.held
             ),
         });
