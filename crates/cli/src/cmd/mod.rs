@@ -7,6 +7,7 @@ pub mod inspect;
 pub mod myo_source;
 pub mod predict;
 pub mod read_args;
+pub mod record;
 pub mod run;
 pub mod simulate;
 pub mod study;
