@@ -486,8 +486,10 @@ impl MyoDriver {
         }
     }
 
-    /// The next packet before `deadline`.
+    /// The next packet before `deadline`. The port is read at least once, so a zero
+    /// timeout still takes what has arrived.
     fn read_packet(&mut self, deadline: Instant) -> Wire {
+        let mut read_once = false;
         loop {
             match self.framer.next_packet() {
                 Ok(Some(p)) => return Wire::Packet(p, self.cfg.clock.now_s()),
@@ -498,9 +500,10 @@ impl MyoDriver {
                 }
             }
             let now = Instant::now();
-            if now >= deadline {
+            if now >= deadline && read_once {
                 return Wire::Timeout;
             }
+            read_once = true;
             let Some(io) = self.io.as_mut() else {
                 return Wire::Gone("the port is closed".into());
             };

@@ -400,3 +400,18 @@ fn a_given_address_skips_the_scan_and_a_missing_port_says_what_to_check() {
         .to_string();
     assert!(e.contains("/dev/null") && e.contains("serial port"), "{e}");
 }
+
+#[test]
+fn a_zero_timeout_still_takes_what_has_arrived() {
+    let sim = SimBled112::start(fast(recording(), Faults::default())).unwrap();
+    let mut d = MyoDriver::open(sim.path(), quick_cfg()).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let mut n = 0;
+    let end = Instant::now() + Duration::from_secs(5);
+    while n < 20 && Instant::now() < end {
+        if let Some(DeviceEvent::Emg(_)) = d.next_event(Duration::ZERO).unwrap() {
+            n += 1;
+        }
+    }
+    assert_eq!(n, 20);
+}

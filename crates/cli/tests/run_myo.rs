@@ -146,6 +146,48 @@ fn run_on_a_myo_that_drops_its_link_ends_with_zero_torque_and_a_latched_fault() 
     assert_eq!(st.connects, 1);
     assert_eq!(st.emg_sent, 250);
 
+    // Two armbands, one dongle each: the left one drives the engine, the right one is
+    // watched; its link drop after 1 s ends the run the same way.
+    let left = SimBled112::start(SimConfig {
+        repeat: true,
+        ..SimConfig::new(emg_counts(&rec).unwrap())
+    })
+    .unwrap();
+    let right = SimBled112::start(SimConfig {
+        faults: Faults {
+            disconnect_after: Some(100),
+            ..Faults::default()
+        },
+        ..SimConfig::new(emg_counts(&rec).unwrap())
+    })
+    .unwrap();
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", "--gr-model"])
+        .arg(&gr)
+        .arg("--source")
+        .arg(format!("myo:{}@left,{}@right", left.path(), right.path()));
+    let out = run_bounded(cmd, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains(&format!("{} (right) disconnected", right.path())),
+        "names the armband that was lost: {err}"
+    );
+    let recs: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let n = recs.iter().filter(|r| r["event"] == "sample").count();
+    assert!(n >= 100, "the left armband's samples flowed: {n}");
+    let last = recs.last().unwrap();
+    assert_eq!(
+        (&last["event"], &last["state"]),
+        (&"disconnected".into(), &"fault".into())
+    );
+    assert_eq!(last["torque_nm"].as_f64(), Some(0.0));
+    assert_eq!(left.stop().connects, 1);
+    assert_eq!(right.stop().link_drops, 1);
+
     // No dongle at the port: the message names it and says what to check.
     let out = Command::new(bin())
         .args(["run", "--gr-model"])
