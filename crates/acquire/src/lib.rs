@@ -8,6 +8,11 @@
 //! sources of `wristemg run` consume devices only through this trait.
 //!
 //! Protocol facts: `../shared/specs/devices.md` (the Myo's GATT layout, BGAPI, D2PIO).
+//!
+//! The Myo: [`bgapi`] (the BLED112's packet codec and framer), [`myo`] (the driver,
+//! [`myo::MyoDriver`], over a [`myo::Transport`]: the serial port or a pty) and
+//! [`sim::bled112`] (a simulated dongle with an armband behind it, on a pty, with fault
+//! knobs).
 
 #![forbid(unsafe_code)]
 
