@@ -49,6 +49,7 @@
 //! - FE outputs are in units of the training force's 95th percentile above its minimum.
 #![deny(missing_docs)]
 
+pub mod calibration;
 pub mod config;
 mod error;
 pub mod model;

@@ -405,6 +405,11 @@ pub struct Model {
     /// Cross-validated metrics of the same settings on the same data (a study result), if
     /// computed.
     pub cv: Option<serde_json::Value>,
+    /// The calibration applied to the normalisation constants after training
+    /// (`wristemg run --calibration`), if any. Absent in files without one (so version-4
+    /// files and their checksums are unchanged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::calibration::Applied>,
     /// SHA-256 (hex) of the canonical serialisation of every other field (module docs).
     #[serde(default)]
     checksum: String,
@@ -427,8 +432,14 @@ struct Stored<'a> {
     fitted: &'a Fitted,
     training: &'a TrainingSummary,
     cv: &'a Option<serde_json::Value>,
+    #[serde(skip_serializing_if = "no_calibration")]
+    calibration: &'a Option<crate::calibration::Applied>,
     #[serde(skip_serializing_if = "Option::is_none")]
     checksum: Option<&'a str>,
+}
+
+fn no_calibration(c: &&Option<crate::calibration::Applied>) -> bool {
+    c.is_none()
 }
 
 /// The bytes a saved file ends with around its checksum: `,"checksum":"` + 64 hex + `"}`.
@@ -517,6 +528,7 @@ impl Model {
             fitted,
             training,
             cv,
+            calibration: None,
             checksum: String::new(),
             source: None,
         };
@@ -536,6 +548,7 @@ impl Model {
             fitted: &self.fitted,
             training: &self.training,
             cv: &self.cv,
+            calibration: &self.calibration,
             checksum,
         }
     }
@@ -550,6 +563,11 @@ impl Model {
             return String::new();
         }
         h.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Recomputes the checksum held after the content changed (e.g. a calibration applied).
+    pub(crate) fn refresh_checksum(&mut self) {
+        self.checksum = self.content_checksum();
     }
 
     /// The checksum held: as computed at training or saving, or as read and verified.

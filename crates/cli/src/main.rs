@@ -70,6 +70,9 @@ enum Command {
     /// do now, a countdown, the next step, a level bar per channel; one labelled .wemg file
     /// per task and forearm, synced every second.
     Record(cmd::record::Args),
+    /// A new wearer's normalisation constants from a short rest + MVC recording, as a
+    /// calibration file for `wristemg run --calibration`.
+    Calibrate(cmd::calibrate::Args),
     /// Benchmarks: `bench latency` prints the per-sample compute of the whole chain.
     Bench(cmd::bench::Args),
 }
@@ -86,6 +89,7 @@ fn main() {
         Command::Run(a) => cmd::run::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Record(a) => cmd::record::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
     };
     if let Err(err) = result {
         if let Some(f) = err.downcast_ref::<cmd::run::RunFailure>() {

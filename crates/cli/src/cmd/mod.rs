@@ -1,6 +1,7 @@
 //! One module per subcommand. The reading options shared by the commands that read recordings live in `read_args`.
 
 pub mod bench;
+pub mod calibrate;
 pub mod chain_args;
 pub mod demo;
 pub mod inspect;

@@ -33,6 +33,10 @@ pub struct Args {
     /// force estimate and the torque stays 0 (the commanded DoF and direction still flow).
     #[arg(long, value_name = "MODEL")]
     pub fe_model: Option<PathBuf>,
+    /// A calibration file (from `wristemg calibrate`): its normalisation constants replace
+    /// the models' for a new wearer, without retraining.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
     /// Where samples come from: `replay:FILE` (any recording wristemg reads), `stdin` (CSV
     /// lines `t,emg1..emgK[,force]`, at most 4096 bytes each), `stdin:binary` (binary frames,
     /// see the stream crate's PROTOCOL.md), `udp:PORT` (bound on 127.0.0.1) or
@@ -353,6 +357,24 @@ pub fn run(args: Args) -> Result<()> {
         .as_deref()
         .map(|p| load_model(p, Task::Fe))
         .transpose()?;
+    let (mut gr, mut fe) = (gr, fe);
+    if let Some(path) = &args.calibration {
+        let (cal, sha) =
+            wristemg_chain::calibration::Calibration::load(path).map_err(anyhow::Error::msg)?;
+        let file = path.display().to_string();
+        for m in gr.iter_mut().chain(fe.iter_mut()) {
+            cal.apply(m, &file, &sha).map_err(anyhow::Error::msg)?;
+            eprintln!(
+                "wristemg run: calibration {file} (sha256 {}, subject {}) applied to the {} \
+                 model: constants {:?} (trained {:?})",
+                &sha[..12],
+                cal.subject,
+                m.task.name(),
+                m.fitted.scales,
+                m.calibration.as_ref().map(|c| &c.trained_scales)
+            );
+        }
+    }
     let model_channels = gr.as_ref().or(fe.as_ref()).map_or(0, |m| m.input_channels);
     if let (Some(g), Some(f)) = (&gr, &fe)
         && g.input_channels != f.input_channels

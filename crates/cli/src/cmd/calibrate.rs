@@ -1,0 +1,117 @@
+//! `wristemg calibrate`: a new wearer's normalisation constants from a short recording (rest
+//! and MVC, e.g. the `mvcflex`/`mvcext` tasks of `wristemg record --protocol pilot`), written
+//! as a calibration file for `wristemg run --calibration`.
+//!
+//! The constants are computed as training computes them (`wristemg_pipeline` prepare: the
+//! chain's down-sampling and envelope, then the configured percentile of each channel's
+//! envelope over all the given recordings), with the pre-processing of `--model` (or the
+//! reference defaults).
+
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use wristemg_chain::ChainConfig;
+use wristemg_chain::calibration::{CALIBRATION_FORMAT, CALIBRATION_VERSION, Calibration};
+
+/// Arguments of `wristemg calibrate`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The calibration recordings of the new wearer (any format wristemg reads), e.g. rest
+    /// and maximal contractions.
+    #[arg(required = true, value_name = "RECORDING")]
+    pub recordings: Vec<PathBuf>,
+    /// The calibration file to write (refused if it exists).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Take the pre-processing (rate, envelope, percentile) from this model, so the
+    /// constants match it.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<PathBuf>,
+    /// The wearer's id (default: the recordings' subject).
+    #[arg(long, value_name = "ID")]
+    pub subject: Option<String>,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    if args.out.exists() {
+        bail!(
+            "{} exists already: choose another --out (nothing is overwritten)",
+            args.out.display()
+        );
+    }
+    let pre = match &args.model {
+        Some(p) => wristemg_stream::load_model(p)?.config.preprocess,
+        None => ChainConfig::default().preprocess,
+    };
+    let mut cols: Vec<Vec<f64>> = Vec::new();
+    let mut unit = None;
+    let mut subject = args.subject.clone();
+    let mut sources = Vec::new();
+    for p in &args.recordings {
+        let rec = wristemg_io::read_recording(p, &Default::default())
+            .with_context(|| format!("reading {}", p.display()))?;
+        if cols.is_empty() {
+            cols = vec![Vec::new(); rec.channels()];
+        } else if cols.len() != rec.channels() {
+            bail!(
+                "{} has {} channels, the first recording {}",
+                p.display(),
+                rec.channels(),
+                cols.len()
+            );
+        }
+        match unit {
+            None => unit = Some(rec.meta.emg_unit),
+            Some(u) if u != rec.meta.emg_unit => {
+                bail!(
+                    "{} holds EMG in {}, the first recording in {u}",
+                    p.display(),
+                    rec.meta.emg_unit
+                )
+            }
+            _ => {}
+        }
+        subject.get_or_insert_with(|| rec.meta.subject.clone());
+        let prep = wristemg_pipeline::prepare::prepare(0, &rec, &pre)
+            .with_context(|| format!("preparing {}", p.display()))?;
+        for (c, col) in cols.iter_mut().enumerate() {
+            col.extend(prep.envelope.channel(c));
+        }
+        sources.push(p.display().to_string());
+    }
+    let mut scales = Vec::with_capacity(cols.len());
+    for (c, mut col) in cols.into_iter().enumerate() {
+        let s = wristemg_dsp::percentile_in_place(&mut col, pre.norm_percentile)
+            .with_context(|| format!("channel {}", c + 1))?;
+        if !(s.is_finite() && s > 0.0) {
+            bail!(
+                "channel {}: the {}th percentile of its envelope is {s}: the channel is flat or \
+                 disconnected; check the armband and record again",
+                c + 1,
+                pre.norm_percentile
+            );
+        }
+        scales.push(s);
+    }
+    let cal = Calibration {
+        format: CALIBRATION_FORMAT.into(),
+        version: CALIBRATION_VERSION,
+        subject: subject.unwrap_or_default(),
+        emg_unit: unit.unwrap_or_default(),
+        preprocess: pre,
+        scales,
+        sources,
+    };
+    cal.save(&args.out).map_err(anyhow::Error::msg)?;
+    outln!(
+        "wrote {}: {} channels, constants {}",
+        args.out.display(),
+        cal.scales.len(),
+        cal.scales
+            .iter()
+            .map(|s| format!("{s:.2}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    Ok(())
+}
