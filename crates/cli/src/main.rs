@@ -90,9 +90,30 @@ fn main() {
         if is_broken_pipe(&err) {
             std::process::exit(0);
         }
-        eprintln!("wristemg: error: {err:#}");
+        eprintln!("wristemg: error: {}", message(&err));
         std::process::exit(1);
     }
+}
+
+/// The error and its causes, `: ` separated, as `{:#}` prints them, except that a cause whose
+/// text its parent's message already ends with is not repeated (several library errors put
+/// their cause in their own message and also report it as the source).
+fn message(err: &anyhow::Error) -> String {
+    let mut out = String::new();
+    let mut last = String::new();
+    for e in err.chain() {
+        let text = e.to_string();
+        if !last.is_empty() && last.ends_with(&text) {
+            last = text;
+            continue;
+        }
+        if !out.is_empty() {
+            out += ": ";
+        }
+        out += &text;
+        last = text;
+    }
+    out
 }
 
 /// True when the error chain ends in a closed stdout (`wristemg inspect ... | head`).

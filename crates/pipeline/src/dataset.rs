@@ -21,10 +21,192 @@ pub struct Selection {
     /// Keep every S-th instance (features are still computed on the full stream). `None`:
     /// 2 for 200 Hz Myo data-set recordings (as the reference), 1 otherwise.
     pub instance_stride: Option<usize>,
-    /// Only these subjects.
+    /// Only these subjects: names or glob patterns (`Male*`), matched case-sensitively;
+    /// each must match a subject of the data set ([`Selection::recordings`]).
     pub subjects: Option<Vec<String>>,
     /// Only these tasks (union of train and test tasks for the `tasks` scheme).
     pub tasks: Option<Vec<String>>,
+    /// Only these sessions: names or glob patterns, each must match a session of the data set.
+    pub sessions: Option<Vec<String>>,
+    /// Leave out the recordings that one of these names or glob patterns matches: a pattern
+    /// matches a recording when it matches its subject, its file name or its path. Each
+    /// pattern must match at least one recording.
+    pub exclude: Vec<String>,
+}
+
+/// Glob patterns compiled from a selection list; `field` names the list in errors.
+fn patterns(field: &'static str, list: &[String]) -> Result<Vec<glob::Pattern>, PipelineError> {
+    list.iter()
+        .map(|p| {
+            glob::Pattern::new(p).map_err(|e| PipelineError::Selection {
+                field,
+                reason: format!("'{p}' is not a valid name or glob pattern ({e})"),
+            })
+        })
+        .collect()
+}
+
+/// `names` joined for a message, at most 30 of them (then how many more).
+fn listing(names: &[&str]) -> String {
+    const SHOWN: usize = 30;
+    let mut s = names
+        .iter()
+        .take(SHOWN)
+        .copied()
+        .collect::<Vec<_>>()
+        .join(", ");
+    if names.len() > SHOWN {
+        s += &format!(", ... ({} in all)", names.len());
+    }
+    s
+}
+
+/// Checks that every pattern of `list` matches one of `known` (sorted, distinct): the error
+/// names the first that does not, suggests a name differing only in case, and lists `known`.
+fn check_known(
+    field: &'static str,
+    what: &str,
+    list: &[String],
+    pats: &[glob::Pattern],
+    known: &[&str],
+) -> Result<(), PipelineError> {
+    for (text, pat) in list.iter().zip(pats) {
+        if known.iter().any(|k| pat.matches(k)) {
+            continue;
+        }
+        let nocase = glob::MatchOptions {
+            case_sensitive: false,
+            ..glob::MatchOptions::new()
+        };
+        let near: Vec<&str> = known
+            .iter()
+            .copied()
+            .filter(|k| pat.matches_with(k, nocase))
+            .collect();
+        let hint = if near.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (names are case-sensitive: did you mean {}?)",
+                near.iter()
+                    .map(|n| format!("'{n}'"))
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            )
+        };
+        let exists = if known.is_empty() {
+            format!("the data set has no {what} names")
+        } else {
+            format!("the data set's {what}s are {}", listing(known))
+        };
+        return Err(PipelineError::Selection {
+            field,
+            reason: format!("no {what} '{text}' in the data set{hint}; {exists}"),
+        });
+    }
+    Ok(())
+}
+
+impl Selection {
+    /// Indices of the recordings of `ds` that the name filters keep (`subjects`, `sessions`,
+    /// `exclude`; not the task or label filters, which depend on the study), in order.
+    ///
+    /// A subject or session pattern that matches nothing, an exclusion that matches no
+    /// recording, or a malformed pattern is a [`PipelineError::Selection`] naming it and
+    /// listing what the data set holds.
+    ///
+    /// ```
+    /// use wristemg_core::{Dataset, Meta, Recording, Signals};
+    /// use wristemg_pipeline::{PipelineError, Selection};
+    /// let mut ds = Dataset::default();
+    /// for s in ["P1", "P2"] {
+    ///     let meta = Meta { subject: s.into(), ..Meta::default() };
+    ///     let emg = Signals::new(1, vec![0.0; 4]).unwrap();
+    ///     ds.recordings.push(Recording::new(meta, 100.0, emg));
+    /// }
+    /// let sel = Selection { exclude: vec!["P1".into()], ..Selection::default() };
+    /// assert_eq!(sel.recordings(&ds).unwrap(), vec![1]);
+    /// let sel = Selection { subjects: Some(vec!["p1".into()]), ..Selection::default() };
+    /// let e = sel.recordings(&ds).unwrap_err();
+    /// assert!(matches!(e, PipelineError::Selection { field: "subjects", .. }));
+    /// assert!(e.to_string().contains("did you mean 'P1'"), "{e}");
+    /// ```
+    pub fn recordings(&self, ds: &Dataset) -> Result<Vec<usize>, PipelineError> {
+        let distinct = |f: fn(&wristemg_core::Recording) -> &str| {
+            let mut v: Vec<&str> = ds.recordings.iter().map(f).collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        let subjects = distinct(|r| r.meta.subject.as_str());
+        let sessions: Vec<&str> = distinct(|r| r.meta.session.as_str())
+            .into_iter()
+            .filter(|s| !s.is_empty())
+            .collect();
+        let subject_pats = match &self.subjects {
+            Some(l) => {
+                let p = patterns("subjects", l)?;
+                check_known("subjects", "subject", l, &p, &subjects)?;
+                Some(p)
+            }
+            None => None,
+        };
+        let session_pats = match &self.sessions {
+            Some(l) => {
+                let p = patterns("sessions", l)?;
+                check_known("sessions", "session", l, &p, &sessions)?;
+                Some(p)
+            }
+            None => None,
+        };
+        let exclude = patterns("exclude", &self.exclude)?;
+        let excludes = |p: &glob::Pattern, r: &wristemg_core::Recording| {
+            let src = &r.meta.source;
+            p.matches(&r.meta.subject)
+                || src
+                    .file_name()
+                    .is_some_and(|n| p.matches(&n.to_string_lossy()))
+                || p.matches_path(src)
+        };
+        for (text, p) in self.exclude.iter().zip(&exclude) {
+            if !ds.recordings.iter().any(|r| excludes(p, r)) {
+                return Err(PipelineError::Selection {
+                    field: "exclude",
+                    reason: format!(
+                        "'{text}' matches no recording (by subject, file name or path); the \
+                         data set's subjects are {}",
+                        listing(&subjects)
+                    ),
+                });
+            }
+        }
+        let any = |pats: &Option<Vec<glob::Pattern>>, v: &str| {
+            pats.as_ref().is_none_or(|l| l.iter().any(|p| p.matches(v)))
+        };
+        Ok(ds
+            .recordings
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| {
+                any(&subject_pats, &r.meta.subject)
+                    && any(&session_pats, &r.meta.session)
+                    && !exclude.iter().any(|p| excludes(p, r))
+            })
+            .map(|(i, _)| i)
+            .collect())
+    }
+
+    /// The data set with only the recordings [`Selection::recordings`] keeps (`inspect`).
+    pub fn apply(&self, mut ds: Dataset) -> Result<Dataset, PipelineError> {
+        let keep = self.recordings(&ds)?;
+        let mut i = 0;
+        ds.recordings.retain(|_| {
+            let k = keep.binary_search(&i).is_ok();
+            i += 1;
+            k
+        });
+        Ok(ds)
+    }
 }
 
 /// One instance: a window's last sample in one prepared recording.
@@ -95,17 +277,17 @@ impl StudyData {
                 ds.recordings[0].meta.source.display()
             )));
         }
-        let keep_subject = |s: &str| {
-            sel.subjects
-                .as_ref()
-                .is_none_or(|l| l.iter().any(|x| x == s))
-        };
+        let kept = sel.recordings(ds)?;
+        if kept.is_empty() {
+            return Err(PipelineError::Data(format!(
+                "the selection (subjects, sessions, exclusions) leaves none of the {} recordings",
+                ds.recordings.len()
+            )));
+        }
         let mut use_idx = Vec::new();
         let mut mvc_idx = Vec::new();
-        for (i, r) in ds.recordings.iter().enumerate() {
-            if !keep_subject(&r.meta.subject) {
-                continue;
-            }
+        for &i in &kept {
+            let r = &ds.recordings[i];
             let mvc = is_mvc(&r.meta.task);
             if mvc && task == Task::Gr && cfg.preprocess.norm_source != NormSource::Train {
                 mvc_idx.push(i);

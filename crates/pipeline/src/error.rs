@@ -64,6 +64,16 @@ pub enum PipelineError {
         /// Its size, bytes.
         bytes: u128,
     },
+    /// A selection names something the data set does not hold (a subject, a session), or a
+    /// pattern that is not a glob or matches nothing. `field` is the [`crate::Selection`]
+    /// field (`subjects`, `sessions`, `exclude`; the command line's flags of the same names).
+    #[error("{field}: {reason}")]
+    Selection {
+        /// The selection field.
+        field: &'static str,
+        /// What is unknown, and what exists.
+        reason: String,
+    },
     /// A recording does not match the model (channel count, rate).
     #[error("recording {path} does not match the model: {reason}")]
     Mismatch {

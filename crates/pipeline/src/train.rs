@@ -10,6 +10,7 @@ use crate::study::{self, SchemeSpec, StudyOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use wristemg_core::{Dataset, EmgUnit, Gesture, Recording};
+use wristemg_learn::CvScheme;
 
 /// Training settings beyond the chain's.
 #[derive(Debug, Clone)]
@@ -142,11 +143,34 @@ pub fn train(
     let mut tasks: Vec<String> = data.preps.iter().map(|p| p.task.to_string()).collect();
     tasks.sort();
     tasks.dedup();
+    // The `tasks` scheme tests on tasks the model itself does not train on: its folds need
+    // the test tasks' recordings too, so they get their own instances (the model's training
+    // selection alone would leave every fold without a test instance).
+    let cv_data;
+    let cv_src = match &opts.cv {
+        Some(SchemeSpec {
+            scheme: CvScheme::Tasks { train, test },
+            ..
+        }) => {
+            let mut both = train.clone();
+            both.extend(test.iter().filter(|t| !train.contains(t)).cloned());
+            cv_data = StudyData::build(
+                ds,
+                cfg,
+                &Selection {
+                    tasks: Some(both),
+                    ..sel.clone()
+                },
+            )?;
+            &cv_data
+        }
+        _ => &data,
+    };
     let cv = match &opts.cv {
         Some(scheme) => {
             let r = study::run_study(
                 cfg,
-                &data,
+                cv_src,
                 &StudyOptions {
                     task: opts.task,
                     scheme: scheme.clone(),

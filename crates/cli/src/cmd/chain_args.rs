@@ -256,9 +256,8 @@ pub struct SelectArgs {
     /// 2 for the Myo data set (as the reference), 1 otherwise.
     #[arg(long, value_name = "S")]
     pub instance_stride: Option<usize>,
-    /// Only these subjects (comma separated, e.g. P1,P2).
-    #[arg(long, value_delimiter = ',', value_name = "IDS")]
-    pub subjects: Option<Vec<String>>,
+    #[command(flatten)]
+    pub filter: super::read_args::FilterArgs,
     /// Training tasks of the `tasks` scheme and of `train` (e.g. neutral,flexion,extension).
     #[arg(long, value_delimiter = ',', value_name = "TASKS")]
     pub train_tasks: Vec<String>,
@@ -280,13 +279,15 @@ impl SelectArgs {
         }
         let mut tasks: Vec<String> = self.train_tasks.clone();
         tasks.extend(self.test_tasks.iter().cloned());
-        Ok(Selection {
+        let mut sel = Selection {
             task: Some(self.task()?),
             all_gestures: self.all_gestures,
             instance_stride: self.instance_stride,
-            subjects: self.subjects.clone(),
             tasks: if tasks.is_empty() { None } else { Some(tasks) },
-        })
+            ..Selection::default()
+        };
+        self.filter.fill(&mut sel);
+        Ok(sel)
     }
 }
 
@@ -306,6 +307,37 @@ pub fn parse_channels(list: &[usize]) -> Result<Vec<usize>> {
         out.push(c - 1);
     }
     Ok(out)
+}
+
+/// Parses a 1-based channel list of numbers and ranges, `2,5,8`, `1..8` or `1..3,7`, into
+/// 0-based indices (checked by [`parse_channels`]).
+pub fn parse_channel_list(s: &str) -> Result<Vec<usize>> {
+    let number = |x: &str| -> Result<usize> {
+        x.trim().parse().map_err(|_| {
+            anyhow::anyhow!(
+                "--channels {s}: '{}' is not a channel number (expected a list like 2,5,8 or a \
+                 range like 1..8)",
+                x.trim()
+            )
+        })
+    };
+    let mut list = Vec::new();
+    for item in s.split(',') {
+        if let Some((a, b)) = item.split_once("..") {
+            let (a, b) = (number(a)?, number(b.trim().trim_start_matches('='))?);
+            if b < a || b > MAX_CHANNEL_COUNT {
+                bail!(
+                    "--channels {s}: '{}' is not a range of channels (expected a..b with \
+                     a <= b <= {MAX_CHANNEL_COUNT})",
+                    item.trim()
+                );
+            }
+            list.extend(a..=b);
+        } else {
+            list.push(number(item)?);
+        }
+    }
+    parse_channels(&list)
 }
 
 /// Largest channel count `--channels` accepts (a model's input channel limit).

@@ -1,7 +1,7 @@
 //! `wristemg inspect`: what a file or a data-set folder holds.
 
-use super::read_args::ReadArgs;
-use anyhow::Result;
+use super::read_args::{FilterArgs, ReadArgs};
+use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -15,6 +15,8 @@ pub struct Args {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
+    pub filter: FilterArgs,
+    #[command(flatten)]
     pub read: ReadArgs,
 }
 
@@ -25,6 +27,11 @@ pub fn run(args: Args) -> Result<()> {
         &args.path,
         &wristemg_pipeline::ChainConfig::reference().preprocess,
     )?;
+    let ds = args
+        .filter
+        .selection()
+        .apply(ds)
+        .with_context(|| format!("selecting from {}", args.path.display()))?;
     let summary = wristemg_io::inspect::summarize(&ds);
     let mut out = std::io::stdout().lock();
     if args.json {

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use std::path::Path;
 use wristemg_core::{Dataset, Recording};
 use wristemg_io::{Format, ReadOptions};
-use wristemg_pipeline::{LabelChoice, PreprocessConfig, ReadSpec};
+use wristemg_pipeline::{LabelChoice, PreprocessConfig, ReadSpec, Selection};
 
 /// The `--format` choice (the readers of `wristemg-io`).
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,6 +58,40 @@ impl From<LabelChoice> for LabelsArg {
             LabelChoice::Protocol => LabelsArg::Protocol,
             LabelChoice::Onset => LabelsArg::Onset,
         }
+    }
+}
+
+/// Which recordings of a data set to use, by name: shared by every command that reads a
+/// data-set folder (`inspect`, `study`, `train`). Each value is a name or a glob pattern
+/// (`*` any text, `?` one character, `[..]` a class), matched case-sensitively.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct FilterArgs {
+    /// Only these subjects, comma separated names or globs (e.g. `P1,P2` or `Male*`). A name
+    /// that matches no subject is an error listing the data set's subjects.
+    #[arg(long, value_delimiter = ',', value_name = "IDS")]
+    pub subjects: Option<Vec<String>>,
+    /// Only these sessions, comma separated names or globs (as `inspect` lists them).
+    #[arg(long, value_delimiter = ',', value_name = "NAMES")]
+    pub sessions: Option<Vec<String>>,
+    /// Leave out recordings, comma separated names or globs matched against each recording's
+    /// subject, file name and path (e.g. `P3` or `*dynamic*`); repeatable.
+    #[arg(long, value_delimiter = ',', value_name = "PATTERNS")]
+    pub exclude: Vec<String>,
+}
+
+impl FilterArgs {
+    /// Copies these filters into a library selection.
+    pub fn fill(&self, sel: &mut Selection) {
+        sel.subjects = self.subjects.clone();
+        sel.sessions = self.sessions.clone();
+        sel.exclude = self.exclude.clone();
+    }
+
+    /// The selection of these filters alone.
+    pub fn selection(&self) -> Selection {
+        let mut s = Selection::default();
+        self.fill(&mut s);
+        s
     }
 }
 

@@ -1,6 +1,6 @@
 //! `wristemg train`: one model file holding the whole pipeline.
 
-use super::chain_args::{ChainArgs, SelectArgs, parse_channels};
+use super::chain_args::{ChainArgs, SelectArgs, parse_channel_list};
 use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -13,9 +13,10 @@ pub struct Args {
     pub data: PathBuf,
     #[command(flatten)]
     pub select: SelectArgs,
-    /// Channels to use, 1-based (e.g. 2,5,8). Default: the mRMR top 3 on the training data.
-    #[arg(long, value_delimiter = ',', value_name = "LIST")]
-    pub channels: Option<Vec<usize>>,
+    /// Channels to use, 1-based: a list, a range or both (e.g. `2,5,8`, `1..8`, `1..3,7`).
+    /// Default: the mRMR top 3 on the training data.
+    #[arg(long, value_name = "LIST")]
+    pub channels: Option<String>,
     /// The model file to write (JSON).
     #[arg(long, value_name = "MODEL")]
     pub out: PathBuf,
@@ -45,7 +46,11 @@ pub fn run(args: Args) -> Result<()> {
     };
     let opts = TrainOptions {
         task,
-        channels: args.channels.as_deref().map(parse_channels).transpose()?,
+        channels: args
+            .channels
+            .as_deref()
+            .map(parse_channel_list)
+            .transpose()?,
         top: 3,
         cv,
         data_path: args.data.display().to_string(),

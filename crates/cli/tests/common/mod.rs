@@ -1,0 +1,60 @@
+//! Running the `wristemg` binary from the CLI tests written for issue 13 (selection, words,
+//! output formats, progress).
+
+#![allow(dead_code)] // each test file uses a part of these helpers
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Runs the binary with `args`, stdin closed, stdout and stderr captured (pipes).
+pub fn wristemg(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wristemg"))
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("running wristemg")
+}
+
+/// Stdout as text.
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Stderr as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Runs and asserts success; returns stdout.
+pub fn ok(args: &[&str]) -> String {
+    let o = wristemg(args);
+    assert!(
+        o.status.success(),
+        "wristemg {args:?} failed ({}):\n{}",
+        o.status,
+        stderr(&o)
+    );
+    stdout(&o)
+}
+
+/// Runs and asserts a clean failure (exit code 1, an error message, no panic); returns stderr.
+pub fn fails(args: &[&str]) -> String {
+    let o = wristemg(args);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "wristemg {args:?} should fail with 1:\n{err}"
+    );
+    assert!(
+        !err.contains("panicked"),
+        "wristemg {args:?} panicked:\n{err}"
+    );
+    assert!(err.contains("error"), "no error message:\n{err}");
+    err
+}
+
+/// A path as a `&str` argument.
+pub fn s(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
