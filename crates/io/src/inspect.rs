@@ -314,6 +314,18 @@ fn labels_short(m: &BTreeMap<String, usize>) -> String {
 /// Above this many recordings the table shows one line per subject.
 const PER_RECORDING_MAX: usize = 40;
 
+/// The line under the per-recording table that spells out its column names.
+const LEGEND_RECORDINGS: &str = "(cycle: protocol repetition; ch: EMG channels; dur_s: \
+    duration, s; rate: nominal rate, Hz; eff: effective rate from the timestamps, Hz; rep: \
+    rows repeating the previous row's EMG (sample-and-hold); clip: EMG values at the int8 \
+    limits -128/127; gaps: timestamp intervals over 3x the median; nan: non-finite values; \
+    labels: samples per gesture label)";
+
+/// The line under the per-subject table (large data sets) that spells out its column names.
+const LEGEND_SUBJECTS: &str = "(recs: recordings; dur_s: total duration, s; eff: mean \
+    effective rate from the timestamps, Hz; rep: rows repeating the previous row's EMG \
+    (sample-and-hold); clip: EMG values at the int8 limits -128/127; tasks: distinct tasks)";
+
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let n = self.n_recordings;
@@ -373,7 +385,7 @@ impl fmt::Display for Summary {
         if n <= PER_RECORDING_MAX {
             writeln!(
                 f,
-                "{:<10} {:<6} {:<10} {:<16} {:>5} {:>7} {:>3} {:>7} {:>6} {:>6} {:>6} {:>6} {:>4} {:>4}  labels",
+                "{:<10} {:<7} {:<10} {:<16} {:>5} {:>7} {:>3} {:>7} {:>6} {:>6} {:>6} {:>6} {:>4} {:>4}  labels",
                 "subject",
                 "hand",
                 "session",
@@ -392,7 +404,7 @@ impl fmt::Display for Summary {
             for r in &self.recordings {
                 writeln!(
                     f,
-                    "{:<10} {:<6} {:<10} {:<16} {:>5} {:>7} {:>3} {:>7.2} {:>6.1} {:>6.1} {:>6} {:>6} {:>4} {:>4}  {}{}",
+                    "{:<10} {:<7} {:<10} {:<16} {:>5} {:>7} {:>3} {:>7.2} {:>6.1} {:>6.1} {:>6} {:>6} {:>4} {:>4}  {}{}",
                     r.subject,
                     r.hand,
                     if r.session.is_empty() {
@@ -417,6 +429,7 @@ impl fmt::Display for Summary {
                         .map_or(String::new(), |u| format!("  force [{u}]")),
                 )?;
             }
+            writeln!(f, "{LEGEND_RECORDINGS}")?;
         } else {
             writeln!(
                 f,
@@ -450,6 +463,7 @@ impl fmt::Display for Summary {
                     tasks.len()
                 )?;
             }
+            writeln!(f, "{LEGEND_SUBJECTS}")?;
         }
         writeln!(f)?;
         writeln!(

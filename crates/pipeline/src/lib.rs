@@ -81,9 +81,10 @@ pub use error::PipelineError;
 pub use read::{LabelChoice, ReadError, ReadSpec};
 pub use simulated::sim_models;
 pub use study::{
-    ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyOptions, StudyResult, run_study,
+    ChannelList, ChannelSet, Metric, NoProgress, Progress, SchemeName, SchemeSpec, StudyOptions,
+    StudyResult, run_study, run_study_with_progress,
 };
-pub use train::{PredictionRow, TrainOptions, predict_recording, train};
+pub use train::{PredictionRow, TrainOptions, predict_recording, train, train_with_progress};
 pub use wristemg_chain::{
     ChainConfig, ChainError, ChainFault, Estimate, FeatureConfig, FeatureStage, FilterMode, Fitted,
     Model, ModelConfig, ModelHead, NormSource, OnlineChain, PreprocessConfig, SCORE_LIMIT, Task,

@@ -87,6 +87,18 @@ pub fn train(
     sel: &Selection,
     opts: &TrainOptions,
 ) -> Result<Model, PipelineError> {
+    train_with_progress(cfg, ds, sel, opts, &study::NoProgress)
+}
+
+/// [`train()`], reporting the cross-validation's steps to `progress`
+/// ([`study::run_study_with_progress`]).
+pub fn train_with_progress(
+    cfg: &ChainConfig,
+    ds: &Dataset,
+    sel: &Selection,
+    opts: &TrainOptions,
+    progress: &dyn study::Progress,
+) -> Result<Model, PipelineError> {
     let sel = Selection {
         task: Some(opts.task),
         ..sel.clone()
@@ -168,7 +180,7 @@ pub fn train(
     };
     let cv = match &opts.cv {
         Some(scheme) => {
-            let r = study::run_study(
+            let r = study::run_study_with_progress(
                 cfg,
                 cv_src,
                 &StudyOptions {
@@ -178,6 +190,7 @@ pub fn train(
                     fixed: vec![channels.clone()],
                     exhaustive: false,
                 },
+                progress,
             )?;
             Some(serde_json::json!({
                 "cv": r.cv,

@@ -8,7 +8,8 @@
 use anyhow::{Context, Result};
 use std::time::Instant;
 use wristemg_pipeline::{
-    ChainConfig, SchemeName, SchemeSpec, Selection, StudyData, StudyOptions, Task, run_study,
+    ChainConfig, SchemeName, SchemeSpec, Selection, StudyData, StudyOptions, Task,
+    run_study_with_progress,
 };
 
 /// Arguments of `wristemg demo`.
@@ -24,6 +25,8 @@ pub struct Args {
     /// stream); 10 keeps the demo well under a minute on two cores.
     #[arg(long, default_value_t = 10, value_name = "S")]
     pub instance_stride: usize,
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
 }
 
 /// Runs the subcommand.
@@ -46,6 +49,7 @@ pub fn run(args: Args) -> Result<()> {
         summary.total_duration_s
     );
     outln!("Tasks: {}\n", summary.tasks.join(", "));
+    let bar = super::progress::Bar::new(args.quiet);
     for task in [Task::Gr, Task::Fe] {
         let sel = Selection {
             task: Some(task),
@@ -56,7 +60,7 @@ pub fn run(args: Args) -> Result<()> {
         let mut results = Vec::new();
         for name in [SchemeName::Shuffled(5), SchemeName::Blocked(5)] {
             let scheme = SchemeSpec::new(name, &cfg, 0, &[], &[])?;
-            results.push(run_study(
+            results.push(run_study_with_progress(
                 &cfg,
                 &data,
                 &StudyOptions {
@@ -66,8 +70,10 @@ pub fn run(args: Args) -> Result<()> {
                     fixed: vec![vec![1, 4, 7]],
                     exhaustive: false,
                 },
+                &bar,
             )?);
         }
+        bar.finish();
         outln!(
             "{}",
             super::study::render(&results, task, "the simulated cohort")

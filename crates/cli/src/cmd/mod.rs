@@ -5,6 +5,7 @@ pub mod chain_args;
 pub mod demo;
 pub mod inspect;
 pub mod predict;
+pub mod progress;
 pub mod read_args;
 pub mod run;
 pub mod simulate;

@@ -44,15 +44,21 @@ pub fn run(args: Args) -> Result<()> {
         Some(p) => {
             let f = std::fs::File::create(p).with_context(|| format!("writing {}", p.display()))?;
             write_csv(&rows, f)?;
-            let agree = agreement(&rows);
+            let duration = rows.last().map_or(0.0, |r| r.t_s);
+            let score = match (agreement(&rows), force_error(&rows)) {
+                (Some(a), _) => {
+                    format!("; agreement with the recording's labels: {:.1}%", 100.0 * a)
+                }
+                (None, Some((rmse, mae))) => format!(
+                    "; error against the measured force: RMSE {rmse:.3}, mean absolute {mae:.3} \
+                     (units of the recording's 95th-percentile force above its minimum)"
+                ),
+                _ => String::new(),
+            };
             eprintln!(
-                "wrote {} predictions to {}{}",
+                "wrote {} predictions ({duration:.1} s) to {}{score}",
                 rows.len(),
                 p.display(),
-                agree.map_or(String::new(), |a| format!(
-                    " (agreement with the recording's labels: {:.1}%)",
-                    100.0 * a
-                ))
             );
         }
         None => write_csv(&rows, std::io::stdout().lock())?,
@@ -134,6 +140,23 @@ pub fn agreement(rows: &[PredictionRow]) -> Option<f64> {
     }
     let ok = labelled.iter().filter(|r| r.label == r.gesture).count();
     Some(ok as f64 / labelled.len() as f64)
+}
+
+/// FE: RMSE and mean absolute error of the filtered estimate against the measured force, over
+/// the rows that have both (`None` when none has).
+pub fn force_error(rows: &[PredictionRow]) -> Option<(f64, f64)> {
+    let d: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| Some(r.force? - r.force_measured?))
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let n = d.len() as f64;
+    Some((
+        (d.iter().map(|x| x * x).sum::<f64>() / n).sqrt(),
+        d.iter().map(|x| x.abs()).sum::<f64>() / n,
+    ))
 }
 
 fn write_csv(rows: &[PredictionRow], w: impl Write) -> Result<()> {

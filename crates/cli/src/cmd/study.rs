@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use wristemg_pipeline::{
     ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
-    StudyResult, Task, run_study,
+    StudyResult, Task, run_study_with_progress,
 };
 
 /// Arguments of `wristemg study`.
@@ -47,6 +47,8 @@ pub struct Args {
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
     #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
+    #[command(flatten)]
     pub chain: ChainArgs,
     #[command(flatten)]
     pub read: ReadArgs,
@@ -70,6 +72,7 @@ pub fn run(args: Args) -> Result<()> {
         fixed.push(super::chain_args::parse_channels(&list)?);
     }
     let mut results = Vec::new();
+    let bar = super::progress::Bar::new(args.quiet);
     for name in &args.cv {
         let scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
         let opts = StudyOptions {
@@ -79,9 +82,11 @@ pub fn run(args: Args) -> Result<()> {
             fixed: fixed.clone(),
             exhaustive: args.exhaustive,
         };
-        let r = run_study(&cfg, &data, &opts).with_context(|| format!("study under {name}"))?;
+        let r = run_study_with_progress(&cfg, &data, &opts, &bar)
+            .with_context(|| format!("study under {name}"))?;
         results.push(r);
     }
+    bar.finish();
     let mut out = std::io::stdout().lock();
     write!(
         out,
@@ -129,11 +134,53 @@ pub fn cv_scheme(
         .with_context(|| format!("--cv {name}"))
 }
 
+/// What the study JSON's less obvious fields mean; written into the document as `notes`
+/// (FORMATS.md has the whole schema).
+pub const JSON_NOTES: [(&str, &str); 6] = [
+    (
+        "units",
+        "GR metrics (mean_by_k, fixed, by_set, best_subsets) are accuracies as fractions in \
+         [0, 1]; FE metrics are {rmse, mdape, r2}: RMSE in units of the recording's \
+         95th-percentile force above its minimum, MdAPE in percent, R^2 without unit",
+    ),
+    (
+        "channels",
+        "channel numbers are 1-based, as the armband is labelled; a key \"3\" is the top 3 \
+         channels of each fold's mRMR ranking, a key \"{2,5,8}\" a fixed set",
+    ),
+    (
+        "ranking.order",
+        "mRMR ranking: channels (1-based), best first",
+    ),
+    (
+        "ranking.scores",
+        "normalised mRMR score of channel 1, 2, ..., K in channel order (not in order's \
+         order), summing to 1; ranking.scores_in_order holds them in order's order",
+    ),
+    (
+        "ranking.relevance",
+        "mutual information of channel 1, 2, ..., K with the target, nats, in channel order",
+    ),
+    (
+        "best_subsets",
+        "with --exhaustive: per subset size k, the one fixed set of k channels that scores best \
+         over all folds (chosen on the test folds, so optimistic); the top-k keys rank channels \
+         again in each fold's training part, so their channels can differ between folds and \
+         their metric from the best subset's",
+    ),
+];
+
 /// The JSON document: the first scheme's result at the top level (`task`, `cv`, `mean_by_k`,
-/// `per_subject`, `ranking`, ...) and every scheme's under `schemes`.
+/// `per_subject`, `ranking`, ...), every scheme's under `schemes`, and [`JSON_NOTES`] under
+/// `notes`.
 pub fn to_json(results: &[StudyResult]) -> Result<serde_json::Value> {
     let mut doc = serde_json::to_value(&results[0])?;
     doc["schemes"] = serde_json::to_value(results)?;
+    doc["notes"] = JSON_NOTES
+        .iter()
+        .map(|(k, v)| ((*k).to_string(), serde_json::Value::from(*v)))
+        .collect::<serde_json::Map<_, _>>()
+        .into();
     Ok(doc)
 }
 
@@ -151,6 +198,15 @@ fn cell(m: Option<&Metric>, fe_rmse: bool) -> String {
     }
 }
 
+/// 1-based channel numbers, space separated (`2 5 8`).
+pub fn channel_numbers(one_based: &[usize]) -> String {
+    one_based
+        .iter()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// The paper-style table: metric against channel count, one row per scheme.
 pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
     let mut s = String::new();
@@ -161,13 +217,14 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
     let ks: Vec<usize> = first.mean_by_k.keys().copied().collect();
     let fixed: Vec<ChannelList> = first.fixed.keys().cloned().collect();
     s += &format!(
-        "{} study on {data}: {} subjects, {} recordings, {} instances (stride {}), envelope {}, \
-         normalisation from {}\n",
+        "{} study on {data}: {} subject{}, {} recordings, {} instances (stride {}), envelope \
+         {}, normalisation from {}\n",
         match task {
             Task::Gr => "Gesture recognition (KNN k=10)",
             Task::Fe => "Force estimation (regression tree)",
         },
         first.data.subjects,
+        if first.data.subjects == 1 { "" } else { "s" },
         first.data.recordings,
         first.data.instances,
         first.data.stride,
@@ -178,9 +235,10 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
         Task::Gr => vec![("accuracy %", false)],
         Task::Fe => vec![("MdAPE %", false), ("RMSE", true)],
     };
+    let shuffled = results.iter().any(|r| !r.leakage_free);
     s += &format!("{:<24}", "scheme / channels");
     for k in &ks {
-        s += &format!(" {:>6}", format!("k={k}"));
+        s += &format!(" {:>6}", format!("{k} ch"));
     }
     for f in &fixed {
         s += &format!(" {:>8}", f);
@@ -204,30 +262,44 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
             s += "\n";
         }
     }
-    s += "(* samples shuffled across folds: neighbouring windows leak between train and test)\n";
+    s += "(N ch: the N best channels of each fold's mRMR ranking; {..}: a fixed set, 1-based)\n";
+    if task == Task::Fe {
+        s += "(RMSE in units of each recording's 95th-percentile force above its minimum)\n";
+    }
+    if shuffled {
+        s += "(* samples shuffled across folds: neighbouring windows leak between train and \
+              test)\n";
+    }
     s += &format!(
-        "PCA components ({}): {}\n",
+        "PCA components kept ({}): {}\n",
         first.cv,
         ks.iter()
             .map(|&k| ChannelSet::TopK(k))
             .chain(fixed.iter().cloned().map(ChannelSet::Fixed))
             .map(|set| format!(
-                "{set}:{:.1}",
+                "{}:{:.1}",
+                match &set {
+                    ChannelSet::TopK(k) => format!("{k} ch"),
+                    ChannelSet::Fixed(f) => f.to_string(),
+                },
                 first.pca_components.get(&set).copied().unwrap_or(0.0)
             ))
             .collect::<Vec<_>>()
-            .join(" ")
+            .join(", ")
     );
     s += &format!(
-        "mRMR ranking, pooled (1-based): {:?}\n",
-        first.ranking.order
+        "mRMR ranking, pooled over subjects (channels, best first): {}\n",
+        channel_numbers(&first.ranking.order)
     );
-    s += "per subject (first scheme): subject, ranking, metric by k\n";
+    s += &format!(
+        "per subject ({}): subject, mRMR ranking (best first), {} by number of channels\n",
+        first.cv, rows[0].0
+    );
     for p in &first.per_subject {
         s += &format!(
-            "  {:<10} {:<26}",
+            "  {:<10} {:<17}",
             p.subject,
-            format!("{:?}", p.ranking.order)
+            channel_numbers(&p.ranking.order)
         );
         for &k in &ks {
             s += &format!(" {}", cell(p.by_set.get(&ChannelSet::TopK(k)), false));
@@ -240,53 +312,113 @@ pub fn render(results: &[StudyResult], task: Task, data: &str) -> String {
         }
         s += "\n";
     }
+    if first.per_subject.iter().any(|p| !p.best_subsets.is_empty()) {
+        s += &format!(
+            "best channel subset of each size ({}, exhaustive search): subject, size: channels \
+             {}\n",
+            first.cv, rows[0].0
+        );
+        for p in &first.per_subject {
+            s += &format!("  {:<10}", p.subject);
+            for b in &p.best_subsets {
+                s += &format!(
+                    "  {}: {} {}",
+                    b.k,
+                    channel_numbers(&b.channels),
+                    cell(Some(&b.metric), false).trim()
+                );
+            }
+            s += "\n";
+        }
+        s += "(a best subset is one fixed set chosen on the test folds' results, so it is \
+              optimistic; the N ch columns rank the channels again in each fold's training part, \
+              so their channels can differ between folds and their score from the best subset's)\n";
+    }
     s
 }
 
+/// The CSV's columns, in order (FORMATS.md documents each).
+pub const CSV_COLUMNS: [&str; 11] = [
+    "scheme",
+    "leakage_free",
+    "subject",
+    "set_kind",
+    "n_channels",
+    "channels",
+    "metric",
+    "value",
+    "unit",
+    "pca_components",
+    "test_instances",
+];
+
+/// The metrics of one result, as (metric name, value, unit) rows: percentages where the
+/// metric is a share, RMSE in percent of the 95th-percentile force.
+fn metric_rows(m: &Metric, balanced: Option<f64>) -> Vec<(&'static str, f64, &'static str)> {
+    match *m {
+        Metric::Accuracy(a) => {
+            let mut v = vec![("accuracy_pct", 100.0 * a, "%")];
+            if let Some(b) = balanced {
+                v.push(("balanced_accuracy_pct", 100.0 * b, "%"));
+            }
+            v
+        }
+        Metric::Force { rmse, mdape, r2 } => vec![
+            ("mdape_pct", mdape, "%"),
+            ("rmse_pct_p95_force", 100.0 * rmse, "% of p95 force"),
+            ("r2", r2, "1"),
+        ],
+    }
+}
+
+/// Writes the study in long form: one row per scheme, subject, channel set and metric.
 fn write_csv(results: &[StudyResult], p: &std::path::Path) -> Result<()> {
     let mut w = csv::Writer::from_path(p).with_context(|| format!("writing {}", p.display()))?;
-    w.write_record([
-        "cv",
-        "subject",
-        "channels",
-        "accuracy",
-        "rmse",
-        "mdape",
-        "r2",
-        "pca_components",
-    ])?;
+    w.write_record(CSV_COLUMNS)?;
     for r in results {
         for s in &r.per_subject {
+            let mut row = |kind: &str,
+                           channels: &[usize],
+                           m: &Metric,
+                           balanced: Option<f64>,
+                           pc: Option<f64>|
+             -> Result<()> {
+                for (name, value, unit) in metric_rows(m, balanced) {
+                    w.write_record([
+                        r.cv.clone(),
+                        r.leakage_free.to_string(),
+                        s.subject.clone(),
+                        kind.to_string(),
+                        channels.len().to_string(),
+                        channel_numbers(channels),
+                        name.to_string(),
+                        value.to_string(),
+                        unit.to_string(),
+                        pc.map_or(String::new(), |x| x.to_string()),
+                        s.instances.to_string(),
+                    ])?;
+                }
+                Ok(())
+            };
             for (set, m) in &s.by_set {
-                let pc = s
-                    .pca_components
-                    .get(set)
-                    .copied()
-                    .unwrap_or(f64::NAN)
-                    .to_string();
-                let rec = match m {
-                    Metric::Accuracy(a) => vec![
-                        r.cv.clone(),
-                        s.subject.clone(),
-                        set.to_string(),
-                        a.to_string(),
-                        String::new(),
-                        String::new(),
-                        String::new(),
-                        pc,
-                    ],
-                    Metric::Force { rmse, mdape, r2 } => vec![
-                        r.cv.clone(),
-                        s.subject.clone(),
-                        set.to_string(),
-                        String::new(),
-                        rmse.to_string(),
-                        mdape.to_string(),
-                        r2.to_string(),
-                        pc,
-                    ],
+                // A top-k set's channels are the subject's own ranking's top k (each fold
+                // ranks again on its training part, so a fold may have used others).
+                let (kind, channels): (&str, Vec<usize>) = match set {
+                    ChannelSet::TopK(k) => {
+                        ("top_k", s.ranking.order.iter().take(*k).copied().collect())
+                    }
+                    ChannelSet::Fixed(f) => ("fixed", f.channels().iter().map(|c| c + 1).collect()),
                 };
-                w.write_record(rec)?;
+                row(
+                    kind,
+                    &channels,
+                    m,
+                    s.balanced_by_set.get(set).copied(),
+                    s.pca_components.get(set).copied(),
+                )?;
+            }
+            for b in &s.best_subsets {
+                row("best_subset", &b.channels, &b.metric, None, None)?;
             }
         }
     }

@@ -4,6 +4,7 @@ use super::chain_args::{ChainArgs, SelectArgs, parse_channel_list};
 use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
+use wristemg_pipeline::Metric;
 use wristemg_pipeline::train::TrainOptions;
 
 /// Arguments of `wristemg train`.
@@ -23,6 +24,8 @@ pub struct Args {
     /// Cross-validation scheme whose metrics are stored in the model (`none` to skip).
     #[arg(long, default_value = "blocked5")]
     pub cv: String,
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
     #[command(flatten)]
     pub chain: ChainArgs,
     #[command(flatten)]
@@ -55,30 +58,55 @@ pub fn run(args: Args) -> Result<()> {
         cv,
         data_path: args.data.display().to_string(),
     };
-    let model = wristemg_pipeline::train(&cfg, &ds, &sel, &opts)
+    let bar = super::progress::Bar::new(args.quiet);
+    let model = wristemg_pipeline::train_with_progress(&cfg, &ds, &sel, &opts, &bar)
         .with_context(|| format!("training on {}", args.data.display()))?;
+    bar.finish();
     model.save(&args.out)?;
     let t = &model.training;
+    let chans: Vec<usize> = model.fitted.channels.iter().map(|c| c + 1).collect();
     outln!(
-        "{} model: channels {:?} ({}), {} instances from {} recordings of {:?}, {} PCA components, \
-         normalisation from {}",
+        "{} model on channels {} ({}): {} instances from {} recording{} of {} subject{} ({}), \
+         {} PCA components, normalisation from {}",
         model.task.name(),
-        model
-            .fitted
-            .channels
-            .iter()
-            .map(|c| c + 1)
-            .collect::<Vec<_>>(),
+        super::study::channel_numbers(&chans),
         t.channel_choice,
         t.instances,
         t.recordings,
-        t.subjects,
+        if t.recordings == 1 { "" } else { "s" },
+        t.subjects.len(),
+        if t.subjects.len() == 1 { "" } else { "s" },
+        t.subjects.join(", "),
         t.pca_components,
         t.normalisation
     );
     if let Some(cv) = &model.cv {
-        outln!("cross-validated ({}): {}", cv["cv"], cv["mean"]);
+        outln!(
+            "cross-validated ({}): {}",
+            cv["cv"].as_str().unwrap_or("?"),
+            metric_words(&cv["mean"])
+        );
+        if let Some(per) = cv["per_subject"].as_array().filter(|p| p.len() > 1) {
+            for p in per {
+                outln!(
+                    "  {:<10} {}",
+                    p["subject"].as_str().unwrap_or("?"),
+                    metric_words(&p["metric"])
+                );
+            }
+        }
     }
     outln!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// A stored metric in words and units: `accuracy 87.9 %`, or `MdAPE 8.5 %, RMSE 0.054 ...`.
+pub fn metric_words(v: &serde_json::Value) -> String {
+    match serde_json::from_value::<Metric>(v.clone()) {
+        Ok(Metric::Accuracy(a)) => format!("accuracy {:.1} %", 100.0 * a),
+        Ok(Metric::Force { rmse, mdape, r2 }) => format!(
+            "MdAPE {mdape:.1} %, RMSE {rmse:.3} (units of the 95th-percentile force), R2 {r2:.3}"
+        ),
+        Err(_) => "no metric (no test instance)".into(),
+    }
 }

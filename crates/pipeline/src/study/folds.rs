@@ -133,7 +133,7 @@ fn fit_predict(
 }
 
 /// The folds of one unit, in the data's instance numbering.
-fn unit_folds(
+pub(crate) fn unit_folds(
     opts: &StudyOptions,
     data: &StudyData,
     unit: &[usize],
@@ -162,6 +162,7 @@ pub(crate) fn evaluate_unit(
     cache: &FeatureCache,
     unit: &[usize],
     sets: &[ChannelSet],
+    progress: &dyn super::Progress,
 ) -> Result<UnitPreds, PipelineError> {
     let folds = unit_folds(opts, data, unit)?;
     let mut subjects: Vec<String> = unit
@@ -191,6 +192,7 @@ pub(crate) fn evaluate_unit(
                 .or_default()
                 .push(fp.components);
             out.by_set.entry(set.clone()).or_default().extend(&fp);
+            progress.advance(1);
         }
         if opts.exhaustive {
             let c = data.channels.min(16);
@@ -198,6 +200,7 @@ pub(crate) fn evaluate_unit(
                 let channels: Vec<usize> = (0..c).filter(|b| mask >> b & 1 == 1).collect();
                 let fp = fit_predict(cfg, opts.task, data, cache, fold, &channels, &scales)?;
                 out.subsets.entry(channels).or_default().extend(&fp);
+                progress.advance(1);
             }
         }
     }

@@ -64,11 +64,42 @@ fn sets_for(opts: &StudyOptions, channels: usize) -> Vec<ChannelSet> {
     v
 }
 
+/// Told how far a long computation has got, e.g. to draw a progress bar. The library only
+/// counts steps; drawing (and deciding whether to draw) is the caller's. Calls may come from
+/// several threads at once.
+pub trait Progress: Sync {
+    /// The computation named `what` has `total` steps; called once, before any
+    /// [`Progress::advance`].
+    fn begin(&self, what: &str, total: u64);
+    /// `steps` more steps are done.
+    fn advance(&self, steps: u64);
+}
+
+/// A [`Progress`] that ignores everything.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn begin(&self, _: &str, _: u64) {}
+    fn advance(&self, _: u64) {}
+}
+
 /// Runs the study under one scheme.
 pub fn run_study(
     cfg: &ChainConfig,
     data: &StudyData,
     opts: &StudyOptions,
+) -> Result<StudyResult, PipelineError> {
+    run_study_with_progress(cfg, data, opts, &NoProgress)
+}
+
+/// [`run_study`], reporting one step per model fitted and evaluated (each fold times each
+/// channel set, and each subset with `exhaustive`) to `progress`.
+pub fn run_study_with_progress(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    opts: &StudyOptions,
+    progress: &dyn Progress,
 ) -> Result<StudyResult, PipelineError> {
     cfg.validate()?;
     let units: Vec<Vec<usize>> = if opts.scheme.per_subject {
@@ -85,10 +116,24 @@ pub fn run_study(
     };
     let cache = FeatureCache::build(cfg, data)?;
     let sets = sets_for(opts, data.channels);
+    let per_fold = sets.len() as u64
+        + if opts.exhaustive {
+            (1u64 << data.channels.min(16)) - 1
+        } else {
+            0
+        };
+    let mut folds_total = 0u64;
+    for u in &units {
+        folds_total += folds::unit_folds(opts, data, u)?.len() as u64;
+    }
+    progress.begin(
+        &format!("study, {}", opts.scheme.name),
+        folds_total * per_fold,
+    );
     let results: Vec<Vec<SubjectResult>> = units
         .par_iter()
         .map(|u| {
-            let preds = folds::evaluate_unit(cfg, opts, data, &cache, u, &sets)?;
+            let preds = folds::evaluate_unit(cfg, opts, data, &cache, u, &sets, progress)?;
             aggregate::score_unit(cfg, opts.task, data, u, &preds, &sets)
         })
         .collect::<Result<_, _>>()?;

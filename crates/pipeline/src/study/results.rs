@@ -206,14 +206,22 @@ impl Metric {
 }
 
 /// A ranking in 1-based channel numbers.
+///
+/// `order` lists channels best first; `scores` and `relevance` are indexed by channel
+/// (`scores[0]` is channel 1's), not by rank; `scores_in_order` repeats the scores in
+/// `order`'s order (`scores_in_order[0]` is the best channel's).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RankingOut {
     /// Channels, best first, 1-based.
     pub order: Vec<usize>,
-    /// Normalised mRMR score of channel 1..K (sums to 1).
+    /// Normalised mRMR score of channel 1..K, in channel order (sums to 1).
     pub scores: Vec<f64>,
-    /// Relevance (mutual information with the target, nats) of channel 1..K.
+    /// Relevance (mutual information with the target, nats) of channel 1..K, in channel
+    /// order.
     pub relevance: Vec<f64>,
+    /// The scores in `order`'s order: `scores_in_order[i]` is the score of `order[i]`.
+    #[serde(default)]
+    pub scores_in_order: Vec<f64>,
 }
 
 impl From<&MrmrRanking> for RankingOut {
@@ -222,6 +230,11 @@ impl From<&MrmrRanking> for RankingOut {
             order: r.order.iter().map(|c| c + 1).collect(),
             scores: r.scores.clone(),
             relevance: r.relevance.clone(),
+            scores_in_order: r
+                .order
+                .iter()
+                .map(|&c| r.scores.get(c).copied().unwrap_or(f64::NAN))
+                .collect(),
         }
     }
 }
