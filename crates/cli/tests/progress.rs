@@ -32,7 +32,16 @@ fn on_a_terminal(args: &[&str]) -> String {
 }
 
 fn study_args(p1: &str) -> Vec<&str> {
-    vec!["study", "--task", "gr", p1, "--cv", "blocked5", "--channels", "1..8"]
+    vec![
+        "study",
+        "--task",
+        "gr",
+        p1,
+        "--cv",
+        "blocked5",
+        "--channels",
+        "1..8",
+    ]
 }
 
 #[test]
@@ -52,7 +61,10 @@ fn a_pipe_or_quiet_gets_no_bar() {
     let o = wristemg(&study_args(s(&p1)));
     assert!(o.status.success());
     let err = common::stderr(&o);
-    assert!(!err.contains("fits") && !err.contains("[="), "piped stderr:\n{err}");
+    assert!(
+        !err.contains("fits") && !err.contains("[="),
+        "piped stderr:\n{err}"
+    );
     let mut quiet = study_args(s(&p1));
     quiet.push("--quiet");
     let shown = on_a_terminal(&quiet);
