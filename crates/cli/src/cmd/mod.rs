@@ -7,6 +7,7 @@ pub mod demo;
 pub mod inspect;
 pub mod myo_source;
 pub mod predict;
+pub mod progress;
 pub mod read_args;
 pub mod record;
 pub mod run;

@@ -1,9 +1,10 @@
 //! `wristemg train`: one model file holding the whole pipeline.
 
-use super::chain_args::{ChainArgs, SelectArgs, parse_channels};
+use super::chain_args::{ChainArgs, SelectArgs, parse_channel_list};
 use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
+use wristemg_pipeline::Metric;
 use wristemg_pipeline::train::TrainOptions;
 
 /// Arguments of `wristemg train`.
@@ -13,15 +14,18 @@ pub struct Args {
     pub data: PathBuf,
     #[command(flatten)]
     pub select: SelectArgs,
-    /// Channels to use, 1-based (e.g. 2,5,8). Default: the mRMR top 3 on the training data.
-    #[arg(long, value_delimiter = ',', value_name = "LIST")]
-    pub channels: Option<Vec<usize>>,
+    /// Channels to use, 1-based: a list, a range or both (e.g. `2,5,8`, `1..8`, `1..3,7`).
+    /// Default: the mRMR top 3 on the training data.
+    #[arg(long, value_name = "LIST")]
+    pub channels: Option<String>,
     /// The model file to write (JSON).
     #[arg(long, value_name = "MODEL")]
     pub out: PathBuf,
     /// Cross-validation scheme whose metrics are stored in the model (`none` to skip).
     #[arg(long, default_value = "blocked5")]
     pub cv: String,
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
     #[command(flatten)]
     pub chain: ChainArgs,
     #[command(flatten)]
@@ -45,35 +49,64 @@ pub fn run(args: Args) -> Result<()> {
     };
     let opts = TrainOptions {
         task,
-        channels: args.channels.as_deref().map(parse_channels).transpose()?,
+        channels: args
+            .channels
+            .as_deref()
+            .map(parse_channel_list)
+            .transpose()?,
         top: 3,
         cv,
         data_path: args.data.display().to_string(),
     };
-    let model = wristemg_pipeline::train(&cfg, &ds, &sel, &opts)
+    let bar = super::progress::Bar::new(args.quiet);
+    let model = wristemg_pipeline::train_with_progress(&cfg, &ds, &sel, &opts, &bar)
         .with_context(|| format!("training on {}", args.data.display()))?;
+    bar.finish();
     model.save(&args.out)?;
     let t = &model.training;
+    let chans: Vec<usize> = model.fitted.channels.iter().map(|c| c + 1).collect();
     outln!(
-        "{} model: channels {:?} ({}), {} instances from {} recordings of {:?}, {} PCA components, \
-         normalisation from {}",
+        "{} model on channels {} ({}): {} instances from {} recording{} of {} subject{} ({}), \
+         {} PCA components, normalisation from {}",
         model.task.name(),
-        model
-            .fitted
-            .channels
-            .iter()
-            .map(|c| c + 1)
-            .collect::<Vec<_>>(),
+        super::study::channel_numbers(&chans),
         t.channel_choice,
         t.instances,
         t.recordings,
-        t.subjects,
+        if t.recordings == 1 { "" } else { "s" },
+        t.subjects.len(),
+        if t.subjects.len() == 1 { "" } else { "s" },
+        t.subjects.join(", "),
         t.pca_components,
         t.normalisation
     );
     if let Some(cv) = &model.cv {
-        outln!("cross-validated ({}): {}", cv["cv"], cv["mean"]);
+        outln!(
+            "cross-validated ({}): {}",
+            cv["cv"].as_str().unwrap_or("?"),
+            metric_words(&cv["mean"])
+        );
+        if let Some(per) = cv["per_subject"].as_array().filter(|p| p.len() > 1) {
+            for p in per {
+                outln!(
+                    "  {:<10} {}",
+                    p["subject"].as_str().unwrap_or("?"),
+                    metric_words(&p["metric"])
+                );
+            }
+        }
     }
     outln!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// A stored metric in words and units: `accuracy 87.9 %`, or `MdAPE 8.5 %, RMSE 0.054 ...`.
+pub fn metric_words(v: &serde_json::Value) -> String {
+    match serde_json::from_value::<Metric>(v.clone()) {
+        Ok(Metric::Accuracy(a)) => format!("accuracy {:.1} %", 100.0 * a),
+        Ok(Metric::Force { rmse, mdape, r2 }) => format!(
+            "MdAPE {mdape:.1} %, RMSE {rmse:.3} (units of the 95th-percentile force), R2 {r2:.3}"
+        ),
+        Err(_) => "no metric (no test instance)".into(),
+    }
 }
