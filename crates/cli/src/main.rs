@@ -66,6 +66,10 @@ enum Command {
     /// The real-time engine: models and controller sample by sample, from a source (replay,
     /// stdin, UDP, the simulator) to sinks (JSON lines, UDP, CSV).
     Run(cmd::run::Args),
+    /// The HTML report of a study (`study --json`): Figure 4 for every scheme, mRMR scores,
+    /// PCA components, confusion matrices, settings; with `--predict`, Figures 5-7. Every
+    /// figure also as SVG and PNG beside the page.
+    Report(cmd::report::Args),
     /// Benchmarks: `bench latency` prints the per-sample compute of the whole chain.
     Bench(cmd::bench::Args),
 }
@@ -81,6 +85,7 @@ fn main() {
         Command::Predict(a) => cmd::predict::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Report(a) => cmd::report::run(a),
     };
     if let Err(err) = result {
         if let Some(f) = err.downcast_ref::<cmd::run::RunFailure>() {

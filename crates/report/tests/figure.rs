@@ -95,10 +95,10 @@ fn gr_figure_draws_each_subject_the_mean_and_the_fixed_sets() {
         "P1",
         "P2",
         "mean",
-        "{2,5,8} (mean)",
+        "channels {2,5,8}, mean",
         "shuffled5",
         "blocked5",
-        "accuracy %",
+        "accuracy (%)",
     ] {
         assert!(svg.contains(label), "label {label} missing");
     }
@@ -224,14 +224,12 @@ fn gr_timecourse_has_a_panel_per_model_with_its_agreement() {
     );
     let svg = std::fs::read_to_string(&path).unwrap();
     // Only the gestures that occur are on the axis, in code order.
-    assert!(svg.contains("neutral") && svg.contains("wrist_flexion"));
-    assert!(!svg.contains("wrist_extension"));
-    // Five predicted dots per panel.
-    assert_eq!(
-        svg.matches("<circle").count(),
-        2 * (5 + 1),
-        "5 dots and a legend dot per panel"
-    );
+    assert!(svg.contains("neutral") && svg.contains("wrist flexion"));
+    assert!(!svg.contains("wrist extension"));
+    // Five predicted dots per panel, each model its own marker (circles, then squares) so
+    // they stay apart in grey, and one legend sample each.
+    assert_eq!(svg.matches("<circle").count(), 5 + 1, "model 1: circles");
+    assert_eq!(svg.matches("<polygon").count(), 5 + 1, "model 2: squares");
 }
 
 #[test]

@@ -14,6 +14,10 @@ pub struct Args {
     /// of the table.
     #[arg(long)]
     pub json: bool,
+    /// Draw the recording (one file) as a figure, SVG or PNG by the extension: the raw EMG
+    /// channels, their envelope, the force and the labels over time, quirks marked.
+    #[arg(long, value_name = "OUT.svg|OUT.png")]
+    pub plot: Option<PathBuf>,
     #[command(flatten)]
     pub read: ReadArgs,
 }
@@ -25,6 +29,9 @@ pub fn run(args: Args) -> Result<()> {
         &args.path,
         &wristemg_pipeline::ChainConfig::reference().preprocess,
     )?;
+    if let Some(out) = &args.plot {
+        super::report::plot_recording(&ds, &args.path, out)?;
+    }
     let summary = wristemg_io::inspect::summarize(&ds);
     let mut out = std::io::stdout().lock();
     if args.json {

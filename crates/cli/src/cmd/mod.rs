@@ -6,6 +6,7 @@ pub mod demo;
 pub mod inspect;
 pub mod predict;
 pub mod read_args;
+pub mod report;
 pub mod run;
 pub mod simulate;
 pub mod study;

@@ -16,10 +16,10 @@ pub struct Args {
     /// Write the predictions as CSV here instead of stdout.
     #[arg(long, value_name = "CSV")]
     pub out: Option<PathBuf>,
-    /// Draw the predictions against the recording's ground truth as an SVG figure (GR: the
-    /// label and the predicted gesture over time, the paper's Figure 5; FE: measured and
-    /// estimated force, Figures 6-7).
-    #[arg(long, value_name = "OUT.svg")]
+    /// Draw the predictions against the recording's ground truth as a figure, SVG or PNG by
+    /// the extension (GR: the label and the predicted gesture over time, the paper's
+    /// Figure 5; FE: measured and estimated force, Figures 6-7).
+    #[arg(long, value_name = "OUT.svg|OUT.png")]
     pub plot: Option<PathBuf>,
     /// More models of the same task to draw beside the first in `--plot` (repeatable; e.g. an
     /// 8-channel and a 3-channel model, as in the paper). The CSV holds the first model's.
@@ -105,10 +105,7 @@ fn plot(
             wristemg_pipeline::Task::Gr => "Gesture recognition",
             wristemg_pipeline::Task::Fe => "Force estimation",
         },
-        args.recording.file_name().map_or_else(
-            || args.recording.display().to_string(),
-            |n| n.to_string_lossy().into_owned()
-        )
+        wristemg_report::display_name(&args.recording)
     );
     let fig = wristemg_report::timecourse_figure(&runs, &title, out)?;
     eprintln!(

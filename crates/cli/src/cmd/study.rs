@@ -42,10 +42,14 @@ pub struct Args {
     /// Write the per-subject table as CSV.
     #[arg(long, value_name = "OUT")]
     pub csv: Option<PathBuf>,
-    /// Draw the metric against the number of channels as an SVG figure: a line per subject
-    /// and their mean, a column per scheme (the paper's Figure 4; FE: MdAPE and RMSE rows).
-    #[arg(long, value_name = "OUT.svg")]
+    /// Draw the metric against the number of channels as a figure, SVG or PNG by the
+    /// extension: a line per subject and their mean, a column per scheme (the paper's
+    /// Figure 4; FE: MdAPE and RMSE rows).
+    #[arg(long, value_name = "OUT.svg|OUT.png")]
     pub plot: Option<PathBuf>,
+    /// Write the HTML report of the study into this folder (as `wristemg report`).
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
     #[command(flatten)]
     pub chain: ChainArgs,
     #[command(flatten)]
@@ -55,6 +59,9 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.chain.config()?;
+    if let Some(p) = &args.plot {
+        wristemg_report::ImageFormat::from_path(p)?;
+    }
     let task = args.select.task()?;
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
@@ -89,7 +96,8 @@ pub fn run(args: Args) -> Result<()> {
         render(&results, task, &args.data.display().to_string())
     )?;
     if let Some(p) = &args.json {
-        let doc = to_json(&results)?;
+        let mut doc = to_json(&results)?;
+        doc["settings"] = serde_json::to_value(&cfg)?;
         std::fs::write(p, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
@@ -109,6 +117,12 @@ pub fn run(args: Args) -> Result<()> {
                 .collect::<Vec<_>>()
                 .join("; ")
         )?;
+    }
+    if let Some(dir) = &args.report {
+        let settings = Some(serde_json::to_value(&cfg)?);
+        let source = args.data.display().to_string();
+        let page = super::report::write_report(&results, settings, &source, dir)?;
+        writeln!(out, "wrote {}", page.display())?;
     }
     Ok(())
 }
