@@ -413,14 +413,17 @@ fn study_plot_draws_the_study_it_reports() {
         "--plot",
         s(&svg),
     ]);
-    assert!(out.contains("1 panels: blocked5, accuracy %"), "{out}");
+    assert!(
+        out.contains("1 panels: blocked5 (leakage-free), accuracy (%)"),
+        "{out}"
+    );
     let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let acc: Vec<f64> = ["1", "2", "3"]
         .iter()
         .map(|k| v["mean_by_k"][k].as_f64().unwrap())
         .collect();
     let text = std::fs::read_to_string(&svg).unwrap();
-    for label in ["P1", "P2", "mean", "{2,5,8} (mean)", "channels"] {
+    for label in ["P1", "P2", "mean", "channels {2,5,8}, mean", "channels"] {
         assert!(text.contains(label), "{label} missing from the figure");
     }
     // The mean line: the one 3-px polyline with three points.

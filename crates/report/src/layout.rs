@@ -76,7 +76,8 @@ pub fn text_width(text: &str, size_px: f64) -> f64 {
 pub fn wrap(text: &str, size_px: f64, max_px: f64) -> Vec<String> {
     let mut lines = Vec::new();
     let mut line = String::new();
-    for word in text.split_whitespace() {
+    // Only plain spaces break: a no-break space (U+00A0) keeps "Fig. 4" together.
+    for word in text.split(' ').filter(|w| !w.is_empty()) {
         let candidate = if line.is_empty() {
             word.to_string()
         } else {

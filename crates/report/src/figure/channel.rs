@@ -124,9 +124,9 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
         &[Quantity::MdapePct, Quantity::Rmse]
     };
     let title = if first.task == "gr" {
-        "Gesture recognition (KNN) against the number of channels (mRMR top k; cf. Pitzalis et al., Fig. 4)"
+        "Gesture recognition (KNN) against the number of channels (mRMR top k; cf. Pitzalis et al., Fig.\u{a0}4)"
     } else {
-        "Force estimation (regression tree) against the number of channels (mRMR top k; cf. Pitzalis et al., section 4)"
+        "Force estimation (regression tree) against the number of channels (mRMR top k; cf. Pitzalis et al., section\u{a0}4)"
     };
     let (rows, cols) = (quantities.len(), results.len());
     let data: Vec<Vec<PanelData>> = quantities
