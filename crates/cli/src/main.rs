@@ -73,6 +73,10 @@ enum Command {
     /// A new wearer's normalisation constants from a short rest + MVC recording, as a
     /// calibration file for `wristemg run --calibration`.
     Calibrate(cmd::calibrate::Args),
+    /// The HTML report of a study (`study --json`): Figure 4 for every scheme, mRMR scores,
+    /// PCA components, confusion matrices, settings; with `--predict`, Figures 5-7. Every
+    /// figure also as SVG and PNG beside the page.
+    Report(cmd::report::Args),
     /// Benchmarks: `bench latency` prints the per-sample compute of the whole chain.
     Bench(cmd::bench::Args),
 }
@@ -90,6 +94,7 @@ fn main() {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Record(a) => cmd::record::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
+        Command::Report(a) => cmd::report::run(a),
     };
     if let Err(err) = result {
         if let Some(f) = err.downcast_ref::<cmd::run::RunFailure>() {

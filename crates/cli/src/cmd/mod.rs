@@ -10,6 +10,7 @@ pub mod predict;
 pub mod progress;
 pub mod read_args;
 pub mod record;
+pub mod report;
 pub mod run;
 pub mod simulate;
 pub mod study;
