@@ -153,3 +153,52 @@ impl<W: Write> Guide for TerminalGuide<W> {
         let _ = self.out.flush();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view() -> View {
+        View {
+            task: (1, 2),
+            task_name: "grip".into(),
+            step: (2, 3),
+            instruction: "squeeze".into(),
+            duration_s: 5.0,
+            remaining_s: 3.25,
+            next: "relax".into(),
+            started_s: 1.0,
+            levels: vec![(Hand::Right, [0.0, 32.0, 64.0, 200.0, 0.0, 0.0, 0.0, 0.0])],
+            force: Some((39.5, Some(40.0))),
+        }
+    }
+
+    #[test]
+    fn the_terminal_view_redraws_in_place_with_a_bar_per_channel() {
+        let mut out = Vec::new();
+        let mut g = TerminalGuide::new(&mut out);
+        g.refresh(&view());
+        g.refresh(&view());
+        let s = String::from_utf8(out).unwrap();
+        // 4 text lines + 8 channel bars, then the second draw moves up over them.
+        assert_eq!(s.matches('\n').count(), 24);
+        assert_eq!(s.matches("\x1b[12A").count(), 1);
+        assert!(s.contains(">> NOW: squeeze    3.2 s left"), "{s}");
+        assert!(s.contains("right ch2 |##########..........|  32.0"), "{s}");
+        assert!(s.contains("right ch4 |####################| 200.0"), "{s}");
+        assert!(s.contains("force   39.5 N   target 40 N"), "{s}");
+    }
+
+    #[test]
+    fn the_line_view_prints_one_line_per_step() {
+        let mut out = Vec::new();
+        let mut g = LineGuide::new(&mut out);
+        g.step(&view());
+        g.refresh(&view());
+        let s = String::from_utf8(out).unwrap();
+        assert_eq!(
+            s,
+            "[    1.0 s] task 1/2 grip, step 2/3 (5.0 s): squeeze [target 40 N]; next: relax\n"
+        );
+    }
+}
