@@ -195,13 +195,16 @@ fn bad_record_arguments_are_clear_errors() {
     ];
     let e = run(&base);
     assert!(e.contains("no EMG source"), "{e}");
-    let e = run(&[&base[..], &["--myo", "/dev/ttyACM0"]].concat());
-    assert!(e.contains("not available in this build"), "{e}");
+    let e = run(&[&base[..], &["--myo", "/nonexistent/ttyACM9"]].concat());
+    assert!(
+        e.contains("/nonexistent/ttyACM9") && e.contains("plugged in"),
+        "{e}"
+    );
     let e = run(&[
         &base[..],
         &[
             "--myo",
-            "/dev/ttyACM0",
+            "/nonexistent/ttyACM9",
             "--godirect",
             "/nonexistent/hidraw9",
         ],
@@ -238,4 +241,66 @@ fn bad_record_arguments_are_clear_errors() {
         "--fast",
     ]);
     assert!(e.contains("subject id 'a/b'"), "{e}");
+}
+
+#[test]
+fn record_through_the_simulated_dongle_keeps_the_armbands_samples() {
+    use wristemg_acquire::sim::bled112::{SimBled112, SimConfig, emg_counts};
+    let path = wristemg_testkit::data_path(
+        "myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_2.dat",
+    );
+    let rec = wristemg_io::read_recording(&path, &Default::default()).unwrap();
+    let emg = emg_counts(&rec).unwrap();
+    let sim = SimBled112::start(SimConfig {
+        repeat: true,
+        ..SimConfig::new(emg.clone())
+    })
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let proto = protocol(
+        dir.path(),
+        &[(1.0, "neutral", "rest"), (1.0, "wrist_flexion", "hold")],
+    );
+    let out = dir.path().join("out");
+    let o = Command::new(BIN)
+        .args(["record", "--protocol"])
+        .arg(&proto)
+        .args(["--subject", "M0", "--hand", "right", "--out"])
+        .arg(&out)
+        .arg("--myo")
+        .arg(sim.path())
+        .output()
+        .unwrap();
+    sim.stop();
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r = read(&out.join("M0_right_grip.wemg"));
+    // Two seconds at 200 Hz, every row one of the armband's samples, in the recording's
+    // order with none skipped (the simulator plays the recording in a loop).
+    assert_eq!(r.len(), 400, "{:?}", r.quirks);
+    let row = |i: usize| -> Vec<i8> { r.emg.row(i).iter().map(|&v| v as i8).collect() };
+    for i in 0..r.len() {
+        assert!(
+            r.emg
+                .row(i)
+                .iter()
+                .all(|v| v.fract() == 0.0 && v.abs() <= 128.0),
+            "row {i} is not int8 counts: {:?}",
+            r.emg.row(i)
+        );
+    }
+    let start = (0..emg.len())
+        .find(|&k| {
+            (0..8).all(|c| emg[k][c] == row(0)[c])
+                && (0..8).all(|c| emg[(k + 1) % emg.len()][c] == row(1)[c])
+        })
+        .expect("the first rows are the armband's samples");
+    for i in 0..r.len() {
+        assert_eq!(row(i), emg[(start + i) % emg.len()].to_vec(), "row {i}");
+    }
+    assert_eq!(r.meta.hand, Hand::Right);
 }

@@ -9,6 +9,7 @@ use anyhow::{Context, Result, bail};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use wristemg_acquire::godirect::{GoDirect, GoDirectOptions, Hidraw};
+use wristemg_acquire::myo::{MyoConfig, MyoDriver};
 use wristemg_acquire::sim::emg::{Participant, SimEmg};
 use wristemg_acquire::sim::godirect::SimGoDirect;
 use wristemg_acquire::{AcqClock, Device};
@@ -85,12 +86,18 @@ pub struct Args {
     pub seed: u64,
 }
 
-/// Opens a Myo Armband through a BLED112 dongle on `port`, worn on `hand`.
-pub fn open_myo(port: &str, _hand: Hand, _clock: AcqClock) -> Result<Box<dyn Device>> {
-    bail!(
-        "--myo {port}: the Myo Armband driver is not available in this build yet; use \
-         --simulate to try the protocol"
-    )
+/// Opens a Myo Armband through a BLED112 dongle on `port`, worn on `hand`, stamping its
+/// samples with the session's `clock`: scan for the first armband advertising the Myo
+/// service, raw 200 Hz EMG, never sleep, reconnect on a lost link (the gap is marked).
+pub fn open_myo(port: &str, hand: Hand, clock: AcqClock) -> Result<Box<dyn Device>> {
+    let cfg = MyoConfig {
+        hand,
+        clock,
+        ..MyoConfig::default()
+    };
+    let d = MyoDriver::open(port, cfg)
+        .with_context(|| format!("--myo {port}: connecting to the Myo Armband ({hand} forearm)"))?;
+    Ok(Box::new(d))
 }
 
 fn open_godirect(path: &Path, period_ms: u32, clock: AcqClock) -> Result<Box<dyn Device>> {
