@@ -286,3 +286,42 @@ fn predict_csv_model_file_run_records_and_inspect_json_read_back_typed() {
             .all(|r| r.channels == 8 && r.rate_hz == 100.0)
     );
 }
+
+#[test]
+fn exhaustive_best_subsets_are_in_the_csv_and_explained_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("s.csv");
+    let p1 = data_path("wrist-effort-pilot/P1");
+    // Every 8th instance keeps the 255 subsets x 5 folds quick.
+    let out = ok(&[
+        "study",
+        "--task",
+        "gr",
+        s(&p1),
+        "--cv",
+        "blocked5",
+        "--channels",
+        "1",
+        "--fixed",
+        "",
+        "--exhaustive",
+        "--instance-stride",
+        "8",
+        "--csv",
+        s(&csv),
+    ]);
+    assert_eq!(out.matches("chosen on the test folds").count(), 1, "{out}");
+    let rows: Vec<StudyRow> = csv_rows(&csv);
+    let best: Vec<&StudyRow> = rows
+        .iter()
+        .filter(|r| r.set_kind == "best_subset")
+        .collect();
+    assert_eq!(best.len(), 8, "one best subset per size 1..8");
+    for (i, r) in best.iter().enumerate() {
+        assert_eq!(r.n_channels, i + 1);
+        assert_eq!(r.channels.split(' ').count(), i + 1, "{r:?}");
+        assert_eq!(r.metric, "accuracy_pct");
+        assert!(r.pca_components.is_none());
+    }
+    assert_eq!(best[7].channels, "1 2 3 4 5 6 7 8");
+}
