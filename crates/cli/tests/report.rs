@@ -117,10 +117,19 @@ fn the_report_of_a_real_study_loads_in_chromium_with_every_figure_and_no_network
     for name in ["fig4", "mrmr", "confusion_blocked5"] {
         for ext in ["svg", "png"] {
             let f = out.join(format!("{name}.{ext}"));
-            assert!(f.metadata().unwrap().len() > 1000, "{} missing", f.display());
+            assert!(
+                f.metadata().unwrap().len() > 1000,
+                "{} missing",
+                f.display()
+            );
         }
     }
-    for text in ["blocked5", "PCA components", "Settings", "envelope_cutoff_hz"] {
+    for text in [
+        "blocked5",
+        "PCA components",
+        "Settings",
+        "envelope_cutoff_hz",
+    ] {
         assert!(html.contains(text), "{text} missing from the page");
     }
 
@@ -174,7 +183,8 @@ fn study_report_writes_the_same_page_and_a_bad_extension_is_refused_before_the_s
         s(&out),
     ]);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert!(html.contains("loco") && html.contains("Confusion matrix"));
+    assert!(html.contains("loco") && html.contains("Confusion matrices"));
+    assert!(out.join("confusion_loco.png").exists() && out.join("fig4.svg").exists());
     let o = wristemg(&[
         "study",
         s(&data_path("wrist-effort-pilot/P1")),

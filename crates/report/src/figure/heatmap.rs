@@ -66,7 +66,8 @@ pub fn heatmap_figure(grid: &Grid, path: &Path) -> Result<FigureSummary, ReportE
         .fold(0.0, f64::max);
     let cell_w = (cell_text_w + 12.0).max(40.0);
     let cell_h = 34.0;
-    let left = MARGIN + AXIS_PX * 1.6 + row_w + 10.0;
+    let row_w = row_w.max(text_width(&grid.row_axis, AXIS_PX));
+    let left = MARGIN + row_w + 10.0;
     let need = left + nc as f64 * cell_w + MARGIN;
     let width = if need <= figure_width(1) {
         figure_width(1)
@@ -75,7 +76,8 @@ pub fn heatmap_figure(grid: &Grid, path: &Path) -> Result<FigureSummary, ReportE
     };
     let cell_w = cell_w.max(((width - left - MARGIN) / nc as f64).min(cell_w * 1.6));
     let (title, title_h) = title_lines(&grid.title, width);
-    let top = MARGIN + title_h + 6.0;
+    // The row axis's name heads the row names, above the grid.
+    let top = MARGIN + title_h + crate::layout::line_height(AXIS_PX) + 6.0;
     let grid_h = nr as f64 * cell_h;
     let height = top + grid_h + TICK_PX * 1.5 + AXIS_PX * 1.6 + MARGIN;
     let size = (width as u32, height.ceil() as u32);
@@ -144,10 +146,8 @@ pub fn heatmap_figure(grid: &Grid, path: &Path) -> Result<FigureSummary, ReportE
         .map_err(|m| s(&m))?;
         root.draw(&Text::new(
             grid.row_axis.clone(),
-            (MARGIN as i32, (top + grid_h / 2.0) as i32),
-            font(AXIS_PX)
-                .transform(FontTransform::Rotate270)
-                .pos(Pos::new(HPos::Center, VPos::Top)),
+            ((left - 8.0) as i32, (top - 4.0) as i32),
+            font(AXIS_PX).pos(Pos::new(HPos::Right, VPos::Bottom)),
         ))
         .map_err(|m| s(&m))?;
         Ok(vec![PanelSummary {

@@ -131,6 +131,15 @@ pub fn recording_figure(
         Vec::new()
     };
     let gestures = rec.labels.gesture.as_ref();
+    let gesture_names: Vec<&'static str> = Gesture::ALL
+        .iter()
+        .filter(|g| gestures.is_some_and(|l| l.contains(&Some(**g))))
+        .map(|g| g.name())
+        .collect();
+    let gesture_w = gesture_names
+        .iter()
+        .map(|n| text_width(&gesture_label(n), TICK_PX))
+        .fold(text_width("ch88", TICK_PX), f64::max);
     let force = rec.force.first();
 
     let width = figure_width(2);
@@ -212,7 +221,8 @@ pub fn recording_figure(
             a
         };
         let ch_labels: Vec<String> = (1..=ch).map(|c| format!("ch{c}")).collect();
-        let y_area = (text_width("ch8", TICK_PX) + AXIS_PX + 20.0) as u32;
+        // One y label area for every panel, so their time axes line up.
+        let y_area = (gesture_w + AXIS_PX + 30.0) as u32;
         let x_area = (TICK_PX + AXIS_PX + 20.0) as u32;
 
         // Raw EMG, one row per channel, channel 1 on top.
@@ -232,7 +242,8 @@ pub fn recording_figure(
             .map_err(|m| s(&m))?;
         let unit = if counts { "Myo counts" } else { "as recorded" };
         let desc = format!("raw EMG ({unit}, rows ±{half:.0})");
-        mesh_rows(&mut chart, &ch_labels, 2.0 * half, &desc).map_err(|m| s(&m))?;
+        mesh_rows(&mut chart, &desc).map_err(|m| s(&m))?;
+        row_labels(root, &chart, &ch_labels, |c| row(c)).map_err(|m| s(&m))?;
         mark_gaps(&mut chart, &gaps, y_range).map_err(|m| s(&m))?;
         for c in 0..ch {
             let pts = reduce(&t, |i| rec.emg.data[i * ch + c] + row(c));
@@ -266,7 +277,8 @@ pub fn recording_figure(
             .build_cartesian_2d(t0..t1, y_range.0..y_range.1)
             .map_err(|m| s(&m))?;
         let desc = format!("envelope ({unit}, rows 0..{env_max:.1})");
-        mesh_rows(&mut chart, &ch_labels, span, &desc).map_err(|m| s(&m))?;
+        mesh_rows(&mut chart, &desc).map_err(|m| s(&m))?;
+        row_labels(root, &chart, &ch_labels, |c| erow(c) + span * 0.3).map_err(|m| s(&m))?;
         mark_gaps(&mut chart, &gaps, y_range).map_err(|m| s(&m))?;
         for c in 0..ch {
             let pts = reduce(&t, |i| env.data[i * ch + c] + erow(c));
@@ -293,7 +305,7 @@ pub fn recording_figure(
             let mut chart = ChartBuilder::on(&area)
                 .margin_right(14)
                 .x_label_area_size(x_area)
-                .y_label_area_size(y_area + 30)
+                .y_label_area_size(y_area)
                 .build_cartesian_2d(t0..t1, lo..hi)
                 .map_err(|m| s(&m))?;
             mesh(&mut chart, &format!("{} ({})", f.name, f.unit)).map_err(|m| s(&m))?;
@@ -308,22 +320,14 @@ pub fn recording_figure(
         }
 
         // Labels: the gesture at each sample as a step line on a gesture axis.
-        let names: Vec<&'static str> = Gesture::ALL
-            .iter()
-            .filter(|g| gestures.is_some_and(|l| l.contains(&Some(**g))))
-            .map(|g| g.name())
-            .collect();
+        let names = &gesture_names;
         let labels: Vec<String> = names.iter().map(|n| gesture_label(n)).collect();
-        let label_w = labels
-            .iter()
-            .map(|l| text_width(l, TICK_PX))
-            .fold(text_width("ch8", TICK_PX), f64::max);
         let y_range = (-0.5, names.len().max(1) as f64 - 0.5);
         let area = next(LABEL_H);
         let mut chart = ChartBuilder::on(&area)
             .margin_right(14)
             .x_label_area_size(x_area)
-            .y_label_area_size(y_area.max((label_w + 16.0) as u32))
+            .y_label_area_size(y_area)
             .build_cartesian_2d(t0..t1, y_range.0..y_range.1)
             .map_err(|m| s(&m))?;
         let caption = if names.is_empty() {
@@ -415,8 +419,12 @@ fn panel(
 }
 
 fn mesh(chart: &mut Chart<'_, '_>, y_desc: &str) -> DrawResult {
+    let span = chart.y_range().end - chart.y_range().start;
+    let decimals = if span >= 10.0 { 0 } else { 2 };
     chart
         .configure_mesh()
+        .y_labels(5)
+        .y_label_formatter(&|v| format!("{v:.decimals$}"))
         .light_line_style(palette::GRID.mix(0.0))
         .bold_line_style(palette::GRID)
         .axis_style(palette::INK)
@@ -428,30 +436,45 @@ fn mesh(chart: &mut Chart<'_, '_>, y_desc: &str) -> DrawResult {
         .draw()
 }
 
-/// A mesh whose y ticks name the rows (row `i` from the top at `(n - 1 - i) * step`).
-fn mesh_rows(chart: &mut Chart<'_, '_>, rows: &[String], step: f64, y_desc: &str) -> DrawResult {
-    let n = rows.len();
+/// A mesh without y ticks (the rows are channels, named by [`row_labels`]).
+fn mesh_rows(chart: &mut Chart<'_, '_>, y_desc: &str) -> DrawResult {
     chart
         .configure_mesh()
-        .y_labels(4 * n + 1)
+        .y_labels(0)
+        .disable_y_mesh()
         .light_line_style(palette::GRID.mix(0.0))
         .bold_line_style(palette::GRID)
         .axis_style(palette::INK)
         .label_style(font(TICK_PX))
         .axis_desc_style(font(AXIS_PX))
         .x_label_formatter(&|v| format!("{v:.0}"))
-        .y_label_formatter(&|v| {
-            let r = v / step;
-            if (r - r.round()).abs() < 1e-6 && r.round() >= 0.0 {
-                let i = r.round() as usize;
-                (i < n).then(|| rows[n - 1 - i].clone()).unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
+        .y_label_formatter(&|_| String::new())
         .x_desc("time (s)")
         .y_desc(y_desc)
         .draw()
+}
+
+/// Writes each row's name left of the plot area at the height `at(row)` (data units).
+fn row_labels(
+    root: &Area<'_>,
+    chart: &Chart<'_, '_>,
+    names: &[String],
+    at: impl Fn(usize) -> f64,
+) -> Result<(), String> {
+    let x0 = chart.x_range().start;
+    for (c, name) in names.iter().enumerate() {
+        let (px, py) = chart.backend_coord(&(x0, at(c)));
+        root.draw(&Text::new(
+            name.clone(),
+            (px - 8, py),
+            font(TICK_PX).pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Right,
+                plotters::style::text_anchor::VPos::Center,
+            )),
+        ))
+        .map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }
 
 /// A mesh whose y ticks at 0, 1, ... name categories.
