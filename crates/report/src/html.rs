@@ -70,6 +70,11 @@ fn figure(
         reason: e.to_string(),
     })?;
     let png = dir.join(format!("{name}.png"));
+    // Shown at its design size (one CSS pixel per SVG pixel), so a column figure is not
+    // blown up to the page's width.
+    let width = output::parse_svg(&text)
+        .map(|t| t.size().width().round())
+        .unwrap_or(1080.0);
     let bytes =
         output::svg_to_png(&text, output::PNG_SCALE).map_err(|reason| ReportError::Draw {
             path: png.display().to_string(),
@@ -83,7 +88,7 @@ fn figure(
     files.push(png);
     let b64 = base64::engine::general_purpose::STANDARD.encode(&bytes);
     Ok(format!(
-        "<figure><img alt=\"{alt}\" src=\"data:image/png;base64,{b64}\">\
+        "<figure><img width=\"{width}\" alt=\"{alt}\" src=\"data:image/png;base64,{b64}\">\
          <figcaption>{cap} <span class=\"files\">(files: {name}.svg, {name}.png)</span></figcaption></figure>\n",
         alt = esc(caption),
         cap = esc(caption),

@@ -25,6 +25,9 @@ pub struct Args {
     pub read: ReadArgs,
 }
 
+/// One recording's predictions: the figure's title and each model's (name, rows).
+type Predictions = (String, Vec<(String, Vec<PredictionRow>)>);
+
 /// Reads a study JSON: every scheme's result (`schemes`) and the settings, if recorded.
 pub fn read_study(path: &Path) -> Result<(Vec<StudyResult>, Option<serde_json::Value>)> {
     let text =
@@ -41,7 +44,7 @@ pub fn read_study(path: &Path) -> Result<(Vec<StudyResult>, Option<serde_json::V
             path.display(),
             match e.path().to_string().as_str() {
                 "." => String::new(),
-                p => format!("{p}"),
+                p => p.to_string(),
             },
             e.inner()
         )
@@ -78,7 +81,7 @@ pub fn run(args: Args) -> Result<()> {
         models.push((p.clone(), m));
     }
     // Predictions per recording: (title, [(model name, rows)]).
-    let mut predictions: Vec<(String, Vec<(String, Vec<PredictionRow>)>)> = Vec::new();
+    let mut predictions: Vec<Predictions> = Vec::new();
     for rec_path in &args.recording {
         let mut runs = Vec::new();
         let mut task_name = "";
@@ -120,7 +123,7 @@ fn write(
     results: &[StudyResult],
     settings: Option<serde_json::Value>,
     source: &str,
-    predictions: &[(String, Vec<(String, Vec<PredictionRow>)>)],
+    predictions: &[Predictions],
     dir: &Path,
 ) -> Result<PathBuf> {
     let input = wristemg_report::ReportInput {

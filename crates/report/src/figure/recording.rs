@@ -243,7 +243,7 @@ pub fn recording_figure(
         let unit = if counts { "Myo counts" } else { "as recorded" };
         let desc = format!("raw EMG ({unit}, rows ±{half:.0})");
         mesh_rows(&mut chart, &desc).map_err(|m| s(&m))?;
-        row_labels(root, &chart, &ch_labels, |c| row(c)).map_err(|m| s(&m))?;
+        row_labels(root, &chart, &ch_labels, row).map_err(|m| s(&m))?;
         mark_gaps(&mut chart, &gaps, y_range).map_err(|m| s(&m))?;
         for c in 0..ch {
             let pts = reduce(&t, |i| rec.emg.data[i * ch + c] + row(c));

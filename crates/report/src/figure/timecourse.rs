@@ -323,11 +323,7 @@ fn draw_gr(
             .x_desc("time (s)")
             .draw()
             .map_err(|e| s(&e))?;
-        for seg in segments(run.rows.iter().map(|p| (p.t_s, level(p.label.as_ref())))) {
-            chart
-                .draw_series(LineSeries::new(seg, TRUTH.stroke_width(3)))
-                .map_err(|e| s(&e))?;
-        }
+        // Dots first, the label line over them: where they agree both stay visible.
         let colour = MODEL_COLOURS[i % 4];
         let marker = MODEL_MARKERS[i % 4];
         for p in run.rows {
@@ -335,6 +331,11 @@ fn draw_gr(
                 let (x, y) = chart.backend_coord(&(p.t_s, l));
                 draw_marker(root, (f64::from(x), f64::from(y)), marker, colour, 2.5)?;
             }
+        }
+        for seg in segments(run.rows.iter().map(|p| (p.t_s, level(p.label.as_ref())))) {
+            chart
+                .draw_series(LineSeries::new(seg, TRUTH.stroke_width(3)))
+                .map_err(|e| s(&e))?;
         }
         panels.push(PanelSummary {
             title: gr_caption(run),
