@@ -48,6 +48,9 @@ pub struct ReportSummary {
     pub figures: Vec<PathBuf>,
 }
 
+/// Most classes a confusion matrix may have.
+const MAX_CLASSES: usize = 64;
+
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -273,6 +276,17 @@ pub fn write_report(input: &ReportInput<'_>, dir: &Path) -> Result<ReportSummary
                 }
             }
             let m = classes.len();
+            // The classes come from the study file: check their number before the m x m
+            // table is allocated (GR has at most seven gestures).
+            if m > MAX_CLASSES {
+                return Err(ReportError::Empty {
+                    what: "confusion matrix",
+                    reason: format!(
+                        "scheme {}: field confusion_by_set.classes names {m} classes, expected at most {MAX_CLASSES}",
+                        r.cv
+                    ),
+                });
+            }
             let mut counts = vec![0u64; m * m];
             for s in &r.per_subject {
                 if let Some(c) = s.confusion_by_set.get(&set) {

@@ -36,7 +36,7 @@ fn times(rec: &Recording) -> Vec<f64> {
     }
 }
 
-/// Gaps in the timestamps: (start, end) times of each step above [`GAP_FACTOR`] × median.
+/// Gaps in the timestamps: (start, end) times of each step above 3 × the median step.
 pub fn time_gaps(t: &[f64]) -> Vec<(f64, f64)> {
     let mut steps: Vec<f64> = t
         .windows(2)
