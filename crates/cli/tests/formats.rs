@@ -45,6 +45,7 @@ struct StudyJson {
     data: serde_json::Value,
     schemes: Vec<serde_json::Value>,
     notes: BTreeMap<String, String>,
+    settings: serde_json::Value,
 }
 
 #[derive(Debug, Deserialize)]

@@ -183,7 +183,8 @@ fn study_report_writes_the_same_page_and_a_bad_extension_is_refused_before_the_s
         s(&out),
     ]);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert!(html.contains("loco") && html.contains("Confusion matrix"));
+    assert!(html.contains("loco") && html.contains("Confusion matrices"));
+    assert!(out.join("confusion_loco.png").exists() && out.join("fig4.svg").exists());
     let o = wristemg(&[
         "study",
         s(&data_path("wrist-effort-pilot/P1")),

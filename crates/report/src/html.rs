@@ -48,6 +48,9 @@ pub struct ReportSummary {
     pub figures: Vec<PathBuf>,
 }
 
+/// Most classes a confusion matrix may have.
+const MAX_CLASSES: usize = 64;
+
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -70,6 +73,11 @@ fn figure(
         reason: e.to_string(),
     })?;
     let png = dir.join(format!("{name}.png"));
+    // Shown at its design size (one CSS pixel per SVG pixel), so a column figure is not
+    // blown up to the page's width.
+    let width = output::parse_svg(&text)
+        .map(|t| t.size().width().round())
+        .unwrap_or(1080.0);
     let bytes =
         output::svg_to_png(&text, output::PNG_SCALE).map_err(|reason| ReportError::Draw {
             path: png.display().to_string(),
@@ -83,7 +91,7 @@ fn figure(
     files.push(png);
     let b64 = base64::engine::general_purpose::STANDARD.encode(&bytes);
     Ok(format!(
-        "<figure><img alt=\"{alt}\" src=\"data:image/png;base64,{b64}\">\
+        "<figure><img width=\"{width}\" alt=\"{alt}\" src=\"data:image/png;base64,{b64}\">\
          <figcaption>{cap} <span class=\"files\">(files: {name}.svg, {name}.png)</span></figcaption></figure>\n",
         alt = esc(caption),
         cap = esc(caption),
@@ -268,6 +276,17 @@ pub fn write_report(input: &ReportInput<'_>, dir: &Path) -> Result<ReportSummary
                 }
             }
             let m = classes.len();
+            // The classes come from the study file: check their number before the m x m
+            // table is allocated (GR has at most seven gestures).
+            if m > MAX_CLASSES {
+                return Err(ReportError::Empty {
+                    what: "confusion matrix",
+                    reason: format!(
+                        "scheme {}: field confusion_by_set.classes names {m} classes, expected at most {MAX_CLASSES}",
+                        r.cv
+                    ),
+                });
+            }
             let mut counts = vec![0u64; m * m];
             for s in &r.per_subject {
                 if let Some(c) = s.confusion_by_set.get(&set) {
