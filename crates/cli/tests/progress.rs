@@ -71,3 +71,47 @@ fn a_pipe_or_quiet_gets_no_bar() {
     assert!(!shown.contains("fits") && !shown.contains("[="), "{shown}");
     assert!(shown.contains("blocked5 accuracy %"), "{shown}");
 }
+
+#[test]
+fn a_replay_at_full_speed_counts_its_samples_on_a_terminal_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let gr = dir.path().join("gr.json");
+    let bin = std::path::PathBuf::from(env!("CARGO_BIN_EXE_wristemg"));
+    let o = wristemg_testkit::data::p1_gr_train(&bin, &gr)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let source = format!(
+        "replay:{}",
+        wristemg_testkit::data::p1_recording("dynamic").display()
+    );
+    let sink = format!("csv:{}", dir.path().join("run.csv").display());
+    let args = [
+        "run",
+        "--gr-model",
+        s(&gr),
+        "--source",
+        &source,
+        "--sink",
+        &sink,
+        "--speed",
+        "max",
+    ];
+    let shown = on_a_terminal(&args);
+    assert!(
+        shown.contains("replay") && shown.contains("samples"),
+        "{shown}"
+    );
+    assert!(shown.contains("[="), "the bar itself:\n{shown}");
+    let o = wristemg(&args);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let err = common::stderr(&o);
+    assert!(
+        !err.contains("[=") && !err.contains("left"),
+        "piped stderr:\n{err}"
+    );
+    let mut quiet = args.to_vec();
+    quiet.push("--quiet");
+    let shown = on_a_terminal(&quiet);
+    assert!(!shown.contains("[="), "{shown}");
+}

@@ -1,4 +1,5 @@
-//! Progress bars on stderr for the commands that take a while (`study`, `train`, `demo`).
+//! Progress bars on stderr for the commands that take a while (`study`, `train`, `demo`,
+//! `run` replaying at full speed).
 //!
 //! The library reports steps through [`wristemg_pipeline::Progress`]; this draws them with
 //! indicatif, with the time left, only when stderr is a terminal (indicatif's stderr target
@@ -22,16 +23,28 @@ pub struct QuietArg {
 #[derive(Debug)]
 pub struct Bar {
     enabled: bool,
+    unit: &'static str,
     bar: Mutex<Option<ProgressBar>>,
 }
 
 impl Bar {
     /// A bar that draws when stderr is a terminal and `quiet` is off.
     pub fn new(quiet: QuietArg) -> Self {
+        Self::counting(quiet, "fits")
+    }
+
+    /// The same, counting `unit` (e.g. "samples" for a replay) instead of model fits.
+    pub fn counting(quiet: QuietArg, unit: &'static str) -> Self {
         Self {
             enabled: !quiet.quiet && std::io::stderr().is_terminal(),
+            unit,
             bar: Mutex::new(None),
         }
+    }
+
+    /// True when the bar draws (stderr is a terminal and `--quiet` is off).
+    pub fn enabled(&self) -> bool {
+        self.enabled
     }
 
     /// Clears the bar from the terminal (before the command prints its results).
@@ -49,9 +62,10 @@ impl Progress for Bar {
         }
         let b = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
         b.set_style(
-            ProgressStyle::with_template(
-                "{msg:<20} [{bar:40}] {pos}/{len} fits, {elapsed} elapsed, about {eta} left",
-            )
+            ProgressStyle::with_template(&format!(
+                "{{msg:<20}} [{{bar:40}}] {{pos}}/{{len}} {}, {{elapsed}} elapsed, about {{eta}} left",
+                self.unit
+            ))
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
         );

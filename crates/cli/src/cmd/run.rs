@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::Hand;
-use wristemg_pipeline::{Model, Task};
+use wristemg_pipeline::{Model, Progress, Task};
 use wristemg_stream::sink::{CsvSink, JsonLinesSink, RecordSink, UdpSink};
 use wristemg_stream::source::{
     FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
@@ -53,6 +53,10 @@ pub struct Args {
     /// fast), or `max` as fast as the engine takes them (lossless for replay).
     #[arg(long, default_value = "1", value_name = "1|max|FACTOR")]
     pub speed: String,
+    /// With `--speed max` on a replay, a progress bar counts the samples on stderr when it
+    /// is a terminal; `--quiet` turns it off.
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
     /// Controller configuration (TOML, see crates/control/controller.example.toml). Default:
     /// the built-in defaults with `sample_rate_hz` set to the source's rate.
     #[arg(long, value_name = "TOML")]
@@ -212,9 +216,37 @@ fn build_source(
                 v.truncate(usize::try_from(n).unwrap_or(usize::MAX));
                 replay = ReplaySource::new(v, speed);
             }
+            // At full speed a replay can take a while: a bar counts its samples (drawn only
+            // on a terminal, never with --quiet), ticked from the source thread so the
+            // engine never waits on it.
+            let bar = super::progress::Bar::counting(args.quiet, "samples");
+            let source: Box<dyn Source> = if speed.is_none() && bar.enabled() {
+                let samples = replay.samples().to_vec();
+                bar.begin("replay", samples.len() as u64);
+                let mut it = samples.into_iter();
+                let mut n = 0u64;
+                Box::new(FnSource::new(
+                    move || match it.next() {
+                        Some(s) => {
+                            n += 1;
+                            if n % 256 == 0 {
+                                bar.advance(256);
+                            }
+                            Some(s)
+                        }
+                        None => {
+                            bar.finish();
+                            None
+                        }
+                    },
+                    None,
+                ))
+            } else {
+                Box::new(replay)
+            };
             BuiltSource {
                 lossless: speed.is_none(),
-                source: Box::new(replay),
+                source,
                 rate_hz: rec.rate_hz,
                 channels: Some(rec.channels()),
                 what: format!(
