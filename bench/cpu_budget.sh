@@ -11,7 +11,8 @@
 # over the recording, so loading the models, reading the file and printing cancel out, and
 # the difference divided by the pass's samples is the cost of one sample: the input checks,
 # both models' envelope, features, standardiser, PCA, KNN and tree, the controller, and the
-# engine's two clock reads and latency record per sample. Models: GR from P1's static holds
+# engine's two clock reads and latency record per sample. The watchdog is raised to 10 min:
+# under valgrind or qemu on a busy machine a sample can arrive more than 100 ms late. Models: GR from P1's static holds
 # (pilot), FE from grip-force v2, trained with the x86 binary, channels {2,5,8} or all 8.
 # The pilot file is logged at about 100 Hz, so the chain computes on every sample: the
 # figure is the cost of one 100 Hz chain step. (From a 200 Hz Myo stream the chain computes
@@ -47,7 +48,7 @@ done
 # count ARCH CHANNELS REPEAT: instructions of one whole `bench latency` run.
 count() {
   local args=(bench latency --gr-model "$OUT/gr$2.json" --fe-model "$OUT/fe$2.json"
-    --recording "$pilot" --repeat "$3")
+    --recording "$pilot" --repeat "$3" --watchdog-ms 600000)
   if [ "$1" = x86 ]; then
     valgrind --tool=callgrind --callgrind-out-file=/dev/null "$X86" "${args[@]}" \
       >"$OUT/bench.out" 2>"$OUT/count.err"

@@ -77,6 +77,10 @@ pub struct LatencyArgs {
     /// Seed of the simulated subject and recordings.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The controller's watchdog, ms (as `watchdog_ms` in the controller file). Raise it to
+    /// count instructions under valgrind or qemu, where a sample can take longer than 100 ms.
+    #[arg(long, default_value_t = 100.0, value_name = "MS")]
+    pub watchdog_ms: f64,
     #[command(flatten)]
     pub read: ReadArgs,
 }
@@ -149,6 +153,12 @@ fn latency(args: LatencyArgs) -> Result<()> {
     if args.repeat == 0 {
         bail!("--repeat 0: expected at least one timed pass");
     }
+    if !(args.watchdog_ms.is_finite() && args.watchdog_ms > 0.0) {
+        bail!(
+            "--watchdog-ms {}: expected a period > 0 ms",
+            args.watchdog_ms
+        );
+    }
     let (gr, fe, sim_recs) = if args.gr_model.is_none() && args.fe_model.is_none() {
         if !(1..=8).contains(&args.channels) {
             bail!("--channels {}: expected 1..=8", args.channels);
@@ -214,6 +224,7 @@ fn latency(args: LatencyArgs) -> Result<()> {
     let (gr_m, fe_m) = chain_models(gr, fe, rate, 1.0)?;
     let ctl = Controller::new(ControllerConfig {
         sample_rate_hz: rate,
+        watchdog_ms: args.watchdog_ms,
         ..ControllerConfig::default()
     })?;
     // No clipping faults: a faulted controller skips its torque path and would flatter the
