@@ -70,6 +70,8 @@ fn run_loop_allocations_do_not_grow_with_samples() {
         assert_eq!(rep.samples, n as u64);
         a
     };
+    // The first run in a process installs the engine's panic hook (one allocation, once).
+    count(100);
     let small = count(2_000);
     let large = count(20_000);
     assert_eq!(
