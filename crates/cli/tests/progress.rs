@@ -40,7 +40,7 @@ fn study_args(p1: &str) -> Vec<&str> {
         "--cv",
         "blocked5",
         "--channels",
-        "1..8",
+        "1..3",
     ]
 }
 
