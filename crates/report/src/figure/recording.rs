@@ -389,8 +389,16 @@ pub fn recording_figure(
     })
 }
 
-fn label_source(rec: &Recording) -> String {
-    format!("{:?}", rec.labels.source).to_lowercase()
+/// Where the labels came from, in words for the axis title.
+fn label_source(rec: &Recording) -> &'static str {
+    use wristemg_core::LabelSource as L;
+    match rec.labels.source {
+        L::None => "none",
+        L::FileName => "from the file name",
+        L::ProtocolTiming => "protocol timing",
+        L::Onset => "onset detection",
+        L::Stored => "stored in the file",
+    }
 }
 
 type Chart<'a, 'b> = ChartContext<
