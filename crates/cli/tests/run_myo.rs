@@ -216,3 +216,71 @@ fn a_bad_myo_spec_is_a_usage_error_naming_the_accepted_forms() {
         "{err}"
     );
 }
+
+#[test]
+fn a_myo_that_goes_silent_while_connected_latches_stalled_with_zero_torque() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    let (gr, fe) = train(dir.path());
+    let path = data_path("myo-armband-dataset/PreTrainingDataset/Male0/training0/classe_2.dat");
+    let rec = wristemg_io::read_recording(&path, &Default::default()).unwrap();
+    // Not repeating: after the recording's last notification the armband stays connected
+    // and sends nothing more, as one whose EMG stream stopped.
+    let sim = SimBled112::start(SimConfig::new(emg_counts(&rec).unwrap())).unwrap();
+    let mut child = Command::new(bin())
+        .args(["run", "--gr-model"])
+        .arg(&gr)
+        .arg("--fe-model")
+        .arg(&fe)
+        .arg("--source")
+        .arg(format!("myo:{}@right", sim.path()))
+        .arg("--enable")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<Value>();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            let v: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
+            if tx.send(v).is_err() {
+                break;
+            }
+        }
+    });
+    let t0 = Instant::now();
+    let mut recs = Vec::new();
+    let fault = loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no stalled fault within 60 s; {} records",
+            recs.len()
+        );
+        match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(v) => {
+                let stalled = v["fault"] == "stalled";
+                recs.push(v);
+                if stalled {
+                    break recs.len() - 1;
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(e) => panic!("the run ended without a stalled fault: {e}"),
+        }
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    sim.stop();
+    let samples = recs.iter().filter(|r| r["event"] == "sample").count();
+    // Every sample the armband sent arrived before the silence was noticed.
+    assert_eq!(samples, rec.len() / 2 * 2, "samples before the stall");
+    assert!(
+        recs[..fault].iter().any(|r| r["state"] == "active"),
+        "the controller was active before the silence"
+    );
+    let r = &recs[fault];
+    assert_eq!(r["torque_nm"].as_f64(), Some(0.0), "{r}");
+    assert_eq!(r["state"], "fault", "{r}");
+}
