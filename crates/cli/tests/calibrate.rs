@@ -131,4 +131,31 @@ fn a_calibration_from_another_recording_replaces_the_constants_and_the_run_uses_
         e.contains("bad.json has 2 channels, the model takes 8"),
         "{e}"
     );
+
+    // A zero or non-finite constant would divide the envelope into infinities: refused
+    // before the run starts, naming the element.
+    for (value, shown) in [
+        (serde_json::json!(0.0), "0"),
+        (serde_json::json!(-1.0), "-1"),
+    ] {
+        let mut bad = c.clone();
+        bad["scales"][3] = value;
+        std::fs::write(&badp, bad.to_string()).unwrap();
+        let o = Command::new(BIN)
+            .args(["run", "--gr-model"])
+            .arg(&model)
+            .arg("--calibration")
+            .arg(&badp)
+            .args(["--source", "sim"])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1));
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains("scales[3]")
+                && e.contains(&format!("{shown} is not a positive finite number")),
+            "{e}"
+        );
+        assert!(o.stdout.is_empty(), "no record before the refusal");
+    }
 }
