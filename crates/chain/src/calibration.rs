@@ -152,7 +152,12 @@ impl Calibration {
                  (compute it with `wristemg calibrate --model` of this model)"
             ));
         }
-        let trained = model.fitted.scales.clone();
+        // A model calibrated before keeps the constants it was trained with, not the
+        // previous wearer's.
+        let trained = match &model.calibration {
+            Some(prev) => prev.trained_scales.clone(),
+            None => model.fitted.scales.clone(),
+        };
         let mut new = Vec::with_capacity(trained.len());
         for &c in &model.fitted.channels {
             let Some(&s) = self.scales.get(c) else {

@@ -159,3 +159,90 @@ fn a_calibration_from_another_recording_replaces_the_constants_and_the_run_uses_
         assert!(o.stdout.is_empty(), "no record before the refusal");
     }
 }
+
+#[test]
+fn model_out_writes_the_calibrated_model_which_names_its_calibration_and_runs_the_same() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("gr.json");
+    let o = Command::new(BIN)
+        .args(["train", "--task", "gr"])
+        .arg(data_path("wrist-effort-pilot/P1"))
+        .args(["--channels", "2,5,8", "--cv", "none", "--out"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let trained: Vec<f64> = serde_json::from_value(
+        serde_json::from_slice::<Value>(&std::fs::read(&model).unwrap()).unwrap()["fitted"]
+            ["scales"]
+            .clone(),
+    )
+    .unwrap();
+
+    let cal = dir.path().join("cal.json");
+    let calibrated = dir.path().join("gr-cal.json");
+    let calibrate = |cal: &Path, out: &Path| {
+        Command::new(BIN)
+            .arg("calibrate")
+            .arg(p1("dynamic"))
+            .arg("--model")
+            .arg(&model)
+            .arg("--out")
+            .arg(cal)
+            .arg("--model-out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let o = calibrate(&cal, &calibrated);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        out.contains("gr-cal.json: the gr model with calibration"),
+        "{out}"
+    );
+
+    let m: Value = serde_json::from_slice(&std::fs::read(&calibrated).unwrap()).unwrap();
+    let c: Value = serde_json::from_slice(&std::fs::read(&cal).unwrap()).unwrap();
+    let scales: Vec<f64> = serde_json::from_value(c["scales"].clone()).unwrap();
+    let applied = &m["calibration"];
+    assert_eq!(applied["file"], cal.display().to_string());
+    assert_eq!(applied["subject"], "P1");
+    assert_eq!(applied["sha256"].as_str().unwrap().len(), 64);
+    let kept: Vec<f64> = serde_json::from_value(applied["trained_scales"].clone()).unwrap();
+    assert_eq!(
+        kept, trained,
+        "the trained constants are kept beside the new ones"
+    );
+    let now: Vec<f64> = serde_json::from_value(m["fitted"]["scales"].clone()).unwrap();
+    assert_eq!(now, vec![scales[1], scales[4], scales[7]]);
+
+    // The written model runs as the trained model with `--calibration` does.
+    let rec = p1("dynamic");
+    let (from_file, _) = gestures(&calibrated, None, &rec);
+    let (from_flag, _) = gestures(&model, Some(&cal), &rec);
+    assert!(!from_file.is_empty());
+    assert_eq!(from_file, from_flag);
+
+    // Calibrating the calibrated model again still records the constants it was trained
+    // with, not the previous wearer's.
+    let (_, log) = gestures(&calibrated, Some(&cal), &rec);
+    assert!(
+        log.contains(&format!("(trained Some({trained:?}))")),
+        "{log}"
+    );
+
+    // Nothing is overwritten: an existing --model-out is refused before anything is written.
+    let cal2 = dir.path().join("cal2.json");
+    let o = calibrate(&cal2, &calibrated);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("gr-cal.json exists already") && e.contains("--model-out"),
+        "{e}"
+    );
+    assert!(
+        !cal2.exists(),
+        "the calibration file was not written either"
+    );
+}

@@ -29,18 +29,38 @@ pub struct Args {
     /// The wearer's id (default: the recordings' subject).
     #[arg(long, value_name = "ID")]
     pub subject: Option<String>,
+    /// Also write `--model` with this calibration applied, as a model file of its own
+    /// (refused if it exists): its `calibration` field names the calibration file, its
+    /// SHA-256 and the trained constants it replaced, so the file says what it carries.
+    #[arg(long, value_name = "FILE", requires = "model")]
+    pub model_out: Option<PathBuf>,
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    if args.out.exists() {
-        bail!(
-            "{} exists already: choose another --out (nothing is overwritten)",
-            args.out.display()
-        );
+    for (flag, out) in [
+        ("--out", Some(&args.out)),
+        ("--model-out", args.model_out.as_ref()),
+    ] {
+        if let Some(out) = out
+            && out.exists()
+        {
+            bail!(
+                "{} exists already: choose another {flag} (nothing is overwritten)",
+                out.display()
+            );
+        }
     }
-    let pre = match &args.model {
-        Some(p) => wristemg_stream::load_model(p)?.config.preprocess,
+    if args.model_out.is_some() && args.model_out.as_ref() == Some(&args.out) {
+        bail!("--out and --model-out name the same file");
+    }
+    let model = args
+        .model
+        .as_deref()
+        .map(wristemg_stream::load_model)
+        .transpose()?;
+    let pre = match &model {
+        Some(m) => m.config.preprocess.clone(),
         None => ChainConfig::default().preprocess,
     };
     let mut cols: Vec<Vec<f64>> = Vec::new();
@@ -113,5 +133,20 @@ pub fn run(args: Args) -> Result<()> {
             .collect::<Vec<_>>()
             .join(" ")
     );
+    if let (Some(mut model), Some(out)) = (model, &args.model_out) {
+        // Read the calibration back as `run --calibration` would, so the recorded checksum
+        // is the file's as written.
+        let (cal, sha) = Calibration::load(&args.out).map_err(anyhow::Error::msg)?;
+        let file = args.out.display().to_string();
+        cal.apply(&mut model, &file, &sha)
+            .map_err(anyhow::Error::msg)?;
+        model.save(out)?;
+        outln!(
+            "wrote {}: the {} model with calibration {file} (sha256 {}) applied",
+            out.display(),
+            model.task.name(),
+            &sha[..12]
+        );
+    }
     Ok(())
 }
