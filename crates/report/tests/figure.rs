@@ -289,3 +289,28 @@ fn fe_timecourse_reports_each_models_rmse_and_refuses_mixed_runs() {
     assert!(e.to_string().contains("mixed"), "{e}");
     assert!(timecourse_figure(&[], "x", &path).is_err());
 }
+
+#[test]
+fn a_single_subject_is_drawn_once_under_its_name_not_hidden_under_the_mean() {
+    let dir = tempfile_dir();
+    let path = dir.join("one.svg");
+    let results = [result(
+        "gr",
+        "blocked5",
+        true,
+        r#"{"1": 0.3, "2": 0.6, "3": 0.7}"#,
+        r#"{"{2,5,8}": 0.65}"#,
+        &[("P1", r#"{"1": 0.3, "2": 0.6, "3": 0.7}"#)],
+    )];
+    let summary = channel_figure(&results, &path).unwrap();
+    assert_eq!(summary.panels[0].lines, ["P1"]);
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        !svg.contains("mean of subjects"),
+        "no mean with one subject"
+    );
+    assert!(svg.contains("channels {2,5,8}") && !svg.contains("{2,5,8}, mean"));
+    // One data line in all (the thick one), not a thin subject line under a thick mean.
+    assert_eq!(polylines(&svg, "3").len(), 1);
+    assert_eq!(polylines(&svg, "2").len(), 0, "no thin subject line");
+}

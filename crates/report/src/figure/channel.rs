@@ -156,6 +156,7 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
         captions.iter().map(Vec::len).max().unwrap_or(1) as f64 * line_height(CAPTION_PX) + 4.0;
     let row_h = caption_h + CHART_H;
     let entries = legend_entries(&data[0]);
+    let single_subject = subject_names(&data[0]).len() == 1;
     let (legend_pos, legend_h) = legend_layout(&entries, width - 2.0 * MARGIN);
     let panels_top = MARGIN + title_h;
     let legend_top = panels_top + rows as f64 * row_h + 8.0;
@@ -189,8 +190,8 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
                     (x0 as u32, (y0 + caption_h) as u32),
                     (panel_w as u32, CHART_H as u32),
                 );
-                let summary =
-                    draw_panel(root, &area, q, d, k_max, (y_min, y_max)).map_err(|m| e(&m))?;
+                let summary = draw_panel(root, &area, q, d, k_max, (y_min, y_max), single_subject)
+                    .map_err(|m| e(&m))?;
                 panels.push(PanelSummary {
                     title: caption(res),
                     metric: q.name(),
@@ -266,8 +267,8 @@ fn subject_style(i: usize, n: usize) -> Swatch {
     }
 }
 
-fn legend_entries(row: &[PanelData]) -> Vec<LegendEntry> {
-    // Subjects by name over all schemes, in first-seen order.
+/// The subjects by name over all schemes of a row, in first-seen order.
+fn subject_names(row: &[PanelData]) -> Vec<&str> {
     let mut names: Vec<&str> = Vec::new();
     for d in row {
         for (n, _) in &d.subjects {
@@ -276,8 +277,26 @@ fn legend_entries(row: &[PanelData]) -> Vec<LegendEntry> {
             }
         }
     }
+    names
+}
+
+fn legend_entries(row: &[PanelData]) -> Vec<LegendEntry> {
+    let names = subject_names(row);
     let mut out = Vec::new();
-    if names.len() > MAX_NAMED_SUBJECTS {
+    // One subject: its line is the mean, so it is drawn once, as the thick black line under
+    // the subject's name (a thin line under the mean would be hidden by it).
+    let single = names.len() == 1;
+    if single {
+        out.push(LegendEntry {
+            label: names[0].to_string(),
+            swatch: Swatch {
+                colour: palette::BLACK,
+                line: 3,
+                dash: None,
+                marker: Some(Marker::Circle),
+            },
+        });
+    } else if names.len() > MAX_NAMED_SUBJECTS {
         out.push(LegendEntry {
             label: format!("{} subjects, one line each", names.len()),
             swatch: subject_style(0, names.len()),
@@ -290,15 +309,17 @@ fn legend_entries(row: &[PanelData]) -> Vec<LegendEntry> {
             });
         }
     }
-    out.push(LegendEntry {
-        label: "mean of subjects".into(),
-        swatch: Swatch {
-            colour: palette::BLACK,
-            line: 3,
-            dash: None,
-            marker: Some(Marker::Circle),
-        },
-    });
+    if !single {
+        out.push(LegendEntry {
+            label: "mean of subjects".into(),
+            swatch: Swatch {
+                colour: palette::BLACK,
+                line: 3,
+                dash: None,
+                marker: Some(Marker::Circle),
+            },
+        });
+    }
     let mut fixed: Vec<&str> = Vec::new();
     for d in row {
         for (l, ..) in &d.markers {
@@ -309,7 +330,11 @@ fn legend_entries(row: &[PanelData]) -> Vec<LegendEntry> {
     }
     for l in fixed {
         out.push(LegendEntry {
-            label: format!("channels {l}, mean"),
+            label: if single {
+                format!("channels {l}")
+            } else {
+                format!("channels {l}, mean")
+            },
             swatch: Swatch {
                 colour: palette::VERMILION,
                 line: 0,
@@ -330,6 +355,7 @@ fn draw_panel(
     d: &PanelData,
     k_max: f64,
     (y_min, y_max): (f64, f64),
+    single_subject: bool,
 ) -> Result<PanelSummary, String> {
     let s = |e: &dyn std::fmt::Display| e.to_string();
     let mut chart = ChartBuilder::on(area)
@@ -360,7 +386,15 @@ fn draw_panel(
         .map_err(|e| s(&e))?;
     let n = d.subjects.len();
     let mut lines = Vec::new();
-    for (i, (name, pts)) in d.subjects.iter().enumerate() {
+    // With one subject in the whole figure the mean is that subject's line: draw it once
+    // (below, in black, under the subject's name).
+    let single = single_subject && n == 1;
+    let shown = if single {
+        &d.subjects[..0]
+    } else {
+        &d.subjects[..]
+    };
+    for (i, (name, pts)) in shown.iter().enumerate() {
         let st = subject_style(i, n);
         let style = st.colour.stroke_width(st.line);
         match st.dash {
@@ -396,7 +430,10 @@ fn draw_panel(
             5.0,
         )?;
     }
-    lines.push("mean".into());
+    lines.push(match &d.subjects[..] {
+        [(name, _)] if single => name.clone(),
+        _ => "mean".into(),
+    });
     for (_, x, y) in &d.markers {
         let (px, py) = chart.backend_coord(&(*x, *y));
         draw_marker(
