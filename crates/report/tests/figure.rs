@@ -264,7 +264,7 @@ fn fe_timecourse_reports_each_models_rmse_and_refuses_mixed_runs() {
             rows: &a,
         },
         Run {
-            name: "fe3".into(),
+            name: "fe (3 channels)".into(),
             rows: &b,
         },
     ];
@@ -272,7 +272,11 @@ fn fe_timecourse_reports_each_models_rmse_and_refuses_mixed_runs() {
     assert_eq!(fig.panels.len(), 1);
     assert_eq!(
         fig.panels[0].lines,
-        ["measured", "fe8 (RMSE 0.100)", "fe3 (RMSE 0.000)"]
+        [
+            "measured",
+            "fe8 (RMSE 0.100)",
+            "fe (3 channels, RMSE 0.000)"
+        ]
     );
     let gr = [row(0, Some("neutral"), None, None, None)];
     let mixed = [

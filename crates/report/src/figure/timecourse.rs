@@ -251,7 +251,13 @@ fn fe_label(run: &Run<'_>) -> String {
         run.name.clone()
     } else {
         let mse = pairs.iter().map(|(a, b)| (a - b).powi(2)).sum::<f64>() / pairs.len() as f64;
-        format!("{} (RMSE {:.3})", run.name, mse.sqrt())
+        let rmse = format!("RMSE {:.3}", mse.sqrt());
+        // A name that ends in its own parenthesis ("fe (3 channels)") takes the error
+        // inside it, not in a second pair of brackets.
+        match run.name.strip_suffix(')') {
+            Some(open) if open.contains('(') => format!("{open}, {rmse})"),
+            _ => format!("{} ({rmse})", run.name),
+        }
     }
 }
 
