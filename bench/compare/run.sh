@@ -39,7 +39,7 @@ if [ "$want_libemg" = 1 ]; then
   fi
   if "$libemg_venv/bin/pip" install -q --disable-pip-version-check libemg==2.0.3 \
       > "$root/target/compare-libemg-install.log" 2>&1 \
-      && "$libemg_venv/bin/python" -c "import libemg.feature_extractor" 2>>"$root/target/compare-libemg-install.log"; then
+      && "$libemg_venv/bin/python" -c "import libemg.feature_extractor" >>"$root/target/compare-libemg-install.log" 2>&1; then
     libemg_args=(--libemg-python "$libemg_venv/bin/python")
   else
     echo "run.sh: LibEMG did not install or import (log: target/compare-libemg-install.log); its feature comparison is skipped"
