@@ -67,6 +67,8 @@ def main() -> int:
     ap.add_argument("--wristemg", default=str(ROOT / "target" / "release" / "wristemg"))
     ap.add_argument("--tolerance", type=float, default=1.0, help="points (default 1)")
     ap.add_argument("--workers", type=int, default=2, help="Python worker processes")
+    ap.add_argument("--studies", default="pilot,myo,grip",
+                    help="which studies, comma separated: pilot, myo, grip (default all)")
     ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--libemg-python", help="python of the LibEMG environment, if it installed")
     a = ap.parse_args()
@@ -86,7 +88,12 @@ def main() -> int:
     rows = []
     tot_w = tot_p = 0.0
     with tempfile.TemporaryDirectory(prefix="wristemg-compare-") as tmp:
-        for name, task, folder, runs in studies(data, a.quick):
+        wanted = set(a.studies.split(","))
+        if not wanted <= {"pilot", "myo", "grip"}:
+            raise SystemExit(f"FAIL: --studies takes pilot, myo, grip; got {a.studies}")
+        for key, (name, task, folder, runs) in zip(["pilot", "myo", "grip"], studies(data, a.quick)):
+            if key not in wanted:
+                continue
             tw = tp = 0.0
             w_schemes, p_schemes = [], []
             for i, extra in enumerate(runs):
@@ -115,6 +122,8 @@ def main() -> int:
                             failures.append(f"{name} {ws['cv']} {set_name} {mname}: "
                                             f"wristemg {wv:.2f}, python {pv:.2f}")
             rows.append((name, tw, tp))
+    if not rows:
+        raise SystemExit("FAIL: no study was run")
     print(f"\nall studies: wristemg {tot_w:.2f} s, NumPy/SciPy/scikit-learn {tot_p:.2f} s, "
           f"ratio {tot_p / tot_w:.1f}x (load average {os.getloadavg()[0]:.2f} at the end)")
     if not a.skip_latency:
