@@ -25,9 +25,7 @@ Deliberate differences from the Rust code (see docs/COMPARE.md):
 
 from __future__ import annotations
 
-import os
 import re
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote
