@@ -314,6 +314,13 @@ impl OnlineChain {
         self.stage.features()
     }
 
+    /// The EMG envelope of the last sample kept by the down-sampling, one value per channel
+    /// the model uses (in the order of its `fitted.channels`), raw EMG units: for a live
+    /// view. Zero before the first sample and after [`reset`](Self::reset)'s next push.
+    pub fn envelope(&self) -> &[f64] {
+        &self.env_out
+    }
+
     /// The PCA scores of the last full window: the head's input (KNN query or tree input).
     pub fn scores(&self) -> &[f64] {
         &self.p

@@ -201,4 +201,8 @@ impl SampleModel for ChainModel {
     fn reset(&mut self) {
         ChainModel::reset(self);
     }
+
+    fn envelope(&self) -> (&[usize], &[f64]) {
+        (&self.chain.model().fitted.channels, self.chain.envelope())
+    }
 }

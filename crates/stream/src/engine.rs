@@ -3,6 +3,7 @@
 use crate::safety::{
     Clock, MonotonicClock, Safety, SafetyConfig, TimeCheck, TimeCounts, TimeLimits,
 };
+use crate::snapshot::{Snapshot, SnapshotSlot};
 use crate::source::SourceCounts;
 use crate::{
     Event, LatencyStats, LatencySummary, MAX_CHANNELS, ModelOutput, OutputRecord, Sample,
@@ -133,6 +134,8 @@ pub struct Engine {
     last_t_s: f64,
     /// [`EngineConfig::auto_enable`] has not fired yet.
     auto_armed: bool,
+    /// Where every record is published for a live view ([`Engine::attach_view`]).
+    view: Option<Arc<SnapshotSlot>>,
 }
 
 impl std::fmt::Debug for Engine {
@@ -229,8 +232,42 @@ impl Engine {
             last_seq: 0,
             last_t_s: 0.0,
             auto_armed: cfg.auto_enable,
+            view: None,
             cfg,
         })
+    }
+
+    /// Publishes every record the run loop sends to its sinks, with the model's envelopes,
+    /// into `slot` for a live view to read ([`crate::snapshot`]): a few stores per record,
+    /// no allocation, and nothing a reader does can make the engine wait.
+    pub fn attach_view(&mut self, slot: Arc<SnapshotSlot>) {
+        self.view = Some(slot);
+    }
+
+    /// The slot given to [`Engine::attach_view`], if any.
+    pub fn view(&self) -> Option<&Arc<SnapshotSlot>> {
+        self.view.as_ref()
+    }
+
+    /// Stores `rec` and the envelopes (the GR model's, else the FE model's) in the view slot.
+    fn publish(&self, rec: &OutputRecord) {
+        let Some(slot) = &self.view else {
+            return;
+        };
+        let mut envelopes = [None; MAX_CHANNELS];
+        let models = self.gr.iter().chain(self.fe.iter());
+        if let Some((chans, vals)) = models.map(|m| m.envelope()).find(|(c, _)| !c.is_empty()) {
+            for (&c, &v) in chans.iter().zip(vals) {
+                if let Some(e) = envelopes.get_mut(c) {
+                    *e = Some(v);
+                }
+            }
+        }
+        slot.publish(&Snapshot {
+            record: *rec,
+            envelopes,
+            channels: self.channels as u8,
+        });
     }
 
     /// The safety state shared with the monitor and the sinks.
@@ -568,6 +605,7 @@ impl Engine {
     /// [`EngineConfig::lossless`] a wait (back-pressure, not counted by the watchdog). A
     /// queue whose sink thread has gone latches [`FaultReason::SinkFailed`].
     fn push_all(&mut self, sinks: &mut [Producer<SinkMsg>], drops: &mut [u64], rec: OutputRecord) {
+        self.publish(&rec);
         for (p, d) in sinks.iter_mut().zip(drops.iter_mut()) {
             if p.is_abandoned() {
                 self.safety.latch(FaultReason::SinkFailed);

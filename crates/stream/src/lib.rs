@@ -94,6 +94,7 @@ mod latency;
 mod run;
 pub mod safety;
 pub mod sink;
+pub mod snapshot;
 pub mod source;
 pub mod spec;
 #[cfg(feature = "testing")]
@@ -104,6 +105,7 @@ pub use engine::{Engine, EngineConfig, RunReport, StopReason};
 pub use ipnet::IpNet;
 pub use latency::{LatencyStats, LatencySummary};
 pub use run::{JOIN_WAIT, MAX_QUEUE, RunOptions, run_threads};
+pub use snapshot::{Snapshot, SnapshotSlot};
 
 use serde::Serialize;
 use wristemg_control::{Command, ControlError, FaultReason};
@@ -288,6 +290,12 @@ pub trait SampleModel: Send {
     /// are not ready until the model's window refills. The default does nothing (a model
     /// without history).
     fn reset(&mut self) {}
+    /// The latest EMG envelope, for a live view ([`snapshot`]): the input channel of each
+    /// value (0-based) and the values (raw EMG units). Must not allocate. The default has
+    /// none (a model without an envelope stage).
+    fn envelope(&self) -> (&[usize], &[f64]) {
+        (&[], &[])
+    }
 }
 
 /// Why an [`OutputRecord`] was emitted.

@@ -4,6 +4,7 @@
 use crate::engine::{Engine, RunReport, StopReason};
 use crate::safety::{Safety, SinkWatch, TimeCounts};
 use crate::sink::{RecordSink, spawn_sink};
+use crate::snapshot::{Snapshot, SnapshotSlot};
 use crate::source::{Source, SourceCounts, spawn_source};
 use crate::{Event, LatencySummary, OutputRecord, SinkMsg, StreamError};
 use rtrb::RingBuffer;
@@ -49,6 +50,17 @@ fn safety_record(safety: &Safety, reason: FaultReason) -> OutputRecord {
         force_meas: None,
         command: Command::idle(State::Fault(reason)),
         latency_ns: 0,
+    }
+}
+
+/// Shows a record the engine did not send itself (its thread failed or hung) in the view.
+fn publish(view: Option<&SnapshotSlot>, rec: &OutputRecord) {
+    if let Some(v) = view {
+        v.publish(&Snapshot {
+            record: *rec,
+            envelopes: [None; crate::MAX_CHANNELS],
+            channels: 0,
+        });
     }
 }
 
@@ -137,6 +149,8 @@ pub fn run_threads(
         engine.enable()?;
     }
     let src = spawn_source(source, prod)?;
+    let view = engine.view().cloned();
+    let engine_view = view.clone();
     let engine_stop = stop.clone();
     install_panic_latch();
     let eng = std::thread::Builder::new()
@@ -155,6 +169,7 @@ pub fn run_threads(
                     // queues (still alive here), and drop the engine, whose state is unknown.
                     safety.latch(FaultReason::ModelFault);
                     let rec = safety_record(&safety, FaultReason::ModelFault);
+                    publish(engine_view.as_deref(), &rec);
                     for p in producers.iter_mut() {
                         for msg in [SinkMsg::Record(rec), SinkMsg::End] {
                             let t0 = Instant::now();
@@ -196,6 +211,10 @@ pub fn run_threads(
     if hung {
         // The engine thread is stuck inside a sample. End everything else without it.
         stop.store(true, Ordering::Relaxed);
+        publish(
+            view.as_deref(),
+            &safety_record(&safety, FaultReason::Overrun),
+        );
         for m in monitors.iter_mut() {
             let _ = m.push(SinkMsg::End);
         }

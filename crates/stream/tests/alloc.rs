@@ -79,3 +79,54 @@ fn run_loop_allocations_do_not_grow_with_samples() {
         "engine-thread allocations: {small} vs {large}"
     );
 }
+
+#[test]
+fn run_loop_with_a_live_view_allocates_nothing_per_sample() {
+    use std::sync::Arc;
+    use std::sync::atomic::Ordering;
+    use wristemg_stream::{Event, SnapshotSlot};
+    let count = |n: usize| {
+        let mut e = engine(3);
+        let slot = Arc::new(SnapshotSlot::new());
+        e.attach_view(slot.clone());
+        // A reader polling the slot as fast as it can meanwhile (the view thread's part).
+        let done = Arc::new(AtomicBool::new(false));
+        let (r_slot, r_done) = (slot.clone(), done.clone());
+        let reader = std::thread::spawn(move || {
+            let mut reads = 0u64;
+            while !r_done.load(Ordering::Relaxed) {
+                reads += r_slot.read().is_some() as u64;
+            }
+            reads
+        });
+        let src = ReplaySource::new(synthetic(n, 3, 200.0, 300), None);
+        let stop = Arc::new(AtomicBool::new(false));
+        let opts = RunOptions {
+            input_capacity: 256,
+            output_capacity: 256,
+            enable: false,
+        };
+        let before = allocs();
+        let sink = CollectSink::default();
+        let (rep, _) = run_threads(e, Box::new(src), vec![Box::new(sink)], opts, stop).unwrap();
+        let a = allocs() - before;
+        done.store(true, Ordering::Relaxed);
+        let reads = reader.join().unwrap();
+        assert_eq!(rep.samples, n as u64);
+        // Every record was published, the end record last.
+        assert_eq!(slot.published(), n as u64 + 1);
+        let last = slot.read().unwrap();
+        assert_eq!(last.record.event, Event::End);
+        assert_eq!(last.record.seq, n as u64 - 1);
+        assert_eq!(last.channels, 3);
+        (a, reads)
+    };
+    count(100);
+    let (small, _) = count(2_000);
+    let (large, reads) = count(20_000);
+    assert_eq!(
+        small, large,
+        "engine-thread allocations with a view: {small} vs {large}"
+    );
+    assert!(reads > 0, "the reader saw snapshots");
+}
