@@ -136,7 +136,7 @@ def main() -> int:
         if r.returncode != 0:
             failures.append("LibEMG feature comparison failed")
     else:
-        print("\nLibEMG: not installed in this run (see run.sh's message); feature comparison skipped")
+        XX
     for f in failures:
         print(f"FAIL: {f}")
     if failures:
