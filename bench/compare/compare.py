@@ -136,7 +136,8 @@ def main() -> int:
         if r.returncode != 0:
             failures.append("LibEMG feature comparison failed")
     else:
-        XX
+        print("\nLibEMG: feature comparison not run (--no-libemg, or LibEMG did not install: "
+              "see run.sh's message)")
     for f in failures:
         print(f"FAIL: {f}")
     if failures:
