@@ -136,7 +136,8 @@ def main() -> int:
         if r.returncode != 0:
             failures.append("LibEMG feature comparison failed")
     else:
-        print("\nLibEMG: not installed in this run (see run.sh's message); feature comparison skipped")
+        print("\nLibEMG: feature comparison not run (--no-libemg, or LibEMG did not install: "
+              "see run.sh's message)")
     for f in failures:
         print(f"FAIL: {f}")
     if failures:
