@@ -15,3 +15,4 @@ pub mod run;
 pub mod simulate;
 pub mod study;
 pub mod train;
+pub mod view;

@@ -101,6 +101,17 @@ pub struct Args {
     #[arg(long, default_value_t = 100, value_name = "MS",
           value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub deadline_ms: u64,
+    /// Serve a live web page of the run at this address (`--view` alone: 127.0.0.1:8787;
+    /// `--view 127.0.0.1:0` picks a free port; the URL is printed on stderr): the EMG
+    /// envelopes, the recognised gesture and vote share, the force estimate, the command,
+    /// the state and any fault, 40 updates a second (server-sent events at /events). The
+    /// engine never waits on it. Loopback addresses only, unless --view-any-address.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = super::view::DEFAULT_ADDR)]
+    pub view: Option<String>,
+    /// Allow a `--view` address other than loopback (anyone who reaches it sees the run).
+    #[arg(long, requires = "view")]
+    pub view_any_address: bool,
     #[command(flatten)]
     pub read: ReadArgs,
 }
@@ -466,7 +477,18 @@ pub fn run(args: Args) -> Result<()> {
         },
         ..EngineConfig::default()
     };
-    let engine = Engine::new(ecfg, ctl, gr, fe)?;
+    let mut engine = Engine::new(ecfg, ctl, gr, fe)?;
+    let view = match &args.view {
+        Some(a) => {
+            let addr = super::view::parse_addr(a, args.view_any_address)?;
+            let slot = Arc::new(wristemg_stream::SnapshotSlot::new());
+            engine.attach_view(slot.clone());
+            let server = super::view::ViewServer::start(addr, slot)?;
+            eprintln!("wristemg run: live view at http://{}/", server.addr());
+            Some(server)
+        }
+        None => None,
+    };
     let sinks = build_sinks(&args.sink)?;
     eprintln!("wristemg run: {}", spec.what);
     let stop = Arc::new(AtomicBool::new(false));
@@ -477,6 +499,9 @@ pub fn run(args: Args) -> Result<()> {
         enable: false,
     };
     let (report, _engine) = run_threads(engine, spec.source, sinks, opts, stop)?;
+    if let Some(v) = view {
+        v.finish();
+    }
     print_report(&report);
     let failure = outcome(&report, &args.sink);
     match failure {
