@@ -25,6 +25,190 @@ impl FilterMode {
     }
 }
 
+/// What the window features are computed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Signal {
+    /// The rectified, low-passed envelope (the paper's chain; default).
+    #[default]
+    Envelope,
+    /// The raw EMG as the device sends it (after the down-sampling, if any): for the
+    /// time-domain features that need the signal's zero crossings and slopes.
+    Raw,
+}
+
+impl Signal {
+    fn is_default(&self) -> bool {
+        *self == Signal::default()
+    }
+}
+
+/// The per-channel feature set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureSet {
+    /// The paper's Table I: MAV, RMS, VAR, STD, MAX, MIN, WL, AR, plus the four spatial
+    /// features (default).
+    #[default]
+    Paper,
+    /// Hudgins' set: MAV, ZC, SSC, WL.
+    Td,
+    /// Hudgins' set plus the AR coefficients.
+    TdAr,
+    /// LS4 (Phinyomark et al.'s set for 200 Hz armbands): L-scale, MFL, MSR, WAMP.
+    Ls4,
+    /// LS4 plus Hudgins' set and AR: MAV, ZC, SSC, WL, AR, LS, MFL, MSR, WAMP.
+    Ls4TdAr,
+}
+
+impl FeatureSet {
+    fn is_default(&self) -> bool {
+        *self == FeatureSet::default()
+    }
+
+    /// The per-channel features, in column order, and whether the spatial features follow.
+    pub fn features(self) -> (Vec<wristemg_features::ChannelFeature>, bool) {
+        use wristemg_features::ChannelFeature as F;
+        match self {
+            FeatureSet::Paper => (F::ALL.to_vec(), true),
+            FeatureSet::Td => (vec![F::Mav, F::Zc, F::Ssc, F::Wl], false),
+            FeatureSet::TdAr => (vec![F::Mav, F::Zc, F::Ssc, F::Wl, F::Ar], false),
+            FeatureSet::Ls4 => (vec![F::Lscale, F::Mfl, F::Msr, F::Wamp], false),
+            FeatureSet::Ls4TdAr => (
+                vec![
+                    F::Mav,
+                    F::Zc,
+                    F::Ssc,
+                    F::Wl,
+                    F::Ar,
+                    F::Lscale,
+                    F::Mfl,
+                    F::Msr,
+                    F::Wamp,
+                ],
+                false,
+            ),
+        }
+    }
+}
+
+/// The gesture classifier.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Classifier {
+    /// K nearest neighbours on the PCA scores (the paper's; default).
+    #[default]
+    Knn,
+    /// Linear discriminant analysis with shrinkage on the PCA scores.
+    Lda,
+}
+
+impl Classifier {
+    fn is_default(&self) -> bool {
+        *self == Classifier::default()
+    }
+}
+
+/// A named set of chain settings (`--pipeline NAME`). The name is recorded in the settings;
+/// the settings themselves are in the other fields, so a model file is self-describing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Pipeline {
+    /// The paper's chain: envelope, window features, standardise, PCA, KNN or tree (default).
+    #[default]
+    Paper,
+    /// Raw signal, Hudgins' features (MAV, ZC, SSC, WL), LDA.
+    TdLda,
+    /// Raw signal, Hudgins' features and AR coefficients, LDA.
+    TdArLda,
+    /// Raw signal, LS4 (L-scale, MFL, MSR, WAMP), LDA.
+    Ls4Lda,
+    /// Raw signal, LS4 with Hudgins' features and AR, LDA.
+    Ls4TdArLda,
+}
+
+impl Pipeline {
+    /// Every pipeline, in the order `--help` lists them.
+    pub const ALL: [Pipeline; 5] = [
+        Pipeline::Paper,
+        Pipeline::TdLda,
+        Pipeline::TdArLda,
+        Pipeline::Ls4Lda,
+        Pipeline::Ls4TdArLda,
+    ];
+
+    /// The project's best pipeline for gesture recognition (docs/PIPELINES.md has the
+    /// measurements behind the choice); `--pipeline best` selects it.
+    pub const BEST: Pipeline = Pipeline::Ls4TdArLda;
+
+    fn is_default(&self) -> bool {
+        *self == Pipeline::default()
+    }
+
+    /// The name used on the command line and in the settings (`paper`, `td_ar_lda`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Pipeline::Paper => "paper",
+            Pipeline::TdLda => "td_lda",
+            Pipeline::TdArLda => "td_ar_lda",
+            Pipeline::Ls4Lda => "ls4_lda",
+            Pipeline::Ls4TdArLda => "ls4_td_ar_lda",
+        }
+    }
+
+    /// Parses a name (`-` and `_` alike, any case); `best` gives [`Pipeline::BEST`].
+    pub fn parse(s: &str) -> Option<Self> {
+        let n = s.to_ascii_lowercase().replace('-', "_");
+        if n == "best" {
+            return Some(Self::BEST);
+        }
+        Self::ALL.into_iter().find(|p| p.name() == n)
+    }
+
+    /// The pipeline's settings: the reference settings with the pipeline's signal, features
+    /// and classifier. The raw-signal pipelines run at 200 Hz (the armband's rate) on the
+    /// un-normalised signal (counts), with a 400 ms window (80 samples) and a 1-count dead
+    /// zone (docs/PIPELINES.md has the measurements behind these).
+    pub fn config(self) -> ChainConfig {
+        let mut c = ChainConfig::reference();
+        c.pipeline = self;
+        let set = match self {
+            Pipeline::Paper => return c,
+            Pipeline::TdLda => FeatureSet::Td,
+            Pipeline::TdArLda => FeatureSet::TdAr,
+            Pipeline::Ls4Lda => FeatureSet::Ls4,
+            Pipeline::Ls4TdArLda => FeatureSet::Ls4TdAr,
+        };
+        c.preprocess.signal = Signal::Raw;
+        c.preprocess.target_rate_hz = 200.0;
+        c.preprocess.norm_source = NormSource::None;
+        c.features.set = set;
+        c.features.window = 80;
+        c.features.threshold = 1.0;
+        c.model.classifier = Classifier::Lda;
+        c.model.pca_variance = 1.0;
+        c
+    }
+}
+
+impl std::fmt::Display for Pipeline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn default_shrinkage() -> f64 {
+    wristemg_learn::LdaParams::default().shrinkage
+}
+
+fn is_default_shrinkage(v: &f64) -> bool {
+    *v == default_shrinkage()
+}
+
 /// Where the per-channel normalisation constants (95th percentile) come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -59,6 +243,10 @@ pub struct PreprocessConfig {
     pub norm_percentile: f64,
     /// Where the normalisation constants come from.
     pub norm_source: NormSource,
+    /// What the features are computed on (absent in files from before the pipelines:
+    /// the envelope).
+    #[serde(default, skip_serializing_if = "Signal::is_default")]
+    pub signal: Signal,
 }
 
 impl Default for PreprocessConfig {
@@ -70,6 +258,7 @@ impl Default for PreprocessConfig {
             filter: FilterMode::Causal,
             norm_percentile: 95.0,
             norm_source: NormSource::Auto,
+            signal: Signal::Envelope,
         }
     }
 }
@@ -81,6 +270,13 @@ pub struct FeatureConfig {
     pub window: usize,
     /// Auto-regressive order (default 4).
     pub ar_order: usize,
+    /// The per-channel feature set (absent in older files: the paper's).
+    #[serde(default, skip_serializing_if = "FeatureSet::is_default")]
+    pub set: FeatureSet,
+    /// Dead zone of ZC, SSC and WAMP, in the units of the normalised signal (counts for
+    /// the raw-signal pipelines, which do not normalise); absent means 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub threshold: f64,
 }
 
 impl Default for FeatureConfig {
@@ -88,6 +284,8 @@ impl Default for FeatureConfig {
         Self {
             window: 20,
             ar_order: 4,
+            set: FeatureSet::Paper,
+            threshold: 0.0,
         }
     }
 }
@@ -114,6 +312,15 @@ pub struct ModelConfig {
     pub mrmr_criterion: MrmrCriterion,
     /// Which samples enter the MdAPE.
     pub mdape_threshold: MdapeThreshold,
+    /// The gesture classifier (absent in older files: KNN).
+    #[serde(default, skip_serializing_if = "Classifier::is_default")]
+    pub classifier: Classifier,
+    /// LDA covariance shrinkage, a fraction in [0, 1].
+    #[serde(
+        default = "default_shrinkage",
+        skip_serializing_if = "is_default_shrinkage"
+    )]
+    pub lda_shrinkage: f64,
 }
 
 impl Default for ModelConfig {
@@ -128,6 +335,8 @@ impl Default for ModelConfig {
             mrmr_bins: 32,
             mrmr_criterion: MrmrCriterion::Miq,
             mdape_threshold: MdapeThreshold::RangeFraction(0.05),
+            classifier: Classifier::Knn,
+            lda_shrinkage: default_shrinkage(),
         }
     }
 }
@@ -135,6 +344,10 @@ impl Default for ModelConfig {
 /// Every setting of the chain.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct ChainConfig {
+    /// The named pipeline these settings started from (absent in files from before the
+    /// pipelines, and for `paper`).
+    #[serde(default, skip_serializing_if = "Pipeline::is_default")]
+    pub pipeline: Pipeline,
     /// Pre-processing.
     pub preprocess: PreprocessConfig,
     /// Features.
@@ -216,7 +429,21 @@ impl ChainConfig {
                 &format!("1 to {MAX_AR_ORDER} and below the window"),
             ));
         }
+        if !(f.threshold >= 0.0 && f.threshold.is_finite()) {
+            return Err(bad(
+                "features.threshold",
+                f.threshold,
+                "a finite dead zone, 0 or more",
+            ));
+        }
         let m = &self.model;
+        if !(0.0..=1.0).contains(&m.lda_shrinkage) {
+            return Err(bad(
+                "model.lda_shrinkage",
+                m.lda_shrinkage,
+                "a fraction in [0, 1]",
+            ));
+        }
         if !(m.pca_variance > 0.0 && m.pca_variance <= 1.0) {
             return Err(bad(
                 "model.pca_variance",

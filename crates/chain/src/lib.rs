@@ -56,8 +56,8 @@ pub mod model;
 pub mod online;
 
 pub use config::{
-    ChainConfig, FeatureConfig, FilterMode, ModelConfig, NormSource, PreprocessConfig,
-    decimation_factor,
+    ChainConfig, Classifier, FeatureConfig, FeatureSet, FilterMode, ModelConfig, NormSource,
+    Pipeline, PreprocessConfig, Signal, decimation_factor,
 };
 pub use error::ChainError;
 pub use model::{Fitted, Model, ModelHead, Target, Task, TrainingSummary};

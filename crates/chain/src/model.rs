@@ -38,13 +38,15 @@
 //! checksum) are refused with a message asking to retrain: their unit cannot be known, and
 //! a model applied to data of another unit predicts nonsense without a warning.
 
-use crate::config::ChainConfig;
+use crate::config::{ChainConfig, Classifier};
 use crate::error::ChainError;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
-use wristemg_learn::{Knn, KnnParams, Matrix, Pca, RegressionTree, Standardiser, TreeParams};
+use wristemg_learn::{
+    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Standardiser, TreeParams,
+};
 
 /// The model file's format tag.
 pub const MODEL_FORMAT: &str = "wristemg-model";
@@ -120,6 +122,12 @@ pub enum ModelHead {
         /// The tree.
         tree: RegressionTree,
     },
+    /// LDA on the PCA scores (GR, the raw-signal pipelines); its class list is the
+    /// model's.
+    Lda {
+        /// The discriminant.
+        lda: Lda,
+    },
 }
 
 /// Everything fitted on the training data.
@@ -152,6 +160,17 @@ impl Fitted {
         let pca = Pca::fit(&x, cfg.model.pca_variance).map_err(|e| ChainError::learn("pca", e))?;
         let p = pca.transform(&x);
         let head = match target {
+            Target::Classes(y) if cfg.model.classifier == Classifier::Lda => {
+                let lda = Lda::fit(
+                    &p,
+                    y,
+                    LdaParams {
+                        shrinkage: cfg.model.lda_shrinkage,
+                    },
+                )
+                .map_err(|e| ChainError::learn("lda", e))?;
+                ModelHead::Lda { lda }
+            }
             Target::Classes(y) => {
                 let knn = Knn::fit(
                     &p,
@@ -310,6 +329,18 @@ impl Fitted {
                             "{} neighbours, but {} training instances",
                             knn.k(),
                             knn.n_train()
+                        ),
+                    ));
+                }
+            }
+            (ModelHead::Lda { lda }, Task::Gr) => {
+                lda.check().map_err(|e| learn("head.lda.lda", e))?;
+                if lda.dims() != comps {
+                    return Err((
+                        "fitted.head.lda.lda.dims".into(),
+                        format!(
+                            "{} dimensions, but the PCA gives {comps} components",
+                            lda.dims()
                         ),
                     ));
                 }

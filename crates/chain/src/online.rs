@@ -2,8 +2,9 @@
 //! engine.
 //!
 //! ```text
-//! raw frame (all channels) -> pick channels -> Decimator -> Envelope -> FeatureStage
-//!   (normalise -> sliding window features) -> Head (standardise -> PCA -> KNN | tree -> 1 Hz LP)
+//! raw frame (all channels) -> pick channels -> Decimator -> Envelope (or, for the
+//!   raw-signal pipelines, the samples as they are) -> FeatureStage (normalise -> sliding
+//!   window features) -> Head (standardise -> PCA -> KNN | LDA | tree -> 1 Hz LP)
 //! ```
 //!
 //! Everything is allocated when the chain is built; `push` allocates nothing and never
@@ -15,19 +16,23 @@
 //! the same [`FeatureStage`] over envelopes computed with the same [`Envelope`] filter, so
 //! offline features and on-line features are the same numbers.
 
-use crate::config::{ChainConfig, FeatureConfig};
+use crate::config::{ChainConfig, FeatureConfig, Signal};
 use crate::error::ChainError;
 use crate::model::{Fitted, Model, ModelHead};
 use wristemg_dsp::{Decimator, Envelope, Normaliser, SosFilter, butterworth_lowpass};
 use wristemg_features::{FeatureExtractor, FeatureSpec};
 use wristemg_learn::KnnScratch;
 
-/// The feature specification the chain uses (the paper's features with the configured
-/// window and AR order); its [`FeatureSpec::len`] gives the feature count for a channel count.
+/// The feature specification the chain uses (the configured feature set, window, AR order
+/// and dead zone); its [`FeatureSpec::len`] gives the feature count for a channel count.
 pub fn feature_spec(cfg: &FeatureConfig) -> FeatureSpec {
+    let (per_channel, spatial) = cfg.set.features();
     FeatureSpec {
         window: cfg.window,
         ar_order: cfg.ar_order,
+        per_channel,
+        spatial,
+        threshold: cfg.threshold,
         ..FeatureSpec::paper()
     }
 }
@@ -173,6 +178,7 @@ fn within_limit(v: &[f64]) -> bool {
 
 enum HeadState {
     Gr { scratch: KnnScratch },
+    Lda,
     Fe { filter: Option<SosFilter> },
 }
 
@@ -182,7 +188,8 @@ pub struct OnlineChain {
     pick: Vec<f64>,
     env_out: Vec<f64>,
     decim: Decimator,
-    env: Envelope,
+    /// `None` for the raw-signal pipelines: the features see the raw samples.
+    env: Option<Envelope>,
     stage: FeatureStage,
     z: Vec<f64>,
     p: Vec<f64>,
@@ -251,19 +258,25 @@ impl OnlineChain {
                 model.name()
             )
         };
-        let env = Envelope::butterworth(
-            cfg.preprocess.envelope_order,
-            cfg.preprocess.envelope_cutoff_hz,
-            rate,
-            k,
-        )
-        .map_err(|e| ChainError::dsp(ctx("envelope"), e))?;
+        let env = match cfg.preprocess.signal {
+            Signal::Envelope => Some(
+                Envelope::butterworth(
+                    cfg.preprocess.envelope_order,
+                    cfg.preprocess.envelope_cutoff_hz,
+                    rate,
+                    k,
+                )
+                .map_err(|e| ChainError::dsp(ctx("envelope"), e))?,
+            ),
+            Signal::Raw => None,
+        };
         let decim = Decimator::new(factor).map_err(|e| ChainError::dsp(ctx("decimator"), e))?;
         let stage = FeatureStage::new(&cfg.features, fitted.scales.clone())?;
         let head = match &fitted.head {
             ModelHead::Gr { knn, .. } => HeadState::Gr {
                 scratch: knn.scratch(),
             },
+            ModelHead::Lda { .. } => HeadState::Lda,
             ModelHead::Fe { .. } => {
                 let filter = if cfg.model.force_cutoff_hz > 0.0 {
                     let sos =
@@ -302,7 +315,9 @@ impl OnlineChain {
     /// Forgets all history (filters, window, output filter).
     pub fn reset(&mut self) {
         self.decim.reset();
-        self.env.reset();
+        if let Some(env) = &mut self.env {
+            env.reset();
+        }
         self.stage.reset();
         if let HeadState::Fe { filter: Some(f) } = &mut self.head {
             f.reset();
@@ -334,7 +349,10 @@ impl OnlineChain {
             return est;
         }
         est.kept = true;
-        self.env.process_frame(&self.pick, &mut self.env_out);
+        match &mut self.env {
+            Some(env) => env.process_frame(&self.pick, &mut self.env_out),
+            None => self.env_out.copy_from_slice(&self.pick),
+        }
         if !self.stage.push(&self.env_out) {
             return est;
         }
@@ -366,6 +384,13 @@ impl OnlineChain {
                 est.class = Some(pred.class);
                 est.share = pred.share;
             }
+            (ModelHead::Lda { lda }, HeadState::Lda) => match lda.predict_one(&self.p) {
+                Some(pred) if pred.share > 0.0 && pred.share <= 1.0 => {
+                    est.class = Some(pred.class);
+                    est.share = pred.share;
+                }
+                _ => return est.faulted(ChainFault::Output),
+            },
             (ModelHead::Fe { tree }, HeadState::Fe { filter }) => {
                 let y = tree.predict_one(&self.p);
                 if !y.is_finite() {

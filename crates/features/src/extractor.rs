@@ -297,9 +297,60 @@ fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
                 o += spec.ar_order;
                 continue;
             }
+            ChannelFeature::Zc => out[o] = zero_crossings(x, spec.threshold),
+            ChannelFeature::Ssc => out[o] = slope_sign_changes(x, spec.threshold),
+            ChannelFeature::Wamp => {
+                out[o] = x
+                    .windows(2)
+                    .filter(|w| (w[1] - w[0]).abs() >= spec.threshold)
+                    .count() as f64
+            }
+            ChannelFeature::Lscale => out[o] = l_scale(x),
+            ChannelFeature::Mfl => {
+                let ss: f64 = x.windows(2).map(|w| (w[1] - w[0]) * (w[1] - w[0])).sum();
+                // A flat window has no length: its log is clamped at 1e-12 (not -inf).
+                out[o] = ss.sqrt().max(1e-12).log10()
+            }
+            ChannelFeature::Msr => out[o] = x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n,
         }
         o += 1;
     }
+}
+
+/// Zero crossings: neighbours of opposite sign (a zero counts as neither) whose step is at
+/// least `thr`, so that noise around zero inside the dead zone is not counted.
+fn zero_crossings(x: &[f64], thr: f64) -> f64 {
+    x.windows(2)
+        .filter(|w| w[0] * w[1] < 0.0 && (w[1] - w[0]).abs() >= thr)
+        .count() as f64
+}
+
+/// Slope sign changes: inner samples that are a strict local peak or trough, with the
+/// product of the steps on both sides at least `thr^2` (the dead zone in the input's unit).
+fn slope_sign_changes(x: &[f64], thr: f64) -> f64 {
+    x.windows(3)
+        .filter(|w| {
+            let p = (w[1] - w[0]) * (w[1] - w[2]);
+            p > 0.0 && p >= thr * thr
+        })
+        .count() as f64
+}
+
+/// The sample L-scale (second L-moment) as half Gini's mean difference:
+/// `sum_{i<j} |x_i - x_j| / (n (n - 1))`. O(n^2) but needs no sorted copy, so it runs on the
+/// window in place without scratch memory (a 40-sample window is 780 pairs).
+fn l_scale(x: &[f64]) -> f64 {
+    let n = x.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let mut s = 0.0;
+    for (i, &a) in x.iter().enumerate() {
+        for &b in &x[i + 1..] {
+            s += (a - b).abs();
+        }
+    }
+    s / (n * (n - 1)) as f64
 }
 
 /// Yule-Walker AR coefficients (mean removed, biased autocorrelation, Levinson-Durbin),

@@ -41,6 +41,20 @@ pub enum ChannelFeature {
     Wl,
     /// Autoregressive coefficients `AR1..ARp` (p = [`FeatureSpec::ar_order`]).
     Ar,
+    /// Zero crossings (Hudgins): sign changes between neighbours whose step is at least
+    /// [`FeatureSpec::threshold`].
+    Zc,
+    /// Slope sign changes (Hudgins): inner samples where the slope turns, with both steps'
+    /// product at least the threshold squared.
+    Ssc,
+    /// Willison amplitude: steps between neighbours of at least the threshold.
+    Wamp,
+    /// L-scale, the second L-moment: half the mean absolute difference over all pairs.
+    Lscale,
+    /// Maximum fractal length: log10 of the root of the summed squared steps.
+    Mfl,
+    /// Mean square root: the mean of sqrt(|x|).
+    Msr,
 }
 
 impl ChannelFeature {
@@ -56,6 +70,17 @@ impl ChannelFeature {
         ChannelFeature::Ar,
     ];
 
+    /// The raw-signal time-domain features added beyond the paper's set (Hudgins' counts,
+    /// WAMP and the LS4 members L-scale, MFL, MSR), in this order.
+    pub const RAW_TD: [ChannelFeature; 6] = [
+        ChannelFeature::Zc,
+        ChannelFeature::Ssc,
+        ChannelFeature::Wamp,
+        ChannelFeature::Lscale,
+        ChannelFeature::Mfl,
+        ChannelFeature::Msr,
+    ];
+
     /// The column-name stem (`MAV`, ..., `AR`).
     pub fn name(self) -> &'static str {
         match self {
@@ -67,6 +92,35 @@ impl ChannelFeature {
             ChannelFeature::Min => "MIN",
             ChannelFeature::Wl => "WL",
             ChannelFeature::Ar => "AR",
+            ChannelFeature::Zc => "ZC",
+            ChannelFeature::Ssc => "SSC",
+            ChannelFeature::Wamp => "WAMP",
+            ChannelFeature::Lscale => "LS",
+            ChannelFeature::Mfl => "MFL",
+            ChannelFeature::Msr => "MSR",
+        }
+    }
+
+    /// How the feature changes when the signal is multiplied by `s > 0`: `Some(e)` when it
+    /// is multiplied by `s^e` (MAV, RMS, STD, MAX, MIN, WL, LS: 1; VAR: 2; AR: 0), `None`
+    /// when it is not a power of the scale (the thresholded counts ZC, SSC, WAMP, and MFL,
+    /// MSR), so that rescaling cached values is not allowed.
+    pub fn scale_exponent(self) -> Option<i32> {
+        match self {
+            ChannelFeature::Var => Some(2),
+            ChannelFeature::Ar => Some(0),
+            ChannelFeature::Mav
+            | ChannelFeature::Rms
+            | ChannelFeature::Std
+            | ChannelFeature::Max
+            | ChannelFeature::Min
+            | ChannelFeature::Wl
+            | ChannelFeature::Lscale => Some(1),
+            ChannelFeature::Zc
+            | ChannelFeature::Ssc
+            | ChannelFeature::Wamp
+            | ChannelFeature::Mfl
+            | ChannelFeature::Msr => None,
         }
     }
 }
@@ -86,7 +140,7 @@ impl ChannelFeature {
 /// assert_eq!(spec.names(&[0, 7]), ["ch1_RMS", "ch1_AR1", "ch1_AR2", "ch8_RMS", "ch8_AR1", "ch8_AR2"]);
 /// assert!(FeatureSpec { window: 0, ..FeatureSpec::paper() }.check().is_err());
 /// ```
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FeatureSpec {
     /// Window length `N` in samples (20 in the golden vectors: 0.2 s at 100 Hz).
     pub window: usize,
@@ -99,6 +153,9 @@ pub struct FeatureSpec {
     /// The denominator of the per-channel VAR and STD (the spatial std is always the
     /// population one, as in the golden vectors).
     pub variance: Variance,
+    /// The dead zone of ZC, SSC and WAMP, in the input's units (0 counts every change).
+    #[serde(default)]
+    pub threshold: f64,
 }
 
 impl Default for FeatureSpec {
@@ -117,6 +174,7 @@ impl FeatureSpec {
             per_channel: ChannelFeature::ALL.to_vec(),
             spatial: true,
             variance: Variance::Sample,
+            threshold: 0.0,
         }
     }
 
@@ -152,6 +210,13 @@ impl FeatureSpec {
                     "1..={MAX_AR_ORDER} and below the window length {}",
                     self.window
                 ),
+            );
+        }
+        if !(self.threshold >= 0.0 && self.threshold.is_finite()) {
+            return bad(
+                "threshold",
+                self.threshold.to_string(),
+                "a finite value, 0 or more".into(),
             );
         }
         for (i, f) in self.per_channel.iter().enumerate() {

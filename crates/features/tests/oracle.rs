@@ -59,6 +59,52 @@ fn naive(spec: &FeatureSpec, windows: &[Vec<f64>]) -> Vec<f64> {
                     }
                     out.extend((0..p).map(|i| m[i][p] / m[i][i]));
                 }
+                ChannelFeature::Zc => {
+                    let mut c = 0.0;
+                    for i in 1..x.len() {
+                        let opposite =
+                            (x[i] > 0.0 && x[i - 1] < 0.0) || (x[i] < 0.0 && x[i - 1] > 0.0);
+                        if opposite && (x[i] - x[i - 1]).abs() >= spec.threshold {
+                            c += 1.0;
+                        }
+                    }
+                    out.push(c);
+                }
+                ChannelFeature::Ssc => {
+                    let mut c = 0.0;
+                    for i in 1..x.len().saturating_sub(1) {
+                        let peak = x[i] > x[i - 1] && x[i] > x[i + 1];
+                        let trough = x[i] < x[i - 1] && x[i] < x[i + 1];
+                        let big = (x[i] - x[i - 1]) * (x[i] - x[i + 1]) >= spec.threshold.powi(2);
+                        if (peak || trough) && big {
+                            c += 1.0;
+                        }
+                    }
+                    out.push(c);
+                }
+                ChannelFeature::Wamp => out.push(
+                    (1..x.len())
+                        .filter(|&i| (x[i] - x[i - 1]).abs() >= spec.threshold)
+                        .count() as f64,
+                ),
+                ChannelFeature::Lscale => {
+                    // Hosking's unbiased estimator from the order statistics: l2 = 2 b1 - b0.
+                    let mut s = x.clone();
+                    s.sort_by(f64::total_cmp);
+                    let b0 = mean;
+                    let b1 = s
+                        .iter()
+                        .enumerate()
+                        .map(|(i, v)| i as f64 / (n - 1.0) * v)
+                        .sum::<f64>()
+                        / n;
+                    out.push(2.0 * b1 - b0);
+                }
+                ChannelFeature::Mfl => {
+                    let ss: f64 = (1..x.len()).map(|i| (x[i] - x[i - 1]).powi(2)).sum();
+                    out.push(ss.sqrt().max(1e-12).log10());
+                }
+                ChannelFeature::Msr => out.push(x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n),
             }
         }
     }
@@ -79,20 +125,31 @@ fn spec_strategy() -> impl Strategy<Value = FeatureSpec> {
         2usize..30,
         1usize..6,
         any::<bool>(),
-        prop::sample::subsequence(ChannelFeature::ALL.to_vec(), 1..=8),
+        prop::sample::subsequence(
+            [
+                ChannelFeature::ALL.as_slice(),
+                ChannelFeature::RAW_TD.as_slice(),
+            ]
+            .concat(),
+            1..=14,
+        ),
         any::<bool>(),
+        0.0f64..0.5,
     )
-        .prop_map(|(window, p, spatial, per_channel, sample)| FeatureSpec {
-            window,
-            ar_order: p.min(window - 1),
-            per_channel,
-            spatial,
-            variance: if sample {
-                Variance::Sample
-            } else {
-                Variance::Population
+        .prop_map(
+            |(window, p, spatial, per_channel, sample, threshold)| FeatureSpec {
+                window,
+                ar_order: p.min(window - 1),
+                per_channel,
+                spatial,
+                variance: if sample {
+                    Variance::Sample
+                } else {
+                    Variance::Population
+                },
+                threshold,
             },
-        })
+        )
 }
 
 proptest! {

@@ -92,6 +92,7 @@
 mod cv;
 mod error;
 mod knn;
+mod lda;
 mod matrix;
 mod metrics;
 mod mrmr;
@@ -106,6 +107,7 @@ pub use error::LearnError;
 pub use knn::{
     KDTREE_LEAF, KDTREE_MAX_DIMS, Knn, KnnAlgorithm, KnnParams, KnnPrediction, KnnScratch,
 };
+pub use lda::{Lda, LdaParams, LdaPrediction};
 pub use matrix::Matrix;
 pub use metrics::{ConfusionMatrix, MdapeThreshold, accuracy, balanced_accuracy, mdape, r2, rmse};
 pub use mrmr::{
@@ -125,6 +127,7 @@ const _: () = {
     send_sync::<Knn>();
     send_sync::<KnnScratch>();
     send_sync::<RegressionTree>();
+    send_sync::<Lda>();
     send_sync::<MrmrRanking>();
     send_sync::<InstanceInfo>();
     send_sync::<Fold>();

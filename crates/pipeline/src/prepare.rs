@@ -1,7 +1,7 @@
 //! Per-recording preparation for the offline study: down-sampling, envelope, labels and
 //! force at the chain's rate. Done once per recording; every fold reuses it.
 
-use crate::config::{FilterMode, PreprocessConfig};
+use crate::config::{FilterMode, PreprocessConfig, Signal};
 use crate::error::PipelineError;
 use std::sync::Arc;
 use wristemg_core::{Gesture, Recording, Signals};
@@ -24,7 +24,8 @@ pub struct Prepared {
     pub cycle: Option<u32>,
     /// The rate of `envelope`, Hz.
     pub rate_hz: f64,
-    /// The rectified, low-passed EMG (not normalised), all channels, at `rate_hz`.
+    /// The rectified, low-passed EMG (not normalised), all channels, at `rate_hz`; for the
+    /// raw-signal pipelines ([`Signal::Raw`]) the down-sampled raw EMG itself.
     pub envelope: Signals,
     /// Gesture class code at each sample (None = unlabelled).
     pub gesture: Vec<Option<u8>>,
@@ -73,15 +74,17 @@ pub fn prepare(
     let factor = decimation_factor(rec.rate_hz, cfg.target_rate_hz);
     let x = decimate(&rec.emg, factor).map_err(|e| PipelineError::dsp(&src, e))?;
     let rate = rec.rate_hz / factor as f64;
-    let envelope = match cfg.filter {
-        FilterMode::Causal => {
+    let envelope = match (cfg.signal, cfg.filter) {
+        // The raw-signal pipelines: the features see the samples as they are.
+        (Signal::Raw, _) => x,
+        (Signal::Envelope, FilterMode::Causal) => {
             let mut env =
                 Envelope::butterworth(cfg.envelope_order, cfg.envelope_cutoff_hz, rate, x.channels)
                     .map_err(|e| PipelineError::dsp(&src, e))?;
             env.process_signals(&x)
                 .map_err(|e| PipelineError::dsp(&src, e))?
         }
-        FilterMode::ZeroPhase => zero_phase_envelope(&x, rate, cfg, &src)?,
+        (Signal::Envelope, FilterMode::ZeroPhase) => zero_phase_envelope(&x, rate, cfg, &src)?,
     };
     let n = envelope.len();
     let gesture = match &rec.labels.gesture {

@@ -66,11 +66,14 @@ pub(crate) fn lookup<'a>(
     })
 }
 
-/// The normalised envelopes at the given instances (rows) for mRMR.
+/// The normalised envelopes at the given instances (rows) for mRMR; with `rectify` (the
+/// raw-signal pipelines) their absolute values, so that the ranking sees amplitude rather
+/// than the sign of one sample.
 fn mrmr_rows(
     data: &StudyData,
     idx: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
+    rectify: bool,
 ) -> Result<Matrix, PipelineError> {
     let c = data.channels;
     let norms = normalisers(scales, None)?;
@@ -84,6 +87,9 @@ fn mrmr_rows(
         let p = &data.preps[inst.prep];
         let n = lookup(&norms, &p.subject)?;
         n.process_frame(p.envelope.row(inst.pos), &mut row);
+        if rectify {
+            row.iter_mut().for_each(|v| *v = v.abs());
+        }
         m.extend_from_slice(&row);
     }
     Ok(Matrix {
@@ -101,7 +107,8 @@ pub fn rank(
     idx: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<MrmrRanking, PipelineError> {
-    let x = mrmr_rows(data, idx, scales)?;
+    let rectify = cfg.preprocess.signal == crate::config::Signal::Raw;
+    let x = mrmr_rows(data, idx, scales, rectify)?;
     let params = MrmrParams {
         bins: cfg.model.mrmr_bins,
         criterion: cfg.model.mrmr_criterion,

@@ -68,6 +68,23 @@ fn real_models_allocate_nothing_per_sample() {
     let (n, _) = count(&mut e, &samples, 100);
     assert_eq!(n, 0, "{n} allocations at 200 Hz with 8 channels");
 
+    // The raw-signal LDA pipeline (`best`) at the pilot's rate, 3 and 8 channels.
+    let cfg = wristemg_pipeline::config::Pipeline::BEST.config();
+    for chans in [None, Some((0..8).collect())] {
+        let best = common::train_gr_p1_with(&cfg, chans);
+        let mut e = engine(&best, &fe, rec.rate_hz);
+        let samples = ReplaySource::from_recording(&rec, None)
+            .unwrap()
+            .samples()
+            .to_vec();
+        let (n, torque) = count(&mut e, &samples, 100);
+        assert_eq!(n, 0, "{n} allocations with the best pipeline");
+        assert!(
+            torque > 500,
+            "the LDA chain ran: torque on {torque} samples"
+        );
+    }
+
     // The counter works: a Vec allocates.
     let b = allocs();
     drop(std::hint::black_box(vec![1u8; 10]));

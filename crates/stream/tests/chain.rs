@@ -36,7 +36,24 @@ fn tolerant() -> EngineConfig {
 
 #[test]
 fn streaming_equals_offline_gr_on_pilot_dynamic() {
-    let gr = train_gr_p1(None);
+    streaming_equals_offline_gr(&train_gr_p1(None));
+}
+
+/// The best raw-signal pipeline (time-domain features on the raw samples, LDA): the same
+/// equality, record by record and feature by feature.
+#[test]
+fn streaming_equals_offline_gr_raw_signal_lda() {
+    let cfg = wristemg_pipeline::config::Pipeline::BEST.config();
+    let gr = common::train_gr_p1_with(&cfg, None);
+    assert!(matches!(
+        gr.fitted.head,
+        wristemg_pipeline::ModelHead::Lda { .. }
+    ));
+    streaming_equals_offline_gr(&gr);
+}
+
+fn streaming_equals_offline_gr(gr: &Model) {
+    let gr = gr.clone();
     let rec = p1_dynamic();
     let offline = predict_recording(&gr, &rec).unwrap();
     assert!(offline.len() > 2000, "{} offline rows", offline.len());

@@ -108,6 +108,11 @@ fn describe(m: &Model) -> String {
             }
         ),
         ModelHead::Fe { .. } => "regression tree".into(),
+        ModelHead::Lda { lda } => format!(
+            "LDA over {} classes in {} dims",
+            lda.classes().len(),
+            lda.dims()
+        ),
     };
     format!(
         "{}: channels {:?} of {}, {} features, {} PCA components, {head}",

@@ -2,6 +2,7 @@
 
 use anyhow::{Result, bail};
 use wristemg_learn::{MdapeThreshold, MrmrCriterion};
+use wristemg_pipeline::config::{FeatureSet, Pipeline};
 use wristemg_pipeline::{ChainConfig, FilterMode, NormSource, Selection, Task};
 
 /// The reference settings, whose values are the flags' defaults.
@@ -67,23 +68,41 @@ impl From<NormArg> for NormSource {
     }
 }
 
-impl NormArg {
-    /// The flag value of a library setting; `None` for a setting the flag does not offer
-    /// (`NormSource::Recording`).
-    fn of(n: NormSource) -> Option<Self> {
-        match n {
-            NormSource::Auto => Some(NormArg::Auto),
-            NormSource::Mvc => Some(NormArg::Mvc),
-            NormSource::Train => Some(NormArg::Train),
-            NormSource::None => Some(NormArg::None),
-            NormSource::Recording => None,
-        }
-    }
+/// Parses `--pipeline NAME` (`paper`, `best`, `td-lda`, ...).
+fn parse_pipeline(s: &str) -> Result<Pipeline, String> {
+    Pipeline::parse(s).ok_or_else(|| {
+        let names: Vec<String> = Pipeline::ALL
+            .iter()
+            .map(|p| p.name().replace('_', "-"))
+            .collect();
+        format!("expected best or one of {}", names.join(", "))
+    })
+}
 
-    /// The default: the reference's setting (`auto` if the flag cannot express it; the
-    /// test `defaults_are_the_reference_settings` holds them equal).
-    fn reference() -> Self {
-        Self::of(reference().preprocess.norm_source).unwrap_or(NormArg::Auto)
+/// `--feature-set`: the per-channel features.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeatureSetArg {
+    /// The paper's Table I with the spatial features.
+    Paper,
+    /// Hudgins: MAV, ZC, SSC, WL.
+    Td,
+    /// Hudgins and AR.
+    TdAr,
+    /// LS4: L-scale, MFL, MSR, WAMP.
+    Ls4,
+    /// LS4, Hudgins and AR.
+    Ls4TdAr,
+}
+
+impl From<FeatureSetArg> for FeatureSet {
+    fn from(a: FeatureSetArg) -> Self {
+        match a {
+            FeatureSetArg::Paper => FeatureSet::Paper,
+            FeatureSetArg::Td => FeatureSet::Td,
+            FeatureSetArg::TdAr => FeatureSet::TdAr,
+            FeatureSetArg::Ls4 => FeatureSet::Ls4,
+            FeatureSetArg::Ls4TdAr => FeatureSet::Ls4TdAr,
+        }
     }
 }
 
@@ -131,6 +150,12 @@ pub struct ChainArgs {
     /// (also the defaults).
     #[arg(long, value_enum, default_value_t = PresetArg::Reference)]
     pub preset: PresetArg,
+    /// The processing pipeline: `paper` (envelope, window features, PCA, KNN or tree; the
+    /// default), `td-lda`, `td-ar-lda`, `ls4-lda`, `ls4-td-ar-lda` (raw-signal features at
+    /// the armband's 200 Hz, LDA; GR only), or `best` (the best for GR, see
+    /// docs/PIPELINES.md). The flags below change single settings of it.
+    #[arg(long, value_parser = parse_pipeline, default_value = "paper", value_name = "NAME")]
+    pub pipeline: Pipeline,
     /// Envelope low-pass: `causal` (what the real-time controller can reach) or `zero-phase`
     /// (offline only).
     #[arg(long, value_enum, default_value_t = EnvelopeArg::from(reference().preprocess.filter))]
@@ -139,21 +164,35 @@ pub struct ChainArgs {
     #[arg(long, default_value_t = reference().preprocess.envelope_cutoff_hz, value_name = "HZ")]
     pub cutoff_hz: f64,
     /// Where the per-channel normalisation constants (95th percentile) come from:
-    /// auto (MVC recordings when the subject has them, else the training part), mvc, train, none.
-    #[arg(long, value_enum, default_value_t = NormArg::reference())]
-    pub norm: NormArg,
-    /// Feature window, samples at 100 Hz: 2 to 10000 (and above the AR order, 4).
-    #[arg(long, default_value_t = reference().features.window, value_name = "SAMPLES")]
-    pub window: usize,
+    /// auto (MVC recordings when the subject has them, else the training part), mvc, train,
+    /// none. Default: the pipeline's (auto for paper, none for the raw-signal pipelines).
+    #[arg(long, value_enum)]
+    pub norm: Option<NormArg>,
+    /// Feature window, samples at the chain's rate: 2 to 10000 (and above the AR order, 4).
+    /// Default: the pipeline's (20 at 100 Hz for paper, 80 at 200 Hz for the raw-signal
+    /// pipelines).
+    #[arg(long, value_name = "SAMPLES")]
+    pub window: Option<usize>,
+    /// The per-channel feature set (default: the pipeline's).
+    #[arg(long, value_enum)]
+    pub feature_set: Option<FeatureSetArg>,
+    /// Dead zone of ZC, SSC and WAMP, in the signal's units (counts for the raw-signal
+    /// pipelines). Default: the pipeline's (1).
+    #[arg(long, value_name = "COUNTS")]
+    pub threshold: Option<f64>,
+    /// LDA covariance shrinkage, a fraction in [0, 1].
+    #[arg(long, default_value_t = reference().model.lda_shrinkage)]
+    pub lda_shrinkage: f64,
     /// KNN neighbours: 1 to 100000 (and at most the training instances).
     #[arg(long, default_value_t = reference().model.knn_k)]
     pub knn_k: usize,
     /// Regression tree minimum leaf size, samples: 1 to 100000.
     #[arg(long, default_value_t = reference().model.tree_min_leaf)]
     pub min_leaf: usize,
-    /// Explained variance kept by the PCA, as a fraction in (0, 1].
-    #[arg(long, default_value_t = reference().model.pca_variance)]
-    pub pca_variance: f64,
+    /// Explained variance kept by the PCA, as a fraction in (0, 1]. Default: the
+    /// pipeline's (0.95 for paper, 1 for the raw-signal pipelines).
+    #[arg(long)]
+    pub pca_variance: Option<f64>,
     /// MdAPE leaves out samples whose true force is below this fraction of the range above
     /// the minimum: a fraction in [0, 1).
     #[arg(long, default_value_t = reference_mdape_fraction())]
@@ -169,24 +208,37 @@ pub struct ChainArgs {
 impl ChainArgs {
     /// The chain settings.
     pub fn config(&self) -> Result<ChainConfig> {
+        // The preset is the reference's settings; the pipeline starts from it.
         let mut c = match self.preset {
-            PresetArg::Reference => ChainConfig::reference(),
+            PresetArg::Reference => self.pipeline.config(),
         };
         c.preprocess.filter = self.envelope.into();
         c.preprocess.envelope_cutoff_hz = self.cutoff_hz;
-        c.preprocess.norm_source = self.norm.into();
-        if self.window <= c.features.ar_order {
-            bail!(
-                "--window {}: expected 2 to {} samples, and more than the AR order ({})",
-                self.window,
-                wristemg_pipeline::config::MAX_WINDOW,
-                c.features.ar_order
-            );
+        if let Some(n) = self.norm {
+            c.preprocess.norm_source = n.into();
         }
-        c.features.window = self.window;
+        if let Some(w) = self.window {
+            if w <= c.features.ar_order {
+                bail!(
+                    "--window {w}: expected 2 to {} samples, and more than the AR order ({})",
+                    wristemg_pipeline::config::MAX_WINDOW,
+                    c.features.ar_order
+                );
+            }
+            c.features.window = w;
+        }
+        if let Some(f) = self.feature_set {
+            c.features.set = f.into();
+        }
+        if let Some(t) = self.threshold {
+            c.features.threshold = t;
+        }
+        c.model.lda_shrinkage = self.lda_shrinkage;
         c.model.knn_k = self.knn_k;
         c.model.tree_min_leaf = self.min_leaf;
-        c.model.pca_variance = self.pca_variance;
+        if let Some(v) = self.pca_variance {
+            c.model.pca_variance = v;
+        }
         c.model.mdape_threshold = MdapeThreshold::RangeFraction(self.mdape_threshold);
         c.model.mrmr_criterion = self.mrmr.into();
         if !(self.mdape_threshold >= 0.0 && self.mdape_threshold < 1.0) {
@@ -205,6 +257,8 @@ impl ChainArgs {
             let flag = match name {
                 "preprocess.envelope_cutoff_hz" => "--cutoff-hz",
                 "features.window" => "--window",
+                "features.threshold" => "--threshold",
+                "model.lda_shrinkage" => "--lda-shrinkage",
                 "model.pca_variance" => "--pca-variance",
                 "model.knn_k" => "--knn-k",
                 "model.tree_min_leaf" => "--min-leaf",
@@ -384,6 +438,21 @@ mod tests {
     fn defaults_are_the_reference_settings() {
         let cli = Cli::try_parse_from(["x"]).unwrap();
         assert_eq!(cli.chain.config().unwrap(), ChainConfig::reference());
+    }
+
+    #[test]
+    fn pipelines_are_chosen_by_name_and_flags_change_single_settings() {
+        let cli = Cli::try_parse_from(["x", "--pipeline", "best"]).unwrap();
+        assert_eq!(cli.chain.config().unwrap(), Pipeline::BEST.config());
+        let cli = Cli::try_parse_from(["x", "--pipeline", "td-lda", "--window", "60"]).unwrap();
+        let c = cli.chain.config().unwrap();
+        assert_eq!(c.pipeline, Pipeline::TdLda);
+        assert_eq!(c.features.window, 60);
+        assert_eq!(c.preprocess.norm_source, NormSource::None);
+        let e = Cli::try_parse_from(["x", "--pipeline", "cnn"])
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("td-ar-lda"), "{e}");
     }
 
     #[test]

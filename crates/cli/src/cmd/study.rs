@@ -5,6 +5,7 @@ use super::read_args::ReadArgs;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::PathBuf;
+use wristemg_pipeline::config::{Classifier, Pipeline, Signal};
 use wristemg_pipeline::{
     ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
     StudyResult, Task, run_study_with_progress,
@@ -95,14 +96,29 @@ pub fn run(args: Args) -> Result<()> {
     }
     bar.finish();
     let mut out = std::io::stdout().lock();
-    write!(
-        out,
-        "{}",
-        render(&results, task, &args.data.display().to_string())
-    )?;
+    let mut text = render(&results, task, &args.data.display().to_string());
+    if cfg.pipeline != Pipeline::Paper {
+        if task == Task::Gr && cfg.model.classifier == Classifier::Lda {
+            text = text.replacen("(KNN k=10)", "(LDA)", 1);
+        }
+        text = format!(
+            "pipeline {}: {} signal, {:?} features over {} samples at {} Hz\n{text}",
+            cfg.pipeline,
+            match cfg.preprocess.signal {
+                Signal::Raw => "raw",
+                Signal::Envelope => "envelope",
+            },
+            cfg.features.set,
+            cfg.features.window,
+            cfg.preprocess.target_rate_hz
+        );
+    }
+    write!(out, "{text}")?;
     if let Some(p) = &args.json {
         let mut doc = to_json(&results)?;
         doc["settings"] = serde_json::to_value(&cfg)?;
+        // The pipeline's name, also for `paper` (which the settings leave out).
+        doc["settings"]["pipeline"] = cfg.pipeline.name().into();
         std::fs::write(p, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }

@@ -24,6 +24,10 @@ use wristemg_learn::Matrix;
 /// ([`crate::train()`]) always uses [`features`], the shared streaming path.
 #[derive(Debug, Clone)]
 pub struct FeatureCache {
+    /// The settings, for features that cannot be rescaled (see [`FeatureCache::rows`]).
+    cfg: ChainConfig,
+    /// Whether every per-channel feature is a power of the scale.
+    homogeneous: bool,
     per_channel: usize,
     channels: usize,
     /// Scale exponent of each per-channel column.
@@ -47,12 +51,16 @@ impl FeatureCache {
         let m = features(cfg, data, &all, &chans, &ones)?;
         let pcl = spec.per_channel_len();
         let mut exps = Vec::with_capacity(pcl);
+        let mut homogeneous = true;
         for f in &spec.per_channel {
-            match f {
-                ChannelFeature::Var => exps.push(2),
-                ChannelFeature::Ar => exps.extend(std::iter::repeat_n(0, spec.ar_order)),
-                _ => exps.push(1),
-            }
+            let e = f.scale_exponent();
+            homogeneous &= e.is_some();
+            let reps = if *f == ChannelFeature::Ar {
+                spec.ar_order
+            } else {
+                1
+            };
+            exps.extend(std::iter::repeat_n(e.unwrap_or(1), reps));
         }
         debug_assert_eq!(exps.len(), pcl);
         let mut d = Vec::new();
@@ -67,6 +75,8 @@ impl FeatureCache {
             d.extend_from_slice(&r[..c * pcl]);
         }
         Ok(Self {
+            cfg: cfg.clone(),
+            homogeneous,
             per_channel: pcl,
             channels: c,
             exps,
@@ -76,6 +86,8 @@ impl FeatureCache {
     }
 
     /// The feature rows of the given instances on `channels` with each subject's scales.
+    /// Features that are not a power of the scale (the thresholded counts, MFL, MSR) are
+    /// computed afresh by [`features`] unless every scale used is 1.
     pub fn rows(
         &self,
         data: &StudyData,
@@ -83,6 +95,14 @@ impl FeatureCache {
         channels: &[usize],
         scales: &BTreeMap<String, Vec<f64>>,
     ) -> Result<Matrix, PipelineError> {
+        if !self.homogeneous {
+            let unit = scales
+                .values()
+                .all(|v| channels.iter().all(|&c| v.get(c) == Some(&1.0)));
+            if !unit {
+                return features(&self.cfg, data, idx, channels, scales);
+            }
+        }
         let k = channels.len();
         let pcl = self.per_channel;
         let spatial_spec = FeatureSpec {

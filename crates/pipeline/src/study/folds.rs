@@ -127,6 +127,22 @@ fn fit_predict(
         ModelHead::Gr { knn, .. } => {
             out.class = knn.predict_batch(&p).into_iter().map(|q| q.class).collect();
         }
+        ModelHead::Lda { lda } => {
+            out.class = lda
+                .predict_batch(&p)
+                .into_iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    c.ok_or_else(|| {
+                        PipelineError::Data(format!(
+                            "the LDA gave no class for test instance {} (a non-finite feature \
+                             or score)",
+                            fold.test[i]
+                        ))
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+        }
         ModelHead::Fe { tree } => out.value = tree.predict(&p),
     }
     Ok(out)

@@ -25,6 +25,11 @@ pub fn p1_dynamic() -> Recording {
 }
 
 pub fn train_gr_p1(channels: Option<Vec<usize>>) -> Model {
+    train_gr_p1_with(&ChainConfig::reference(), channels)
+}
+
+/// [`train_gr_p1`] with other settings (e.g. a raw-signal pipeline's).
+pub fn train_gr_p1_with(cfg: &ChainConfig, channels: Option<Vec<usize>>) -> Model {
     let ds = wristemg_io::read_path(&pilot_p1_dir(), &Default::default()).unwrap();
     let sel = Selection {
         subjects: Some(vec!["P1".into()]),
@@ -38,7 +43,7 @@ pub fn train_gr_p1(channels: Option<Vec<usize>>) -> Model {
         cv: None,
         data_path: "P1".into(),
     };
-    wristemg_pipeline::train(&ChainConfig::reference(), &ds, &sel, &opts).unwrap()
+    wristemg_pipeline::train(cfg, &ds, &sel, &opts).unwrap()
 }
 
 /// One simulated subject's right-forearm recordings (200 Hz, 8 channels, force in N).
