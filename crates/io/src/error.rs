@@ -142,6 +142,19 @@ pub enum IoError {
         /// What was wrong and what was expected.
         message: String,
     },
+    /// An XDF chunk that cannot be read (bad framing, a field out of range, content that does
+    /// not fit its chunk).
+    #[error("{}: XDF {context}, byte {offset}: {message}", .path.display())]
+    Xdf {
+        /// The file.
+        path: PathBuf,
+        /// Where: the chunk (its index from 1, its tag and stream) or the stream.
+        context: String,
+        /// Byte offset in the file of the field at fault.
+        offset: u64,
+        /// What was wrong and what was expected.
+        message: String,
+    },
     /// Two files of one data set with different EMG channel counts.
     #[error(
         "{} has {first_channels} EMG channels but {} has {second_channels}; \
@@ -176,7 +189,7 @@ pub enum IoError {
     },
     /// A format name that is not one of the known ones.
     #[error(
-        "unknown format '{value}' (expected one of: pilot-csv, myo-dat, mat, generic-csv, wemg)"
+        "unknown format '{value}' (expected one of: pilot-csv, myo-dat, mat, generic-csv, wemg, xdf)"
     )]
     UnknownFormatName {
         /// The name given.

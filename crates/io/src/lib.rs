@@ -12,7 +12,8 @@
 //! - The formats ([`Format`]), one module each: [`pilot`] (the acquisition logger's CSV),
 //!   [`myo`] (the Myo data set's raw int16 `.dat`), [`mat`] (MATLAB 5.0 MAT-files, our own
 //!   reader), [`generic`] (CSV with a [`ColumnMap`]), [`wemg`] (the project's own lossless
-//!   format, the only one written).
+//!   format, the only one written), [`xdf`] (LabRecorder's XDF files of Lab Streaming Layer
+//!   streams).
 //! - [`inspect::summarize`]: what a data set holds, for `wristemg inspect`.
 //! - [`IoError`]: every failure, naming the file, the line or element and what was expected.
 //!
@@ -77,6 +78,7 @@ pub mod mat;
 pub mod myo;
 pub mod pilot;
 pub mod wemg;
+pub mod xdf;
 
 pub use error::IoError;
 pub use generic::ColumnMap;
@@ -100,16 +102,19 @@ pub enum Format {
     GenericCsv,
     /// wristemg's own `.wemg`.
     Wemg,
+    /// XDF (LabRecorder's files of Lab Streaming Layer streams).
+    Xdf,
 }
 
 impl Format {
     /// Every format.
-    pub const ALL: [Format; 5] = [
+    pub const ALL: [Format; 6] = [
         Format::PilotCsv,
         Format::MyoDat,
         Format::Mat,
         Format::GenericCsv,
         Format::Wemg,
+        Format::Xdf,
     ];
 
     /// The format's name (as `--format` takes it and `Meta::format` records it).
@@ -125,6 +130,7 @@ impl Format {
             Format::Mat => "mat",
             Format::GenericCsv => "generic-csv",
             Format::Wemg => "wemg",
+            Format::Xdf => "xdf",
         }
     }
 
@@ -135,6 +141,7 @@ impl Format {
             Format::MyoDat => &["dat"],
             Format::Mat => &["mat"],
             Format::Wemg => &["wemg"],
+            Format::Xdf => &["xdf"],
         }
     }
 }
@@ -155,6 +162,7 @@ impl std::str::FromStr for Format {
             "mat" => Format::Mat,
             "generic-csv" | "csv" | "generic" => Format::GenericCsv,
             "wemg" => Format::Wemg,
+            "xdf" => Format::Xdf,
             _ => return Err(IoError::UnknownFormatName { value: s.into() }),
         })
     }
@@ -223,6 +231,9 @@ pub fn detect_format(path: &Path, bytes: &[u8]) -> Option<Format> {
     if ext == "mat" || mat::sniff(bytes) {
         return Some(Format::Mat);
     }
+    if ext == "xdf" || xdf::sniff(bytes) {
+        return Some(Format::Xdf);
+    }
     if ext == "dat" && myo::class_index(&name).is_some() {
         return Some(Format::MyoDat);
     }
@@ -249,6 +260,9 @@ fn detect_content(bytes: &[u8]) -> Option<Format> {
     if mat::sniff(bytes) {
         return Some(Format::Mat);
     }
+    if xdf::sniff(bytes) {
+        return Some(Format::Xdf);
+    }
     let line = first_line(bytes);
     if pilot::sniff(&line) {
         Some(Format::PilotCsv)
@@ -269,6 +283,7 @@ fn parse_as(
         Format::PilotCsv => pilot::parse(path, bytes, opts),
         Format::MyoDat => myo::parse(path, bytes),
         Format::Mat => mat::parse_recording(path, bytes, opts),
+        Format::Xdf => xdf::parse(path, bytes, opts),
         Format::GenericCsv => generic::parse(path, bytes, opts),
         Format::Wemg => {
             let mut rec = wemg::parse(path, bytes, opts.allow_non_finite)?;
@@ -470,7 +485,7 @@ pub fn read_recording(path: &Path, opts: &ReadOptions) -> Result<Recording, IoEr
         None => {
             return Err(IoError::UnknownFormat {
                 path: path.to_path_buf(),
-                detail: "not .wemg, .mat, classe_<i>.dat, or a CSV with emg*/ch* or logger columns"
+                detail: "not .wemg, .mat, .xdf, classe_<i>.dat, or a CSV with emg*/ch* or logger columns"
                     .into(),
             });
         }

@@ -20,6 +20,8 @@
 //! | [`ECHO_CHARS`] | 80 | characters of file content quoted in an error or quirk |
 //! | [`MIN_RATE_HZ`]..=[`MAX_RATE_HZ`] | 1..=100 000 Hz | a recording's nominal sampling rate |
 //! | [`MAX_DEPTH`] | 32 | folder levels below the folder given |
+//! | [`MAX_XDF_STREAMS`] | 256 | streams of one XDF file |
+//! | [`MAX_XML_BYTES`] | 4 MiB | one XML header or footer of an XDF file |
 //! | [`QUIRK_EXAMPLES`] | 5 | details kept per quirk kind (the rest are counted) |
 
 use crate::IoError;
@@ -51,6 +53,10 @@ pub const MIN_RATE_HZ: f64 = 1.0;
 pub const MAX_RATE_HZ: f64 = 100_000.0;
 /// Folder levels walked below the folder given; deeper folders are skipped with a warning.
 pub const MAX_DEPTH: u32 = 32;
+/// The most streams one XDF file may declare.
+pub const MAX_XDF_STREAMS: usize = 256;
+/// The largest XML header or footer of an XDF chunk, in bytes (LabRecorder's are a few KiB).
+pub const MAX_XML_BYTES: usize = 4 << 20;
 /// Details kept per quirk kind; further occurrences are only counted.
 pub const QUIRK_EXAMPLES: usize = 5;
 

@@ -20,6 +20,8 @@ pub enum FormatArg {
     GenericCsv,
     /// wristemg's own `.wemg`.
     Wemg,
+    /// XDF from LabRecorder (Lab Streaming Layer).
+    Xdf,
 }
 
 impl From<FormatArg> for Format {
@@ -30,6 +32,7 @@ impl From<FormatArg> for Format {
             FormatArg::Mat => Format::Mat,
             FormatArg::GenericCsv => Format::GenericCsv,
             FormatArg::Wemg => Format::Wemg,
+            FormatArg::Xdf => Format::Xdf,
         }
     }
 }
