@@ -34,6 +34,9 @@ pub struct GdxFaults {
     pub short_status: bool,
     /// While streaming, one measurement frame goes out before each command's reply.
     pub measurement_before_reply: bool,
+    /// From this clock time (s) on the device is gone, as an unplugged USB cable: every read
+    /// and write fails the way a removed hidraw node does (ENODEV).
+    pub unplug_after_s: Option<f64>,
 }
 
 /// The default force: 0.5 N for 2 s, a ramp to 300 N over 1 s, then 300 N.
@@ -109,6 +112,17 @@ impl SimGoDirect {
     pub fn with_faults(mut self, faults: GdxFaults) -> Self {
         self.faults = faults;
         self
+    }
+
+    /// The removed-device error, once [`GdxFaults::unplug_after_s`] has passed.
+    fn unplugged(&self) -> Result<(), AcquireError> {
+        match self.faults.unplug_after_s {
+            Some(at) if self.clock.now_s() >= at => Err(AcquireError::Io {
+                what: self.name.clone(),
+                source: std::io::Error::from_raw_os_error(19),
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// True once a DISCONNECT was received.
@@ -270,6 +284,7 @@ impl ReportTransport for SimGoDirect {
     }
 
     fn write_report(&mut self, report: &[u8; REPORT_LEN]) -> Result<(), AcquireError> {
+        self.unplugged()?;
         let n = (report[0] as usize).min(REPORT_LEN - 1);
         self.inbox.extend_from_slice(&report[1..=n]);
         while self.inbox.len() >= 2 {
@@ -291,6 +306,7 @@ impl ReportTransport for SimGoDirect {
     fn read_report(&mut self, timeout: Duration) -> Result<Option<[u8; REPORT_LEN]>, AcquireError> {
         let deadline = Instant::now() + timeout;
         loop {
+            self.unplugged()?;
             if let Some(&(at, r)) = self.out.front() {
                 if Instant::now() >= at {
                     self.out.pop_front();
@@ -468,5 +484,32 @@ mod tests {
         let e = d.read_force(Duration::from_millis(500)).unwrap_err();
         assert!(matches!(e, AcquireError::Timeout { .. }), "{e}");
         assert!(t.elapsed() < Duration::from_secs(2));
+    }
+
+    #[test]
+    fn an_unplugged_dynamometer_fails_reads_as_a_removed_hidraw_node() {
+        let clock = AcqClock::new();
+        let sim = SimGoDirect::new(clock).with_faults(GdxFaults {
+            unplug_after_s: Some(0.3),
+            ..Default::default()
+        });
+        let mut d = GoDirect::open(sim, clock, GoDirectOptions::default()).unwrap();
+        d.set_period_us(10_000).unwrap();
+        d.start().unwrap();
+        let mut forces = 0;
+        let e = loop {
+            match d.next_event(Duration::from_millis(50)) {
+                Ok(Some(DeviceEvent::Force(b))) => forces += b.newtons.len(),
+                Ok(_) => {}
+                Err(e) => break e,
+            }
+            assert!(clock.now_s() < 5.0, "no error after the unplug");
+        };
+        assert!(forces >= 20, "it streamed before the unplug: {forces}");
+        assert!(clock.now_s() >= 0.3);
+        let AcquireError::Io { source, .. } = &e else {
+            panic!("{e}")
+        };
+        assert_eq!(source.raw_os_error(), Some(19), "{e}");
     }
 }

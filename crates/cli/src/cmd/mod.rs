@@ -4,6 +4,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod chain_args;
 pub mod demo;
+pub mod force_source;
 pub mod inspect;
 pub mod myo_source;
 pub mod predict;

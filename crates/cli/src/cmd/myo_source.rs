@@ -17,7 +17,11 @@
 //!   watched. A disconnect of any armband (a link drop or an unplugged dongle) ends the
 //!   stream as a disconnect: the engine latches a fault with zero torque (the driver's own
 //!   reconnection is not waited for, since a latched fault stays latched).
+//! - Measured force (`--force godirect:DEVICE`): a dynamometer on the same clock
+//!   ([`ForceInput`]), polled in the same loop; each sample carries the force at its time, and
+//!   losing the dynamometer ends the stream as a disconnect, like losing an armband.
 
+use super::force_source::ForceInput;
 use std::time::Duration;
 use wristemg_acquire::myo::{MyoConfig, MyoDriver};
 use wristemg_acquire::{Device, DeviceEvent, MYO_EMG_RATE_HZ};
@@ -30,6 +34,8 @@ use wristemg_stream::{Sample, StreamError};
 pub struct MyoSource {
     drivers: Vec<MyoDriver>,
     names: Vec<String>,
+    clock: wristemg_acquire::AcqClock,
+    force: Option<ForceInput>,
 }
 
 /// How long one wait on the driving armband lasts before the others are served and the stop
@@ -54,11 +60,32 @@ impl MyoSource {
             names.push(d.id().to_string());
             drivers.push(d);
         }
-        Ok(MyoSource { drivers, names })
+        Ok(MyoSource {
+            drivers,
+            names,
+            clock,
+            force: None,
+        })
     }
 
-    /// One line per armband: address, firmware, hand.
+    /// The session's clock (the armbands' arrival times; a force device must share it).
+    pub fn clock(&self) -> wristemg_acquire::AcqClock {
+        self.clock
+    }
+
+    /// With a dynamometer's measured force on every sample (see [`ForceInput`]).
+    pub fn with_force(mut self, force: ForceInput) -> Self {
+        self.force = Some(force);
+        self
+    }
+
+    /// One line per armband: address, firmware, hand; and the dynamometer.
     pub fn describe(&self) -> String {
+        let force = self
+            .force
+            .as_ref()
+            .map(|f| format!("; measured force from {}", f.name()))
+            .unwrap_or_default();
         self.drivers
             .iter()
             .map(|d| {
@@ -70,11 +97,27 @@ impl MyoSource {
             })
             .collect::<Vec<_>>()
             .join("; ")
+            + &force
     }
 
     fn stop_all(&mut self) {
         for d in &mut self.drivers {
             let _ = d.stop();
+        }
+        if let Some(f) = self.force.as_mut() {
+            f.stop();
+        }
+    }
+
+    fn force_lost(&mut self, why: String) -> StreamError {
+        let name = self
+            .force
+            .as_ref()
+            .map_or_else(String::new, |f| f.name().to_string());
+        self.stop_all();
+        StreamError::Io {
+            what: format!("the dynamometer {name} disconnected"),
+            source: std::io::Error::new(std::io::ErrorKind::ConnectionAborted, why),
         }
     }
 
@@ -111,6 +154,11 @@ impl Source for MyoSource {
                     }
                 }
             }
+            if let Some(f) = self.force.as_mut()
+                && let Err(why) = f.poll()
+            {
+                return Err(self.force_lost(why));
+            }
             match self.drivers[0].next_event(POLL) {
                 Ok(Some(DeviceEvent::Emg(b))) => {
                     let lost = self.drivers[0].stats().suspected_lost;
@@ -123,7 +171,9 @@ impl Source for MyoSource {
                         for (d, &x) in v.iter_mut().zip(s) {
                             *d = f64::from(x);
                         }
-                        let sample = Sample::new(origin + seq as f64 * period, seq, &v, None)?;
+                        let t = origin + seq as f64 * period;
+                        let force = self.force.as_mut().and_then(|f| f.at(t));
+                        let sample = Sample::new(t, seq, &v, force)?;
                         feed.push(sample);
                         seq += 1;
                     }

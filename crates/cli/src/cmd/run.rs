@@ -45,6 +45,16 @@ pub struct Args {
     /// right-forearm protocol, endlessly).
     #[arg(long, value_name = "SRC")]
     pub source: SourceSpec,
+    /// Measured force next to a `myo:` source: `godirect:DEVICE`, a Go Direct hand
+    /// dynamometer on a hidraw node (e.g. `godirect:/dev/hidraw0`). Its force, put on the
+    /// armband's clock, is each record's `force_meas`; losing it is a fault (zero torque),
+    /// like losing the armband.
+    #[arg(long, value_name = "godirect:DEVICE", value_parser = parse_force)]
+    pub force: Option<PathBuf>,
+    /// The dynamometer's sampling period, ms (1 to 1000).
+    #[arg(long, default_value_t = 10, value_name = "MS",
+          value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub force_period_ms: u32,
     /// Where records go (repeatable): `stdout` (JSON lines), `udp:HOST:PORT` (one JSON object
     /// per datagram), `csv:FILE`. Default: stdout.
     #[arg(long, value_name = "SNK")]
@@ -103,6 +113,17 @@ pub struct Args {
     pub deadline_ms: u64,
     #[command(flatten)]
     pub read: ReadArgs,
+}
+
+/// `--force`: `godirect:DEVICE`.
+fn parse_force(s: &str) -> Result<PathBuf, String> {
+    match s.strip_prefix("godirect:") {
+        Some(p) if !p.is_empty() => Ok(PathBuf::from(p)),
+        _ => Err(format!(
+            "'{s}': expected godirect:DEVICE, a Go Direct dynamometer's hidraw node \
+             (godirect:/dev/hidraw0)"
+        )),
+    }
 }
 
 /// `--allow-from`: a network `ADDR/PREFIX`, or one address.
@@ -176,6 +197,12 @@ fn build_source(
     let speed = parse_speed(&args.speed)?;
     if args.samples.is_some() && !args.source.is_offline() {
         bail!("--samples applies to replay: and sim sources only");
+    }
+    if args.force.is_some() && !matches!(args.source, SourceSpec::Myo(_)) {
+        bail!(
+            "--force applies to a myo: source only (the dynamometer's samples are put on the \
+             armband's clock)"
+        );
     }
     let rate = args.rate;
     let live_rate = || -> Result<f64> {
@@ -307,7 +334,13 @@ fn build_source(
             }
         }
         SourceSpec::Myo(ports) => {
-            let myo = super::myo_source::MyoSource::connect(ports)?;
+            let mut myo = super::myo_source::MyoSource::connect(ports)?;
+            if let Some(dev) = &args.force {
+                let clock = myo.clock();
+                let f =
+                    super::force_source::ForceInput::godirect(dev, args.force_period_ms, clock)?;
+                myo = myo.with_force(f);
+            }
             BuiltSource {
                 lossless: false,
                 what: format!("Myo Armband: {}", myo.describe()),
