@@ -125,15 +125,34 @@ fn emg_from_an_outlet_reaches_the_engine_through_the_inlet_and_a_stall_faults() 
                 )
                 .map(|(r, _)| r)
             });
-            // 2 s of EMG in real time, then silence with the outlet still there.
+            // EMG in real time until the inlet is connected (LSL delivers to an inlet what is
+            // pushed after it connected, not before), then 2 s more, then silence with the
+            // outlet still there.
             let t0 = Instant::now();
             let n = 400;
-            for k in 0..n {
+            let mut k = 0;
+            let mut connected_at = None;
+            while connected_at.is_none_or(|c| k < c + n) {
                 let due = Duration::from_secs_f64(k as f64 / 200.0);
                 if let Some(w) = due.checked_sub(t0.elapsed()) {
                     std::thread::sleep(w);
                 }
                 assert!(out.push(k as f64 / 200.0, &flexion(k)));
+                k += 1;
+                if connected_at.is_none() {
+                    assert!(
+                        t0.elapsed() < Duration::from_secs(20),
+                        "the inlet did not connect within 20 s"
+                    );
+                    if records
+                        .lock()
+                        .unwrap()
+                        .iter()
+                        .any(|r| r.event == Event::Sample)
+                    {
+                        connected_at = Some(k);
+                    }
+                }
             }
             let fault_at = loop {
                 assert!(
@@ -156,9 +175,12 @@ fn emg_from_an_outlet_reaches_the_engine_through_the_inlet_and_a_stall_faults() 
             let report = run.join().unwrap().unwrap();
             let recs = records.lock().unwrap();
             let samples: Vec<_> = recs.iter().filter(|r| r.event == Event::Sample).collect();
-            // The inlet connects after the outlet started: LSL delivers what the outlet
-            // buffered, so nearly all samples arrive, in order, 5 ms apart.
-            assert!(samples.len() >= n - 20, "{} of {n} samples", samples.len());
+            // Every sample pushed once the inlet was connected arrives, in order, 5 ms apart.
+            assert!(
+                samples.len() >= n,
+                "{} samples, {n} pushed after connection",
+                samples.len()
+            );
             for w in samples.windows(2) {
                 assert_eq!(w[1].seq, w[0].seq + 1);
                 assert!((w[1].t_s - w[0].t_s - 0.005).abs() < 1e-6, "{:?}", w);
