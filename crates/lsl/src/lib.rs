@@ -16,7 +16,7 @@
 //!   monotonic clock: the acquisition clock of `record`, the source clock of `run`); the
 //!   outlet maps it onto LSL's `local_clock` with one offset taken at its first frame, so the
 //!   spacing of the timestamps is the spacing of the sample times (not of their arrival).
-//! - The inlet ([`LslSource`], feature `lsl`) resolves a stream by type or name with a
+//! - The inlet (`LslSource`, feature `lsl`) resolves a stream by type or name with a
 //!   timeout, then reads it on the engine's source thread; a stream that stops sending is not
 //!   an error of the source: the engine's stall detection latches its fault.
 
@@ -252,7 +252,7 @@ impl Frame {
     }
 }
 
-/// Where an outlet thread sends its frames: an LSL outlet ([`LslOutlet`], feature `lsl`), or
+/// Where an outlet thread sends its frames: an LSL outlet (`LslOutlet`, feature `lsl`), or
 /// anything else (the tests use a vector).
 pub trait FrameSink {
     /// Sends one frame.
