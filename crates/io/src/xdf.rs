@@ -38,12 +38,12 @@
 //!
 //! # Limits
 //! Everything a chunk claims is checked before allocation: a chunk length beyond
-//! [`limits::MAX_FILE_BYTES`](crate::limits::MAX_FILE_BYTES) is refused, a sample count must
-//! fit in the bytes of its chunk, at most [`limits::MAX_SAMPLES`](crate::limits::MAX_SAMPLES)
-//! samples per stream, [`limits::MAX_CHANNELS`](crate::limits::MAX_CHANNELS) channels,
-//! [`limits::MAX_VALUES`](crate::limits::MAX_VALUES) values kept over all streams,
-//! [`limits::MAX_XDF_STREAMS`](crate::limits::MAX_XDF_STREAMS) streams and XML of
-//! [`limits::MAX_XML_BYTES`](crate::limits::MAX_XML_BYTES) per chunk. Errors name the file,
+//! [`limits::MAX_FILE_BYTES`] is refused, a sample count must
+//! fit in the bytes of its chunk, at most [`limits::MAX_SAMPLES`]
+//! samples per stream, [`limits::MAX_CHANNELS`] channels,
+//! [`limits::MAX_VALUES`] values kept over all streams,
+//! [`limits::MAX_XDF_STREAMS`] streams and XML of
+//! [`limits::MAX_XML_BYTES`] per chunk. Errors name the file,
 //! the chunk (index, tag and stream), the byte offset in the file and the field.
 
 use crate::limits::{self, QuirkLog, clip};
