@@ -40,6 +40,18 @@ fn gestures(model: &Path, cal: Option<&Path>, rec: &Path) -> (Vec<Value>, String
     (g, err)
 }
 
+/// `wristemg run` of `model` with calibration `cal` on the simulated source.
+fn run_on_sim(model: &Path, cal: &Path) -> std::process::Output {
+    Command::new(BIN)
+        .args(["run", "--gr-model"])
+        .arg(model)
+        .arg("--calibration")
+        .arg(cal)
+        .args(["--source", "sim"])
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn a_calibration_from_another_recording_replaces_the_constants_and_the_run_uses_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -117,14 +129,7 @@ fn a_calibration_from_another_recording_replaces_the_constants_and_the_run_uses_
     bad["scales"] = serde_json::json!([1.0, 2.0]);
     let badp = dir.path().join("bad.json");
     std::fs::write(&badp, bad.to_string()).unwrap();
-    let o = Command::new(BIN)
-        .args(["run", "--gr-model"])
-        .arg(&model)
-        .arg("--calibration")
-        .arg(&badp)
-        .args(["--source", "sim"])
-        .output()
-        .unwrap();
+    let o = run_on_sim(&model, &badp);
     assert_eq!(o.status.code(), Some(1));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -141,14 +146,7 @@ fn a_calibration_from_another_recording_replaces_the_constants_and_the_run_uses_
         let mut bad = c.clone();
         bad["scales"][3] = value;
         std::fs::write(&badp, bad.to_string()).unwrap();
-        let o = Command::new(BIN)
-            .args(["run", "--gr-model"])
-            .arg(&model)
-            .arg("--calibration")
-            .arg(&badp)
-            .args(["--source", "sim"])
-            .output()
-            .unwrap();
+        let o = run_on_sim(&model, &badp);
         assert_eq!(o.status.code(), Some(1));
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(

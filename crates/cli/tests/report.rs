@@ -2,6 +2,8 @@
 //! headless Chromium from disk: every image decodes, nothing is fetched, no console error;
 //! `inspect --plot` on a real recording; bad extensions refused.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use wristemg_core::testing::data_path;
@@ -48,13 +50,6 @@ fn study(dir: &Path) -> PathBuf {
     json
 }
 
-fn chromium() -> Option<PathBuf> {
-    ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.exists())
-}
-
 /// Runs headless Chromium on the page with the flags that keep it off the network, with any
 /// host name resolving nowhere; returns (stdout, stderr).
 fn run_chromium(bin: &Path, extra: &[&str], page: &Path) -> (String, String) {
@@ -88,12 +83,7 @@ fn run_chromium(bin: &Path, extra: &[&str], page: &Path) -> (String, String) {
 
 #[test]
 fn the_report_of_a_real_study_loads_in_chromium_with_every_figure_and_no_network() {
-    let Some(bin) = chromium() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI is set but chromium is missing: .ci/run installs it"
-        );
-        eprintln!("SKIPPED: chromium is not installed (apt-get install chromium) and CI is unset");
+    let Some(bin) = common::chromium_or_skip() else {
         return;
     };
     let d = tempfile::tempdir().unwrap();

@@ -4,6 +4,8 @@
 //! match the JSON line of the same sample (gesture, torque, state): the view shows what the
 //! controller did, not an approximation of it.
 
+mod common;
+
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -239,21 +241,9 @@ fn sse_updates_arrive_at_20_per_second_and_match_the_json_lines() {
     );
 }
 
-fn chromium() -> Option<PathBuf> {
-    ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.exists())
-}
-
 #[test]
 fn chromium_shows_20_updates_per_second_with_the_runs_gesture_and_torque() {
-    let Some(browser) = chromium() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI is set but chromium is missing: .ci/run installs it"
-        );
-        eprintln!("SKIPPED: chromium is not installed (apt-get install chromium) and CI is unset");
+    let Some(browser) = common::chromium_or_skip() else {
         return;
     };
     let d = tempfile::tempdir().unwrap();

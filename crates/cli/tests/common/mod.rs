@@ -3,7 +3,7 @@
 
 #![allow(dead_code)] // each test file uses a part of these helpers
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs the binary with `args`, stdin closed, stdout and stderr captured (pipes).
@@ -57,4 +57,22 @@ pub fn fails(args: &[&str]) -> String {
 /// A path as a `&str` argument.
 pub fn s(p: &Path) -> &str {
     p.to_str().expect("UTF-8 path")
+}
+
+/// Debian's Chromium for the browser tests, or `None` (with a SKIPPED line) on a machine
+/// without it; under CI (`CI` set) a missing browser fails the test, since `.ci/run`
+/// installs it.
+pub fn chromium_or_skip() -> Option<PathBuf> {
+    let found = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.exists());
+    if found.is_none() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set but chromium is missing: .ci/run installs it"
+        );
+        eprintln!("SKIPPED: chromium is not installed (apt-get install chromium) and CI is unset");
+    }
+    found
 }
