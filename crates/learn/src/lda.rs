@@ -100,29 +100,13 @@ impl Lda {
                 .iter_mut()
                 .for_each(|m| *m /= n as f64);
         }
-        // Pooled within-class scatter, upper triangle accumulated then mirrored.
-        let mut s = DMatrix::<f64>::zeros(p, p);
-        let mut d = vec![0.0; p];
-        for (r, &c) in x.iter_rows().zip(y) {
-            let j = slot(c);
-            for ((di, v), m) in d.iter_mut().zip(r).zip(&means[j * p..(j + 1) * p]) {
-                *di = v - m;
-            }
-            for a in 0..p {
-                let da = d[a];
-                for b in a..p {
-                    s[(a, b)] += da * d[b];
-                }
-            }
-        }
+        // The pooled within-class covariance.
         let dof = if x.rows > nc { x.rows - nc } else { x.rows } as f64;
-        for a in 0..p {
-            for b in a..p {
-                let v = s[(a, b)] / dof;
-                s[(a, b)] = v;
-                s[(b, a)] = v;
-            }
-        }
+        let rows = x.iter_rows().zip(y).map(|(r, &c)| {
+            let j = slot(c);
+            (r, &means[j * p..(j + 1) * p])
+        });
+        let s = DMatrix::from_row_slice(p, p, &crate::pca::centred_scatter(p, rows, dof));
         let g = params.shrinkage;
         let mu = s.trace() / p as f64;
         let target = if mu > 0.0 { mu } else { 1.0 };

@@ -81,28 +81,7 @@ impl Pca {
             }
         }
         mean.iter_mut().for_each(|m| *m /= n);
-        let mut cov = vec![0.0; d * d];
-        let mut c = vec![0.0; d];
-        for r in x.iter_rows() {
-            for ((ci, v), m) in c.iter_mut().zip(r).zip(&mean) {
-                *ci = v - m;
-            }
-            // Upper triangle only; mirrored below.
-            for i in 0..d {
-                let ci = c[i];
-                let row = &mut cov[i * d..(i + 1) * d];
-                for j in i..d {
-                    row[j] += ci * c[j];
-                }
-            }
-        }
-        for i in 0..d {
-            for j in i..d {
-                let v = cov[i * d + j] / (n - 1.0);
-                cov[i * d + j] = v;
-                cov[j * d + i] = v;
-            }
-        }
+        let cov = centred_scatter(d, x.iter_rows().map(|r| (r, &mean[..])), n - 1.0);
         let eig = SymmetricEigen::new(DMatrix::from_row_slice(d, d, &cov));
         let mut order: Vec<usize> = (0..d).collect();
         // Descending eigenvalue; index order on exact ties keeps it deterministic.
@@ -331,4 +310,38 @@ impl Pca {
         }
         out
     }
+}
+
+/// The scatter of rows about their centres, divided by `divisor`: the sum over the rows of
+/// `(r - m)(r - m)ᵀ` for each pair (row `r`, centre `m`), as a symmetric `d x d` matrix in
+/// row-major order. PCA passes one mean for every row (the sample covariance); LDA passes
+/// each row's class mean (the pooled within-class covariance). The upper triangle is
+/// accumulated row by row and mirrored, so both sum in the same order.
+pub(crate) fn centred_scatter<'a>(
+    d: usize,
+    rows: impl Iterator<Item = (&'a [f64], &'a [f64])>,
+    divisor: f64,
+) -> Vec<f64> {
+    let mut cov = vec![0.0; d * d];
+    let mut c = vec![0.0; d];
+    for (r, mean) in rows {
+        for ((ci, v), m) in c.iter_mut().zip(r).zip(mean) {
+            *ci = v - m;
+        }
+        for i in 0..d {
+            let ci = c[i];
+            let row = &mut cov[i * d..(i + 1) * d];
+            for j in i..d {
+                row[j] += ci * c[j];
+            }
+        }
+    }
+    for i in 0..d {
+        for j in i..d {
+            let v = cov[i * d + j] / divisor;
+            cov[i * d + j] = v;
+            cov[j * d + i] = v;
+        }
+    }
+    cov
 }
