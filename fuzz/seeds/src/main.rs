@@ -292,6 +292,126 @@ fn mat_matrix(a: &MatArray, rows: usize) -> Vec<u8> {
     el
 }
 
+/// A LabRecorder-style XDF file holding `rec`: the magic, a file header, an EMG stream
+/// (`int8` when every value is a whole number in range, else `float32`) and, when the
+/// recording has one, a force stream (`float32`, N), then boundary, clock offset and footer
+/// chunks. Chunk lengths alternate between 1-, 4- and 8-byte widths so every length form the
+/// format allows is in the corpus; timestamps are explicit on every fourth sample and
+/// deduced (from the nominal rate) on the others. Written here because no file of the data set
+/// is XDF; the layout follows the XDF 1.0 chunk specification.
+fn xdf_file(rec: &Recording, width_seed: usize) -> Vec<u8> {
+    let widths = [1u8, 4, 8];
+    let mut nth = width_seed;
+    let mut out = b"XDF:".to_vec();
+    let mut chunk = |out: &mut Vec<u8>, tag: u16, content: &[u8]| {
+        let len = (content.len() + 2) as u64;
+        let mut nlb = widths[nth % widths.len()];
+        nth += 1;
+        if nlb == 1 && len > 255 {
+            nlb = 4;
+        }
+        out.push(nlb);
+        out.extend_from_slice(&len.to_le_bytes()[..nlb as usize]);
+        out.extend_from_slice(&tag.to_le_bytes());
+        out.extend_from_slice(content);
+    };
+    let with_id = |id: u32, rest: &[u8]| {
+        let mut c = id.to_le_bytes().to_vec();
+        c.extend_from_slice(rest);
+        c
+    };
+    chunk(
+        &mut out,
+        1,
+        b"<?xml version=\"1.0\"?><info><version>1.0</version></info>",
+    );
+    let ch = rec.channels();
+    let ints = rec
+        .emg
+        .data
+        .iter()
+        .all(|v| v.fract() == 0.0 && (-128.0..=127.0).contains(v));
+    let fmt = if ints { "int8" } else { "float32" };
+    let mut desc = String::from("<channels>");
+    for k in 1..=ch {
+        desc.push_str(&format!(
+            "<channel><label>EMG{k}</label><unit>counts</unit><type>EMG</type></channel>"
+        ));
+    }
+    desc.push_str("</channels>");
+    let info = |name: &str, kind: &str, cc: usize, fmt: &str, desc: &str| {
+        format!(
+            "<?xml version=\"1.0\"?><info><name>{name}</name><type>{kind}</type>\
+             <channel_count>{cc}</channel_count><nominal_srate>{}</nominal_srate>\
+             <channel_format>{fmt}</channel_format><source_id>seed</source_id>\
+             <created_at>10.0</created_at><desc>{desc}</desc></info>",
+            rec.rate_hz
+        )
+    };
+    chunk(
+        &mut out,
+        2,
+        &with_id(1, info("EMG", "EMG", ch, fmt, &desc).as_bytes()),
+    );
+    let force = rec.force.first();
+    if let Some(f) = force {
+        let d = format!(
+            "<channels><channel><label>{}</label><unit>N</unit></channel></channels>",
+            f.name
+        );
+        chunk(
+            &mut out,
+            2,
+            &with_id(2, info("Force", "Force", 1, "float32", &d).as_bytes()),
+        );
+    }
+    let n = rec.len();
+    let t0 = 10.0;
+    let stamp = |k: usize, c: &mut Vec<u8>| {
+        if k % 4 == 0 {
+            let t = rec.time_s.as_ref().map_or(k as f64 / rec.rate_hz, |t| t[k]);
+            c.push(8);
+            c.extend_from_slice(&(t0 + t).to_le_bytes());
+        } else {
+            c.push(0);
+        }
+    };
+    // Two sample chunks per stream with a boundary chunk between them.
+    for (lo, hi) in [(0, n / 2), (n / 2, n)] {
+        let mut c = vec![4u8];
+        c.extend_from_slice(&((hi - lo) as u32).to_le_bytes());
+        for k in lo..hi {
+            stamp(k, &mut c);
+            for &v in rec.emg.row(k) {
+                if ints {
+                    c.push(v as i8 as u8);
+                } else {
+                    c.extend_from_slice(&(v as f32).to_le_bytes());
+                }
+            }
+        }
+        chunk(&mut out, 3, &with_id(1, &c));
+        if let Some(f) = force {
+            let mut c = vec![4u8];
+            c.extend_from_slice(&((hi - lo) as u32).to_le_bytes());
+            for k in lo..hi {
+                stamp(k, &mut c);
+                c.extend_from_slice(&(f.values[k] as f32).to_le_bytes());
+            }
+            chunk(&mut out, 3, &with_id(2, &c));
+        }
+        if lo == 0 {
+            chunk(&mut out, 5, &wristemg_io::xdf::BOUNDARY_UUID);
+        }
+    }
+    let mut off = (t0 + 1.0f64).to_le_bytes().to_vec();
+    off.extend_from_slice(&0.25f64.to_le_bytes());
+    chunk(&mut out, 4, &with_id(1, &off));
+    let footer = format!("<?xml version=\"1.0\"?><info><sample_count>{n}</sample_count></info>");
+    chunk(&mut out, 6, &with_id(1, footer.as_bytes()));
+    out
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() != 4 {
@@ -406,7 +526,14 @@ fn main() {
     }
 
     // Written from the real recordings: generic CSV, .wemg and the stream formats.
-    for (name, r) in &recs {
+    for (i, (name, r)) in recs.iter().enumerate() {
+        let x = xdf_file(r, i);
+        corpus.put("xdf", name, &x);
+        // A file cut off in its last chunk, as a recorder that stopped mid-write leaves it.
+        corpus.put("xdf", &format!("{name}-cut"), &x[..x.len() - x.len() / 7]);
+        if i % 4 == 0 {
+            corpus.put("detect", &format!("{name}-xdf"), &x);
+        }
         let csv = generic_csv(r);
         corpus.put("generic_csv", name, &csv);
         match wristemg_io::wemg::to_bytes(r) {
