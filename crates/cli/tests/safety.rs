@@ -154,3 +154,83 @@ fn a_study_under_an_address_space_limit_says_it_ran_out_of_memory() {
         "{err}"
     );
 }
+
+#[test]
+fn a_tampered_lda_model_is_refused_by_predict_and_run_before_any_record() {
+    // The `best` pipeline's head is a shrinkage LDA: its weights, bias and class list are
+    // read from the model file and must agree with each other and with the PCA before the
+    // engine starts.
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("best.json");
+    let o = wristemg_testkit::data::p1_gr_train(Path::new(bin()), &model)
+        .args(["--pipeline", "best", "--channels", "3"])
+        .output()
+        .expect("running wristemg train");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dynamic = wristemg_testkit::data::p1_recording("dynamic");
+    let replay = format!("replay:{}", s(&dynamic));
+    let run = |m: &Path| {
+        Command::new(bin())
+            .args(["run", "--gr-model", s(m), "--source", &replay])
+            .args(["--speed", "max", "--enable"])
+            .output()
+            .expect("running wristemg run")
+    };
+    // The untouched model runs: one record per sample of the 2,560-sample recording.
+    let good = run(&model);
+    assert!(
+        good.status.success(),
+        "{}",
+        String::from_utf8_lossy(&good.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&good.stdout).lines().count(), 2561);
+
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert!(
+        original["fitted"]["head"]["lda"]["lda"]["weights"].is_array(),
+        "the best pipeline's model has no LDA head: {}",
+        original["fitted"]["head"]
+    );
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(&str, Edit, &str); 3] = [
+        (
+            "short-weights",
+            |l| {
+                l["weights"].as_array_mut().unwrap().pop();
+            },
+            "weights",
+        ),
+        ("wrong-dims", |l| l["dims"] = 1000.into(), "weights"),
+        (
+            "repeated-class",
+            |l| {
+                let first = l["classes"][0].clone();
+                l["classes"][1] = first;
+            },
+            "classes",
+        ),
+    ];
+    for (name, edit, field) in cases {
+        let mut v = original.clone();
+        edit(&mut v["fitted"]["head"]["lda"]["lda"]);
+        let bad = d.path().join(format!("{name}.json"));
+        std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
+        let want = format!("fitted.head.lda.lda.{field}");
+        let err = fails(&wristemg(&["predict", s(&bad), s(&dynamic)]), name);
+        assert!(
+            err.contains(&format!("{name}.json")) && err.contains(&want),
+            "{err}"
+        );
+        let o = run(&bad);
+        let err = fails(&o, name);
+        assert!(
+            err.contains(&format!("{name}.json")) && err.contains(&want),
+            "{err}"
+        );
+        assert!(
+            o.stdout.is_empty(),
+            "{name}: run wrote records with a refused model"
+        );
+    }
+}
