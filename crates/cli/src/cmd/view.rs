@@ -367,6 +367,79 @@ fn serve(listener: TcpListener, slot: Arc<SnapshotSlot>, stop: Arc<AtomicBool>) 
 mod tests {
     use super::*;
 
+    /// Connects to `addr`, sends `GET path` and returns the socket and the status line.
+    fn get(addr: SocketAddr, path: &str) -> (TcpStream, String) {
+        let mut s = TcpStream::connect(addr).expect("connecting to the view");
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+        let mut head = Vec::new();
+        let mut b = [0u8; 1];
+        while !head.ends_with(b"\r\n") {
+            match s.read(&mut b) {
+                Ok(1) => head.push(b[0]),
+                _ => break,
+            }
+        }
+        (s, String::from_utf8_lossy(&head).trim_end().to_string())
+    }
+
+    #[test]
+    fn a_ninth_viewer_is_turned_away_and_a_freed_place_is_given_again() {
+        let slot = Arc::new(SnapshotSlot::new());
+        let view = ViewServer::start("127.0.0.1:0".parse().unwrap(), slot).unwrap();
+        let mut viewers: Vec<TcpStream> = (0..MAX_CLIENTS)
+            .map(|i| {
+                let (s, status) = get(view.addr(), "/events");
+                assert_eq!(status, "HTTP/1.1 200 OK", "viewer {i}");
+                s
+            })
+            .collect();
+        let (_, status) = get(view.addr(), "/events");
+        assert_eq!(status, "HTTP/1.1 503 Service Unavailable");
+        // One viewer leaves: its place is freed once the server sees the closed socket.
+        drop(viewers.pop());
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let status = loop {
+            let (s, status) = get(view.addr(), "/events");
+            if status.contains("200") || Instant::now() > deadline {
+                viewers.push(s);
+                break status;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert_eq!(status, "HTTP/1.1 200 OK");
+        view.finish();
+    }
+
+    #[test]
+    fn a_viewer_whose_backlog_would_pass_the_limit_is_dropped_and_the_others_kept() {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let client = |out: Vec<u8>, phase: Phase| {
+            let _peer = TcpStream::connect(addr).unwrap();
+            let (stream, _) = listener.accept().unwrap();
+            Client {
+                stream,
+                phase,
+                out,
+                since: Instant::now(),
+            }
+        };
+        let msg = "data: {}\n\n";
+        let mut clients = vec![
+            // Behind by all but a few bytes of the limit: this message would pass it.
+            client(vec![b'x'; MAX_BACKLOG - msg.len() + 1], Phase::Events),
+            // Exactly at the limit with this message: kept.
+            client(vec![b'x'; MAX_BACKLOG - msg.len()], Phase::Events),
+            client(Vec::new(), Phase::Events),
+            // Still sending its request: gets no events, is not dropped.
+            client(vec![b'x'; MAX_BACKLOG], Phase::Request(Vec::new())),
+        ];
+        broadcast(&mut clients, msg);
+        let backlogs: Vec<usize> = clients.iter().map(|c| c.out.len()).collect();
+        assert_eq!(backlogs, [MAX_BACKLOG, msg.len(), MAX_BACKLOG]);
+    }
+
     #[test]
     fn addresses_are_loopback_unless_opted_in() {
         assert_eq!(
