@@ -6,9 +6,7 @@ use super::{
     draw_marker, font, legend_layout, plot_rect, render, title_lines,
 };
 use crate::ReportError;
-use crate::layout::{
-    AXIS_PX, CAPTION_PX, MARGIN, Rect, TICK_PX, figure_width, line_height, print_width_mm, wrap,
-};
+use crate::layout::{AXIS_PX, CAPTION_PX, MARGIN, TICK_PX, figure_width, line_height, wrap};
 use crate::palette::{self, Marker};
 use plotters::prelude::*;
 use std::path::Path;
@@ -203,25 +201,15 @@ pub fn channel_figure(results: &[StudyResult], path: &Path) -> Result<FigureSumm
         Ok(panels)
     };
     let (panels, format, _) = render(path, size, draw)?;
-    Ok(FigureSummary {
+    Ok(FigureSummary::laid_out(
         panels,
-        size: (f64::from(size.0), f64::from(size.1)),
-        print_width_mm: print_width_mm(width),
-        title_box: Rect {
-            x: MARGIN,
-            y: MARGIN,
-            w: width - 2.0 * MARGIN,
-            h: title_h,
-        },
+        size,
+        width,
         title,
-        legend_box: (!entries.is_empty()).then_some(Rect {
-            x: MARGIN,
-            y: legend_top,
-            w: width - 2.0 * MARGIN,
-            h: legend_h,
-        }),
+        title_h,
+        (!entries.is_empty()).then_some((legend_top, legend_h)),
         format,
-    })
+    ))
 }
 
 /// One y range for a row of panels: accuracy from the tens below the lowest value (the

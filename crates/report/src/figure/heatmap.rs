@@ -4,7 +4,7 @@
 
 use super::{Area, FigureSummary, PanelSummary, draw_err, draw_lines, font, render, title_lines};
 use crate::ReportError;
-use crate::layout::{AXIS_PX, MARGIN, Rect, TICK_PX, figure_width, print_width_mm, text_width};
+use crate::layout::{AXIS_PX, MARGIN, Rect, TICK_PX, figure_width, text_width};
 use crate::palette;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -166,18 +166,7 @@ pub fn heatmap_figure(grid: &Grid, path: &Path) -> Result<FigureSummary, ReportE
         }])
     };
     let (panels, format, _) = render(path, size, draw)?;
-    Ok(FigureSummary {
-        panels,
-        size: (f64::from(size.0), f64::from(size.1)),
-        print_width_mm: print_width_mm(width),
-        title_box: Rect {
-            x: MARGIN,
-            y: MARGIN,
-            w: width - 2.0 * MARGIN,
-            h: title_h,
-        },
-        title,
-        legend_box: None,
-        format,
-    })
+    Ok(FigureSummary::laid_out(
+        panels, size, width, title, title_h, None, format,
+    ))
 }

@@ -7,7 +7,7 @@ pub mod recording;
 pub mod timecourse;
 
 use crate::ReportError;
-use crate::layout::{self, MARGIN, Rect, TICK_PX, line_height, text_width, wrap};
+use crate::layout::{self, MARGIN, Rect, TICK_PX, line_height, print_width_mm, text_width, wrap};
 use crate::output::{ImageFormat, write_figure};
 use crate::palette::{self, Marker};
 use plotters::coord::Shift;
@@ -33,6 +33,43 @@ pub struct FigureSummary {
     pub legend_box: Option<Rect>,
     /// The format written.
     pub format: ImageFormat,
+}
+
+impl FigureSummary {
+    /// The summary of a figure laid out as every figure of this crate is: the title block at
+    /// the top margin and the legend band (its top and height, when there is a legend) both
+    /// spanning the canvas inside the side margins.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn laid_out(
+        panels: Vec<PanelSummary>,
+        size: (u32, u32),
+        width: f64,
+        title: Vec<String>,
+        title_h: f64,
+        legend: Option<(f64, f64)>,
+        format: ImageFormat,
+    ) -> Self {
+        let inner_w = width - 2.0 * MARGIN;
+        FigureSummary {
+            panels,
+            size: (f64::from(size.0), f64::from(size.1)),
+            print_width_mm: print_width_mm(width),
+            title_box: Rect {
+                x: MARGIN,
+                y: MARGIN,
+                w: inner_w,
+                h: title_h,
+            },
+            title,
+            legend_box: legend.map(|(y, h)| Rect {
+                x: MARGIN,
+                y,
+                w: inner_w,
+                h,
+            }),
+            format,
+        }
+    }
 }
 
 /// One panel of a figure.

@@ -7,9 +7,7 @@ use super::{
     draw_marker, font, legend_layout, plot_rect, render, title_lines,
 };
 use crate::ReportError;
-use crate::layout::{
-    AXIS_PX, MARGIN, Rect, TICK_PX, figure_width, line_height, print_width_mm, text_width, wrap,
-};
+use crate::layout::{AXIS_PX, MARGIN, TICK_PX, figure_width, line_height, text_width, wrap};
 use crate::palette::{self, Marker};
 use plotters::prelude::*;
 use std::path::Path;
@@ -368,25 +366,15 @@ pub fn recording_figure(
         Ok(panels)
     };
     let (panels, format, _) = render(path, size, draw)?;
-    Ok(FigureSummary {
+    Ok(FigureSummary::laid_out(
         panels,
-        size: (f64::from(size.0), f64::from(size.1)),
-        print_width_mm: print_width_mm(width),
-        title_box: Rect {
-            x: MARGIN,
-            y: MARGIN,
-            w: inner_w,
-            h: title_h,
-        },
+        size,
+        width,
         title,
-        legend_box: Some(Rect {
-            x: MARGIN,
-            y: legend_top,
-            w: inner_w,
-            h: legend_h,
-        }),
+        title_h,
+        Some((legend_top, legend_h)),
         format,
-    })
+    ))
 }
 
 /// Where the labels came from, in words for the axis title.

@@ -6,8 +6,7 @@ use super::{
 };
 use crate::ReportError;
 use crate::layout::{
-    AXIS_PX, CAPTION_PX, MARGIN, Rect, TICK_PX, figure_width, line_height, print_width_mm,
-    text_width, wrap,
+    AXIS_PX, CAPTION_PX, MARGIN, TICK_PX, figure_width, line_height, text_width, wrap,
 };
 use crate::palette::{self, Marker};
 use plotters::prelude::*;
@@ -201,25 +200,15 @@ pub fn timecourse_figure(
         Ok(panels)
     };
     let (panels, format, _) = render(path, size, draw)?;
-    Ok(FigureSummary {
+    Ok(FigureSummary::laid_out(
         panels,
-        size: (f64::from(size.0), f64::from(size.1)),
-        print_width_mm: print_width_mm(width),
-        title_box: Rect {
-            x: MARGIN,
-            y: MARGIN,
-            w: inner_w,
-            h: title_h,
-        },
-        title: title_lines,
-        legend_box: Some(Rect {
-            x: MARGIN,
-            y: legend_top,
-            w: inner_w,
-            h: legend_h,
-        }),
+        size,
+        width,
+        title_lines,
+        title_h,
+        Some((legend_top, legend_h)),
         format,
-    })
+    ))
 }
 
 /// Share of labelled rows where the prediction equals the label.
