@@ -6,6 +6,9 @@
 //! The GR model is trained by `wristemg train` on Male0's real recordings; the FE model on
 //! one simulated subject (the Myo data set has no force), as in `tests/run.rs`.
 
+mod common;
+use common::{bin, succeeds};
+
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -13,36 +16,29 @@ use std::time::{Duration, Instant};
 use wristemg_acquire::sim::bled112::{Faults, SimBled112, SimConfig, emg_counts};
 use wristemg_core::testing::data_path;
 
-fn bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
-}
-
-fn ok(cmd: &mut Command) {
-    let out = cmd.output().expect("running wristemg");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
 fn train(dir: &Path) -> (PathBuf, PathBuf) {
     let gr = dir.join("gr.json");
-    ok(Command::new(bin())
-        .args(["train", "--task", "gr"])
-        .arg(data_path("myo-armband-dataset"))
-        .args(["--subjects", "Male0", "--cv", "none", "--out"])
-        .arg(&gr));
+    succeeds(
+        Command::new(bin())
+            .args(["train", "--task", "gr"])
+            .arg(data_path("myo-armband-dataset"))
+            .args(["--subjects", "Male0", "--cv", "none", "--out"])
+            .arg(&gr),
+    );
     let sim = dir.join("sim");
-    ok(Command::new(bin())
-        .args(["simulate", "--subjects", "1", "--out"])
-        .arg(&sim));
+    succeeds(
+        Command::new(bin())
+            .args(["simulate", "--subjects", "1", "--out"])
+            .arg(&sim),
+    );
     let fe = dir.join("fe.json");
-    ok(Command::new(bin())
-        .args(["train", "--task", "fe"])
-        .arg(&sim)
-        .args(["--cv", "none", "--out"])
-        .arg(&fe));
+    succeeds(
+        Command::new(bin())
+            .args(["train", "--task", "fe"])
+            .arg(&sim)
+            .args(["--cv", "none", "--out"])
+            .arg(&fe),
+    );
     (gr, fe)
 }
 

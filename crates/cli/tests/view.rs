@@ -5,6 +5,7 @@
 //! controller did, not an approximation of it.
 
 mod common;
+use common::{bin, succeeds};
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -14,19 +15,6 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 use wristemg_testkit::data::{p1_gr_train, p1_recording};
-
-fn bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
-}
-
-fn ok(cmd: &mut Command) {
-    let out = cmd.output().expect("running wristemg");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
 
 /// The runs of this file, one at a time: a browser starting beside a second run on a loaded
 /// 2-core machine could miss most of a run.
@@ -51,17 +39,21 @@ fn models() -> &'static (tempfile::TempDir, PathBuf, PathBuf, PathBuf) {
         let config = dir.path().join("controller.toml");
         std::fs::write(&config, toml).unwrap();
         let gr = dir.path().join("gr.json");
-        ok(&mut p1_gr_train(&bin(), &gr));
+        succeeds(&mut p1_gr_train(&bin(), &gr));
         let sim = dir.path().join("sim");
-        ok(Command::new(bin())
-            .args(["simulate", "--subjects", "1", "--out"])
-            .arg(&sim));
+        succeeds(
+            Command::new(bin())
+                .args(["simulate", "--subjects", "1", "--out"])
+                .arg(&sim),
+        );
         let fe = dir.path().join("fe.json");
-        ok(Command::new(bin())
-            .args(["train", "--task", "fe"])
-            .arg(&sim)
-            .args(["--cv", "none", "--out"])
-            .arg(&fe));
+        succeeds(
+            Command::new(bin())
+                .args(["train", "--task", "fe"])
+                .arg(&sim)
+                .args(["--cv", "none", "--out"])
+                .arg(&fe),
+        );
         (dir, gr, fe, config)
     })
 }

@@ -37,6 +37,22 @@ pub fn ok(args: &[&str]) -> String {
     stdout(&o)
 }
 
+/// The binary under test, for commands built with more than arguments (environment, stdin,
+/// a child kept running).
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_wristemg"))
+}
+
+/// Runs a command built on [`bin`] to its end and asserts success.
+pub fn succeeds(cmd: &mut Command) {
+    let out = cmd.output().expect("running wristemg");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// Runs and asserts a clean failure (exit code 1, an error message, no panic); returns stderr.
 pub fn fails(args: &[&str]) -> String {
     let o = wristemg(args);
