@@ -2,7 +2,8 @@
 //! or 7.2 s) with the live view on an ephemeral loopback port, read by a plain TCP client and by
 //! headless Chromium. Both must see at least 20 updates a second, and every update must
 //! match the JSON line of the same sample (gesture, torque, state): the view shows what the
-//! controller did, not an approximation of it.
+//! controller did, not an approximation of it. A third run, from stdin, latches a fault
+//! mid-way: the page must show the fault banner, which the first run's page must not.
 
 mod common;
 use common::{bin, succeeds};
@@ -68,8 +69,8 @@ struct Run {
 /// `speed`: the replay's pace (10 = about 2.9 s of run).
 fn start(lines: &Path, speed: &str) -> Run {
     let (_, gr, fe, config) = models();
-    let mut child = Command::new(bin())
-        .args(["run", "--gr-model"])
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", "--gr-model"])
         .arg(gr)
         .arg("--fe-model")
         .arg(fe)
@@ -78,9 +79,15 @@ fn start(lines: &Path, speed: &str) -> Run {
         .arg("--config")
         .arg(config)
         .args(["--speed", speed, "--enable", "--deadline-ms", "1000"])
-        .args(["--view", "127.0.0.1:0"])
         .stdin(Stdio::null())
-        .stdout(std::fs::File::create(lines).unwrap())
+        .stdout(std::fs::File::create(lines).unwrap());
+    viewed(cmd)
+}
+
+/// Starts `cmd` (a `wristemg run`) with `--view 127.0.0.1:0` and waits for its view's URL.
+fn viewed(mut cmd: Command) -> Run {
+    let mut child = cmd
+        .args(["--view", "127.0.0.1:0"])
         .stderr(Stdio::piped())
         .spawn()
         .expect("starting wristemg run");
@@ -109,12 +116,56 @@ fn start(lines: &Path, speed: &str) -> Run {
     }
 }
 
+/// Headless Chromium's DOM of `url` once the page is idle (the run over), and its log.
+fn chromium_dom(browser: &Path, url: &str) -> (String, String) {
+    let profile = tempfile::tempdir().unwrap();
+    let out = Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--dump-dom",
+            "--virtual-time-budget=30000",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(url)
+        .stdin(Stdio::null())
+        .output()
+        .expect("running chromium");
+    (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The page's fault banner: its text when shown, `None` when hidden.
+fn fault_banner(dom: &str) -> Option<String> {
+    let div = dom.split("<div id=\"fault\"").nth(1)?;
+    if !div.starts_with(" style=\"display: block;\">") {
+        return None;
+    }
+    let text = div.split('>').nth(1)?.split('<').next()?;
+    Some(text.to_string())
+}
+
 impl Run {
     /// Waits for the run to end; returns its stderr and JSON lines.
-    fn finish(mut self, lines: &Path) -> (String, Vec<Value>) {
+    fn finish(self, lines: &Path) -> (String, Vec<Value>) {
+        self.finish_with(lines, 0)
+    }
+
+    /// As [`Run::finish`], for a run that must exit with `code`.
+    fn finish_with(mut self, lines: &Path, code: i32) -> (String, Vec<Value>) {
         let status = self.child.wait().unwrap();
         let err = self.stderr.join().unwrap();
-        assert!(status.success(), "wristemg run failed ({status}):\n{err}");
+        assert_eq!(status.code(), Some(code), "wristemg run ({status}):\n{err}");
         let recs = std::fs::read_to_string(lines)
             .unwrap()
             .lines()
@@ -244,29 +295,7 @@ fn chromium_shows_20_updates_per_second_with_the_runs_gesture_and_torque() {
     // most of the run.
     let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
     let run = start(&lines, "4");
-    let profile = tempfile::tempdir().unwrap();
-    let out = Command::new(&browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--enable-logging=stderr",
-            "--v=0",
-            "--dump-dom",
-            "--virtual-time-budget=30000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
-        .arg(format!("http://{}/", run.addr))
-        .stdin(Stdio::null())
-        .output()
-        .expect("running chromium");
-    let dom = String::from_utf8_lossy(&out.stdout).into_owned();
-    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    let (dom, log) = chromium_dom(&browser, &format!("http://{}/", run.addr));
     let (_, recs) = run.finish(&lines);
     let lines = by_seq(&recs);
 
@@ -289,6 +318,11 @@ fn chromium_shows_20_updates_per_second_with_the_runs_gesture_and_torque() {
         .filter(|l| l.contains("CONSOLE") || l.contains("Uncaught"))
         .collect();
     assert!(console.is_empty(), "console messages: {console:?}");
+    assert_eq!(
+        fault_banner(&dom),
+        None,
+        "a fault banner on a run without a fault"
+    );
 
     // Each row of the page's log: what it showed for one update.
     let mut rows = 0;
@@ -315,4 +349,51 @@ fn chromium_shows_20_updates_per_second_with_the_runs_gesture_and_torque() {
         rows += 1;
     }
     assert!(rows >= 40, "{rows} sample rows compared");
+}
+
+#[test]
+fn chromium_shows_the_fault_banner_once_a_fault_is_latched() {
+    let Some(browser) = common::chromium_or_skip() else {
+        return;
+    };
+    let (_, gr, _, _) = models();
+    let d = tempfile::tempdir().unwrap();
+    let lines = d.path().join("run.jsonl");
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", "--gr-model"])
+        .arg(gr)
+        .args(["--source", "stdin", "--rate", "100", "--enable"])
+        .stdin(Stdio::piped())
+        .stdout(std::fs::File::create(&lines).unwrap());
+    let mut run = viewed(cmd);
+    // 300 ordinary samples, one far out of range (a latched `out_of_range` fault), 50 more.
+    let row = |i: usize, t: f64| {
+        let v: Vec<String> = (0..8)
+            .map(|c| (((i * 7 + c * 13) % 41) as i32 - 20).to_string())
+            .collect();
+        format!("{t},{}\n", v.join(","))
+    };
+    let mut input: String = (0..300).map(|i| row(i, i as f64 / 100.0)).collect();
+    input += &format!("3.0,{}\n", ["1e160"; 8].join(","));
+    input.extend((0..50).map(|i| row(i, 3.01 + i as f64 / 100.0)));
+    let mut stdin = run.child.stdin.take().unwrap();
+    stdin.write_all(input.as_bytes()).unwrap();
+    // The source stays open while the browser starts and connects; the fault is latched, so
+    // every event it sees carries it. Then the end of input ends the run.
+    let closer = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_secs(10));
+        drop(stdin);
+    });
+    let (dom, log) = chromium_dom(&browser, &format!("http://{}/", run.addr));
+    closer.join().unwrap();
+    let (_, recs) = run.finish_with(&lines, 3);
+    let last = recs.last().expect("no records");
+    assert_eq!(last["fault"], "out_of_range", "{last}");
+    assert_eq!(last["torque_nm"], 0.0, "{last}");
+    assert_eq!(
+        fault_banner(&dom).as_deref(),
+        Some("FAULT: out of range (zero torque, latched)"),
+        "chromium:\n{log}\n{dom}"
+    );
 }
