@@ -50,35 +50,16 @@ fn study(dir: &Path) -> PathBuf {
     json
 }
 
-/// Runs headless Chromium on the page with the flags that keep it off the network, with any
-/// host name resolving nowhere; returns (stdout, stderr).
+/// Runs headless Chromium on the page with any host name resolving nowhere; returns
+/// (stdout, stderr).
 fn run_chromium(bin: &Path, extra: &[&str], page: &Path) -> (String, String) {
-    let profile = tempfile::tempdir().unwrap();
     let url = format!("file://{}", page.display());
-    let o = Command::new(bin)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--host-resolver-rules=MAP * ~NOTFOUND",
-            "--enable-logging=stderr",
-            "--v=0",
-            "--virtual-time-budget=5000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
-        .args(extra)
-        .arg(&url)
-        .output()
-        .expect("running chromium");
-    (
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    let mut args = vec![
+        "--host-resolver-rules=MAP * ~NOTFOUND",
+        "--virtual-time-budget=5000",
+    ];
+    args.extend_from_slice(extra);
+    common::headless_chromium(bin, &args, &url)
 }
 
 #[test]

@@ -25,20 +25,7 @@ fn train(dir: &Path) -> (PathBuf, PathBuf) {
             .args(["--subjects", "Male0", "--cv", "none", "--out"])
             .arg(&gr),
     );
-    let sim = dir.join("sim");
-    succeeds(
-        Command::new(bin())
-            .args(["simulate", "--subjects", "1", "--out"])
-            .arg(&sim),
-    );
-    let fe = dir.join("fe.json");
-    succeeds(
-        Command::new(bin())
-            .args(["train", "--task", "fe"])
-            .arg(&sim)
-            .args(["--cv", "none", "--out"])
-            .arg(&fe),
-    );
+    let fe = common::sim_fe_model(dir);
     (gr, fe)
 }
 

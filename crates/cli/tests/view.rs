@@ -41,20 +41,7 @@ fn models() -> &'static (tempfile::TempDir, PathBuf, PathBuf, PathBuf) {
         std::fs::write(&config, toml).unwrap();
         let gr = dir.path().join("gr.json");
         succeeds(&mut p1_gr_train(&bin(), &gr));
-        let sim = dir.path().join("sim");
-        succeeds(
-            Command::new(bin())
-                .args(["simulate", "--subjects", "1", "--out"])
-                .arg(&sim),
-        );
-        let fe = dir.path().join("fe.json");
-        succeeds(
-            Command::new(bin())
-                .args(["train", "--task", "fe"])
-                .arg(&sim)
-                .args(["--cv", "none", "--out"])
-                .arg(&fe),
-        );
+        let fe = common::sim_fe_model(dir.path());
         (dir, gr, fe, config)
     })
 }
@@ -118,31 +105,7 @@ fn viewed(mut cmd: Command) -> Run {
 
 /// Headless Chromium's DOM of `url` once the page is idle (the run over), and its log.
 fn chromium_dom(browser: &Path, url: &str) -> (String, String) {
-    let profile = tempfile::tempdir().unwrap();
-    let out = Command::new(browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--enable-logging=stderr",
-            "--v=0",
-            "--dump-dom",
-            "--virtual-time-budget=30000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
-        .arg(url)
-        .stdin(Stdio::null())
-        .output()
-        .expect("running chromium");
-    (
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::headless_chromium(browser, &["--dump-dom", "--virtual-time-budget=30000"], url)
 }
 
 /// The page's fault banner: its text when shown, `None` when hidden.

@@ -92,3 +92,53 @@ pub fn chromium_or_skip() -> Option<PathBuf> {
     }
     found
 }
+
+/// Runs headless Chromium on `url` with the flags that keep it quiet and off the network
+/// (no first-run, background, component-update or sync traffic, a fresh profile), then
+/// `extra`; returns (stdout, stderr).
+pub fn headless_chromium(browser: &Path, extra: &[&str], url: &str) -> (String, String) {
+    let profile = tempfile::tempdir().unwrap();
+    let o = Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--enable-logging=stderr",
+            "--v=0",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .args(extra)
+        .arg(url)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("running chromium");
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Trains an FE model on one simulated subject (`wristemg simulate --subjects 1` into
+/// `dir/sim`) into `dir/fe.json`, for the runs whose real recordings have no force.
+pub fn sim_fe_model(dir: &Path) -> PathBuf {
+    let sim = dir.join("sim");
+    succeeds(
+        Command::new(bin())
+            .args(["simulate", "--subjects", "1", "--out"])
+            .arg(&sim),
+    );
+    let fe = dir.join("fe.json");
+    succeeds(
+        Command::new(bin())
+            .args(["train", "--task", "fe"])
+            .arg(&sim)
+            .args(["--cv", "none", "--out"])
+            .arg(&fe),
+    );
+    fe
+}
