@@ -152,6 +152,16 @@ impl Calibration {
                  (compute it with `wristemg calibrate --model` of this model)"
             ));
         }
+        if model.config.preprocess.rest_percentile > 0.0 {
+            // A calibration file holds the high percentile only; these models also need the
+            // wearer's rest level, which the file does not carry yet.
+            return Err(format!(
+                "calibration {file}: the model subtracts a rest level per channel \
+                 (preprocess.rest_percentile {}), which calibration files do not carry yet: \
+                 train on the wearer's own recordings instead",
+                model.config.preprocess.rest_percentile
+            ));
+        }
         // A model calibrated before keeps the constants it was trained with, not the
         // previous wearer's.
         let trained = match &model.calibration {

@@ -59,6 +59,9 @@ pub enum FeatureSet {
     Ls4,
     /// LS4 plus Hudgins' set and AR: MAV, ZC, SSC, WL, AR, LS, MFL, MSR, WAMP.
     Ls4TdAr,
+    /// The window mean of the calibrated envelope only (the force pipelines: one amplitude
+    /// level per channel, its relation to force left to the regressor).
+    Level,
 }
 
 impl FeatureSet {
@@ -88,6 +91,7 @@ impl FeatureSet {
                 ],
                 false,
             ),
+            FeatureSet::Level => (vec![F::Mean], false),
         }
     }
 }
@@ -109,6 +113,24 @@ impl Classifier {
     }
 }
 
+/// The force regressor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Regressor {
+    /// The paper's regression tree on the PCA scores (default).
+    #[default]
+    Tree,
+    /// Ridge regression on the PCA scores, linear or with their quadratic terms
+    /// (`model.ridge_degree`).
+    Ridge,
+}
+
+impl Regressor {
+    fn is_default(&self) -> bool {
+        *self == Regressor::default()
+    }
+}
+
 /// A named set of chain settings (`--pipeline NAME`). The name is recorded in the settings;
 /// the settings themselves are in the other fields, so a model file is self-describing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -125,21 +147,41 @@ pub enum Pipeline {
     Ls4Lda,
     /// Raw signal, LS4 with Hudgins' features and AR, LDA.
     Ls4TdArLda,
+    /// Force estimation: the paper's envelope calibrated per subject between its rest level
+    /// (5th percentile) and its 95th percentile, the window mean per channel, quadratic
+    /// ridge regression.
+    RestMvcRidge,
+    /// As [`Pipeline::RestMvcRidge`] with a linear ridge (no quadratic terms).
+    RestMvcLinear,
 }
 
 impl Pipeline {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [Pipeline; 5] = [
+    pub const ALL: [Pipeline; 7] = [
         Pipeline::Paper,
         Pipeline::TdLda,
         Pipeline::TdArLda,
         Pipeline::Ls4Lda,
         Pipeline::Ls4TdArLda,
+        Pipeline::RestMvcRidge,
+        Pipeline::RestMvcLinear,
     ];
 
     /// The project's best pipeline for gesture recognition (docs/PIPELINES.md has the
-    /// measurements behind the choice); `--pipeline best` selects it.
+    /// measurements behind the choice); `--pipeline best` selects it for `--task gr`.
     pub const BEST: Pipeline = Pipeline::Ls4TdArLda;
+
+    /// The project's best pipeline for force estimation (docs/PIPELINES.md, "Force
+    /// estimation"); `--pipeline best` selects it for `--task fe`.
+    pub const BEST_FE: Pipeline = Pipeline::RestMvcRidge;
+
+    /// The best pipeline for a task ([`Pipeline::BEST`] or [`Pipeline::BEST_FE`]).
+    pub fn best_for(task: crate::model::Task) -> Pipeline {
+        match task {
+            crate::model::Task::Gr => Self::BEST,
+            crate::model::Task::Fe => Self::BEST_FE,
+        }
+    }
 
     fn is_default(&self) -> bool {
         *self == Pipeline::default()
@@ -153,6 +195,8 @@ impl Pipeline {
             Pipeline::TdArLda => "td_ar_lda",
             Pipeline::Ls4Lda => "ls4_lda",
             Pipeline::Ls4TdArLda => "ls4_td_ar_lda",
+            Pipeline::RestMvcRidge => "rest_mvc_ridge",
+            Pipeline::RestMvcLinear => "rest_mvc_linear",
         }
     }
 
@@ -174,6 +218,19 @@ impl Pipeline {
         c.pipeline = self;
         let set = match self {
             Pipeline::Paper => return c,
+            Pipeline::RestMvcRidge | Pipeline::RestMvcLinear => {
+                // The paper's envelope and window; each subject's envelope is mapped from its
+                // rest level (5th percentile) to its 95th percentile (training data, or a
+                // new wearer's calibration), so that 0 is rest and 1 the calibration's high
+                // level whatever the skin and the armband's fit.
+                c.preprocess.norm_source = NormSource::Train;
+                c.preprocess.rest_percentile = 5.0;
+                c.features.set = FeatureSet::Level;
+                c.model.pca_variance = 1.0;
+                c.model.regressor = Regressor::Ridge;
+                c.model.ridge_degree = if self == Pipeline::RestMvcRidge { 2 } else { 1 };
+                return c;
+            }
             Pipeline::TdLda => FeatureSet::Td,
             Pipeline::TdArLda => FeatureSet::TdAr,
             Pipeline::Ls4Lda => FeatureSet::Ls4,
@@ -207,6 +264,22 @@ fn default_shrinkage() -> f64 {
 
 fn is_default_shrinkage(v: &f64) -> bool {
     *v == default_shrinkage()
+}
+
+fn default_ridge_alpha() -> f64 {
+    wristemg_learn::RidgeParams::default().alpha
+}
+
+fn is_default_ridge_alpha(v: &f64) -> bool {
+    *v == default_ridge_alpha()
+}
+
+fn default_ridge_degree() -> usize {
+    wristemg_learn::RidgeParams::default().degree
+}
+
+fn is_default_ridge_degree(v: &usize) -> bool {
+    *v == default_ridge_degree()
 }
 
 /// Where the per-channel normalisation constants (95th percentile) come from.
@@ -247,6 +320,11 @@ pub struct PreprocessConfig {
     /// the envelope).
     #[serde(default, skip_serializing_if = "Signal::is_default")]
     pub signal: Signal,
+    /// Percentile of the calibration envelopes taken as each channel's rest level, which
+    /// is subtracted before dividing by the distance from it to `norm_percentile` (the
+    /// force pipelines); 0 (absent in older files) means no rest level: divide only.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rest_percentile: f64,
 }
 
 impl Default for PreprocessConfig {
@@ -259,6 +337,7 @@ impl Default for PreprocessConfig {
             norm_percentile: 95.0,
             norm_source: NormSource::Auto,
             signal: Signal::Envelope,
+            rest_percentile: 0.0,
         }
     }
 }
@@ -321,6 +400,15 @@ pub struct ModelConfig {
         skip_serializing_if = "is_default_shrinkage"
     )]
     pub lda_shrinkage: f64,
+    /// The force regressor (absent in older files: the tree).
+    #[serde(default, skip_serializing_if = "Regressor::is_default")]
+    pub regressor: Regressor,
+    /// Ridge penalty on the weights (standardised PCA scores), 0 or more.
+    #[serde(default = "default_ridge_alpha", skip_serializing_if = "is_default_ridge_alpha")]
+    pub ridge_alpha: f64,
+    /// Ridge expansion: 1 (linear) or 2 (with the quadratic terms).
+    #[serde(default = "default_ridge_degree", skip_serializing_if = "is_default_ridge_degree")]
+    pub ridge_degree: usize,
 }
 
 impl Default for ModelConfig {
@@ -337,6 +425,9 @@ impl Default for ModelConfig {
             mdape_threshold: MdapeThreshold::RangeFraction(0.05),
             classifier: Classifier::Knn,
             lda_shrinkage: default_shrinkage(),
+            regressor: Regressor::Tree,
+            ridge_alpha: default_ridge_alpha(),
+            ridge_degree: default_ridge_degree(),
         }
     }
 }
@@ -414,6 +505,13 @@ impl ChainConfig {
                 "a percentile in (0, 100]",
             ));
         }
+        if !(p.rest_percentile >= 0.0 && p.rest_percentile < p.norm_percentile) {
+            return Err(bad(
+                "preprocess.rest_percentile",
+                p.rest_percentile,
+                "0 (no rest level) or a percentile below preprocess.norm_percentile",
+            ));
+        }
         let f = &self.features;
         if !(2..=MAX_WINDOW).contains(&f.window) {
             return Err(bad(
@@ -442,6 +540,20 @@ impl ChainConfig {
                 "model.lda_shrinkage",
                 m.lda_shrinkage,
                 "a fraction in [0, 1]",
+            ));
+        }
+        if !(m.ridge_alpha >= 0.0 && m.ridge_alpha.is_finite()) {
+            return Err(bad(
+                "model.ridge_alpha",
+                m.ridge_alpha,
+                "a finite penalty, 0 or more",
+            ));
+        }
+        if !(1..=2).contains(&m.ridge_degree) {
+            return Err(bad(
+                "model.ridge_degree",
+                m.ridge_degree,
+                "1 (linear) or 2 (quadratic)",
             ));
         }
         if !(m.pca_variance > 0.0 && m.pca_variance <= 1.0) {

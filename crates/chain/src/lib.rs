@@ -57,7 +57,7 @@ pub mod online;
 
 pub use config::{
     ChainConfig, Classifier, FeatureConfig, FeatureSet, FilterMode, ModelConfig, NormSource,
-    Pipeline, PreprocessConfig, Signal, decimation_factor,
+    Pipeline, PreprocessConfig, Regressor, Signal, decimation_factor,
 };
 pub use error::ChainError;
 pub use model::{Fitted, Model, ModelHead, Target, Task, TrainingSummary};

@@ -38,14 +38,15 @@
 //! checksum) are refused with a message asking to retrain: their unit cannot be known, and
 //! a model applied to data of another unit predicts nonsense without a warning.
 
-use crate::config::{ChainConfig, Classifier};
+use crate::config::{ChainConfig, Classifier, Regressor};
 use crate::error::ChainError;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
 use wristemg_learn::{
-    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Standardiser, TreeParams,
+    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Ridge, RidgeParams,
+    Standardiser, TreeParams,
 };
 
 /// The model file's format tag.
@@ -128,6 +129,12 @@ pub enum ModelHead {
         /// The discriminant.
         lda: Lda,
     },
+    /// Ridge regression on the PCA scores (FE, the rest/MVC pipelines); output in the
+    /// tree's units.
+    Ridge {
+        /// The regressor.
+        ridge: Ridge,
+    },
 }
 
 /// Everything fitted on the training data.
@@ -137,6 +144,11 @@ pub struct Fitted {
     pub channels: Vec<usize>,
     /// Normalisation constant of each used channel (envelope units).
     pub scales: Vec<f64>,
+    /// Rest level of each used channel (envelope units), subtracted before dividing by
+    /// `scales`, for settings with a `preprocess.rest_percentile`; empty (and absent from
+    /// the file) otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub offsets: Vec<f64>,
     /// Feature standardiser.
     pub standardiser: Standardiser,
     /// PCA.
@@ -186,6 +198,18 @@ impl Fitted {
                 classes.dedup();
                 ModelHead::Gr { knn, classes }
             }
+            Target::Values(y) if cfg.model.regressor == Regressor::Ridge => {
+                let ridge = Ridge::fit(
+                    &p,
+                    y,
+                    RidgeParams {
+                        alpha: cfg.model.ridge_alpha,
+                        degree: cfg.model.ridge_degree,
+                    },
+                )
+                .map_err(|e| ChainError::learn("ridge regression", e))?;
+                ModelHead::Ridge { ridge }
+            }
             Target::Values(y) => {
                 let tree = RegressionTree::fit(
                     &p,
@@ -202,6 +226,7 @@ impl Fitted {
         Ok(Self {
             channels,
             scales,
+            offsets: Vec::new(),
             standardiser,
             pca,
             head,
@@ -264,6 +289,32 @@ impl Fitted {
                     "normalisation constant {} is not a positive finite number",
                     self.scales[i]
                 ),
+            ));
+        }
+        let rest = cfg.preprocess.rest_percentile > 0.0;
+        if rest && self.offsets.len() != k {
+            return Err((
+                "fitted.offsets".into(),
+                format!(
+                    "{} rest levels for {k} channels: the settings subtract a rest level \
+                     (preprocess.rest_percentile {}), one per channel",
+                    self.offsets.len(),
+                    cfg.preprocess.rest_percentile
+                ),
+            ));
+        }
+        if !rest && !self.offsets.is_empty() {
+            return Err((
+                "fitted.offsets".into(),
+                "rest levels given, but the settings subtract none (preprocess.rest_percentile \
+                 is 0)"
+                    .into(),
+            ));
+        }
+        if let Some(i) = self.offsets.iter().position(|o| !o.is_finite()) {
+            return Err((
+                format!("fitted.offsets[{i}]"),
+                format!("rest level {} is not a finite number", self.offsets[i]),
             ));
         }
         self.standardiser
@@ -346,6 +397,14 @@ impl Fitted {
                 }
             }
             (ModelHead::Fe { tree }, Task::Fe) => {
+                if cfg.model.regressor != Regressor::Tree {
+                    return Err((
+                        "fitted.head".into(),
+                        "a regression tree, but the settings name another regressor \
+                         (model.regressor)"
+                            .into(),
+                    ));
+                }
                 tree.check().map_err(|e| learn("head.fe.tree", e))?;
                 if tree.dims() != comps {
                     return Err((
@@ -353,6 +412,35 @@ impl Fitted {
                         format!(
                             "{} dimensions, but the PCA gives {comps} components",
                             tree.dims()
+                        ),
+                    ));
+                }
+            }
+            (ModelHead::Ridge { ridge }, Task::Fe) => {
+                if cfg.model.regressor != Regressor::Ridge {
+                    return Err((
+                        "fitted.head".into(),
+                        "a ridge regressor, but the settings name the tree (model.regressor)"
+                            .into(),
+                    ));
+                }
+                ridge.check().map_err(|e| learn("head.ridge.ridge", e))?;
+                if ridge.dims() != comps {
+                    return Err((
+                        "fitted.head.ridge.ridge.dims".into(),
+                        format!(
+                            "{} dimensions, but the PCA gives {comps} components",
+                            ridge.dims()
+                        ),
+                    ));
+                }
+                if ridge.degree() != cfg.model.ridge_degree {
+                    return Err((
+                        "fitted.head.ridge.ridge.degree".into(),
+                        format!(
+                            "{}, but the settings say {} (model.ridge_degree)",
+                            ridge.degree(),
+                            cfg.model.ridge_degree
                         ),
                     ));
                 }

@@ -40,6 +40,9 @@ pub fn feature_spec(cfg: &FeatureConfig) -> FeatureSpec {
 /// Normalisation and window features over envelope frames of the selected channels.
 #[derive(Debug, Clone)]
 pub struct FeatureStage {
+    /// Rest levels subtracted before the division (empty: none).
+    offsets: Vec<f64>,
+    shifted: Vec<f64>,
     norm: Normaliser,
     normed: Vec<f64>,
     window: FeatureExtractor,
@@ -51,13 +54,34 @@ impl FeatureStage {
     /// ([`Normaliser`], the same step the study uses), then windowed. Errors: no channel, or
     /// a scale that is zero, negative or not finite.
     pub fn new(cfg: &FeatureConfig, scales: Vec<f64>) -> Result<Self, ChainError> {
+        Self::with_offsets(cfg, scales, Vec::new())
+    }
+
+    /// [`FeatureStage::new`] that first subtracts a rest level from each channel
+    /// (`offsets`, one per channel, or empty for none): `(env - offset) / scale`. Errors
+    /// also for an offset count other than the channels' or a non-finite offset.
+    pub fn with_offsets(
+        cfg: &FeatureConfig,
+        scales: Vec<f64>,
+        offsets: Vec<f64>,
+    ) -> Result<Self, ChainError> {
         let k = scales.len();
+        if !(offsets.is_empty() || offsets.len() == k) || offsets.iter().any(|o| !o.is_finite())
+        {
+            return Err(ChainError::Setting {
+                name: "rest levels",
+                value: format!("{offsets:?}"),
+                expected: format!("none, or {k} finite values (one per channel)"),
+            });
+        }
         let spec = feature_spec(cfg);
         let window = FeatureExtractor::new(spec.clone(), k).map_err(ChainError::Features)?;
         let norm = Normaliser::from_scales(scales)
             .map_err(|e| ChainError::dsp("normalisation constants", e))?;
         Ok(Self {
             feat: vec![0.0; spec.len(k)],
+            shifted: vec![0.0; if offsets.is_empty() { 0 } else { k }],
+            offsets,
             normed: vec![0.0; k],
             norm,
             window,
@@ -82,7 +106,14 @@ impl FeatureStage {
     /// Pushes one envelope frame (selected channels); true once the window is full, when
     /// [`features`](Self::features) holds the features of the window ending here.
     pub fn push(&mut self, env: &[f64]) -> bool {
-        self.norm.process_frame(env, &mut self.normed);
+        if self.offsets.is_empty() {
+            self.norm.process_frame(env, &mut self.normed);
+        } else {
+            for ((s, &e), &o) in self.shifted.iter_mut().zip(env).zip(&self.offsets) {
+                *s = e - o;
+            }
+            self.norm.process_frame(&self.shifted, &mut self.normed);
+        }
         let full = self.window.push(&self.normed);
         if full {
             self.window.features(&mut self.feat);
@@ -179,6 +210,7 @@ fn within_limit(v: &[f64]) -> bool {
 enum HeadState {
     Gr { scratch: KnnScratch },
     Lda,
+    /// The tree or the ridge: the force low-pass.
     Fe { filter: Option<SosFilter> },
 }
 
@@ -271,13 +303,14 @@ impl OnlineChain {
             Signal::Raw => None,
         };
         let decim = Decimator::new(factor).map_err(|e| ChainError::dsp(ctx("decimator"), e))?;
-        let stage = FeatureStage::new(&cfg.features, fitted.scales.clone())?;
+        let stage =
+            FeatureStage::with_offsets(&cfg.features, fitted.scales.clone(), fitted.offsets.clone())?;
         let head = match &fitted.head {
             ModelHead::Gr { knn, .. } => HeadState::Gr {
                 scratch: knn.scratch(),
             },
             ModelHead::Lda { .. } => HeadState::Lda,
-            ModelHead::Fe { .. } => {
+            ModelHead::Fe { .. } | ModelHead::Ridge { .. } => {
                 let filter = if cfg.model.force_cutoff_hz > 0.0 {
                     let sos =
                         butterworth_lowpass(cfg.model.force_order, cfg.model.force_cutoff_hz, rate)
@@ -398,8 +431,12 @@ impl OnlineChain {
                 }
                 _ => return est.faulted(ChainFault::Output),
             },
-            (ModelHead::Fe { tree }, HeadState::Fe { filter }) => {
-                let y = tree.predict_one(&self.p);
+            (head @ (ModelHead::Fe { .. } | ModelHead::Ridge { .. }), HeadState::Fe { filter }) => {
+                let y = match head {
+                    ModelHead::Fe { tree } => tree.predict_one(&self.p),
+                    ModelHead::Ridge { ridge } => ridge.predict_one(&self.p),
+                    _ => f64::NAN,
+                };
                 if !y.is_finite() {
                     return est.faulted(ChainFault::Output);
                 }

@@ -312,6 +312,7 @@ fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
                 out[o] = ss.sqrt().max(1e-12).log10()
             }
             ChannelFeature::Msr => out[o] = x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n,
+            ChannelFeature::Mean => out[o] = m,
         }
         o += 1;
     }

@@ -55,6 +55,9 @@ pub enum ChannelFeature {
     Mfl,
     /// Mean square root: the mean of sqrt(|x|).
     Msr,
+    /// Mean (signed): the window's level, for an envelope from which a rest level was
+    /// subtracted (where MAV would fold the values below rest upwards).
+    Mean,
 }
 
 impl ChannelFeature {
@@ -98,11 +101,12 @@ impl ChannelFeature {
             ChannelFeature::Lscale => "LS",
             ChannelFeature::Mfl => "MFL",
             ChannelFeature::Msr => "MSR",
+            ChannelFeature::Mean => "MEAN",
         }
     }
 
     /// How the feature changes when the signal is multiplied by `s > 0`: `Some(e)` when it
-    /// is multiplied by `s^e` (MAV, RMS, STD, MAX, MIN, WL, LS: 1; VAR: 2; AR: 0), `None`
+    /// is multiplied by `s^e` (MAV, RMS, STD, MAX, MIN, WL, LS, MEAN: 1; VAR: 2; AR: 0), `None`
     /// when it is not a power of the scale (the thresholded counts ZC, SSC, WAMP, and MFL,
     /// MSR), so that rescaling cached values is not allowed.
     pub fn scale_exponent(self) -> Option<i32> {
@@ -115,7 +119,8 @@ impl ChannelFeature {
             | ChannelFeature::Max
             | ChannelFeature::Min
             | ChannelFeature::Wl
-            | ChannelFeature::Lscale => Some(1),
+            | ChannelFeature::Lscale
+            | ChannelFeature::Mean => Some(1),
             ChannelFeature::Zc
             | ChannelFeature::Ssc
             | ChannelFeature::Wamp

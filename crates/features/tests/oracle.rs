@@ -105,6 +105,7 @@ fn naive(spec: &FeatureSpec, windows: &[Vec<f64>]) -> Vec<f64> {
                     out.push(ss.sqrt().max(1e-12).log10());
                 }
                 ChannelFeature::Msr => out.push(x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n),
+                ChannelFeature::Mean => out.push(mean),
             }
         }
     }
@@ -129,9 +130,10 @@ fn spec_strategy() -> impl Strategy<Value = FeatureSpec> {
             [
                 ChannelFeature::ALL.as_slice(),
                 ChannelFeature::RAW_TD.as_slice(),
+                [ChannelFeature::Mean].as_slice(),
             ]
             .concat(),
-            1..=14,
+            1..=15,
         ),
         any::<bool>(),
         0.0f64..0.5,

@@ -7,7 +7,8 @@
 //! normalised envelopes ──► mrmr() ──► MrmrRanking (channel order, scores)
 //! window features (Matrix, one row per instance)
 //!     ──► Standardiser ──► Pca (95 % variance) ──► Knn (k = 10)          gesture class + vote share
-//!                                               └─► RegressionTree (leaf 10)  force
+//!                                               ├─► RegressionTree (leaf 10)  force
+//!                                               └─► Ridge (linear or quadratic) force
 //! InstanceInfo per row ──► CvScheme::folds() ──► Vec<Fold> ──► metrics (accuracy, MdAPE, ...)
 //! ```
 //!
@@ -98,6 +99,7 @@ mod metrics;
 mod mrmr;
 mod neighbours;
 mod pca;
+mod ridge;
 mod screen;
 mod standardise;
 mod tree;
@@ -115,6 +117,7 @@ pub use mrmr::{
     mrmr, mutual_information,
 };
 pub use pca::Pca;
+pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};
 pub use standardise::Standardiser;
 pub use tree::{RegressionTree, TreeParams};
 
@@ -128,6 +131,7 @@ const _: () = {
     send_sync::<KnnScratch>();
     send_sync::<RegressionTree>();
     send_sync::<Lda>();
+    send_sync::<Ridge>();
     send_sync::<MrmrRanking>();
     send_sync::<InstanceInfo>();
     send_sync::<Fold>();

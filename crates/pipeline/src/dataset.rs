@@ -408,6 +408,10 @@ impl StudyData {
     /// envelopes. Otherwise of the envelope samples at the given training instances of the
     /// subject; when the subject has none (it is the left-out subject of `loso`), at all its
     /// instances, as a new user's own calibration would be. With `None`: all ones.
+    ///
+    /// With a rest level (`preprocess.rest_percentile` above 0) the vector holds 2 values
+    /// per channel: first each channel's scale, the distance from its rest level to its
+    /// `norm_percentile`, then each channel's rest level ([`calibrate_columns`]).
     pub fn scales(
         &self,
         cfg: &ChainConfig,
@@ -415,13 +419,15 @@ impl StudyData {
         train: &[usize],
     ) -> Result<(Vec<f64>, &'static str), PipelineError> {
         match self.calibration(cfg, subject, train)? {
-            None => Ok((vec![1.0; self.channels], "none")),
+            None => {
+                let mut v = vec![1.0; self.channels];
+                if cfg.preprocess.rest_percentile > 0.0 {
+                    v.extend(std::iter::repeat_n(0.0, self.channels));
+                }
+                Ok((v, "none"))
+            }
             Some(cal) => {
-                let scales = column_scales(
-                    cal.values,
-                    cfg.preprocess.norm_percentile,
-                    &format!("subject {subject}"),
-                )?;
+                let scales = calibrate_columns(cal.values, cfg, &format!("subject {subject}"))?;
                 Ok((scales, cal.source.describe()))
             }
         }
@@ -522,6 +528,44 @@ pub(crate) struct Calibration {
     pub values: Vec<Vec<f64>>,
     /// Where they came from.
     pub source: CalibrationSource,
+}
+
+/// The normalisation constants of calibration values (`cols[c]` per channel) under the
+/// settings: the `norm_percentile` of each channel ([`column_scales`]); with a
+/// `rest_percentile`, each channel's distance from that rest level to the `norm_percentile`,
+/// followed by the rest levels (2 values per channel). A channel whose high percentile is
+/// not above its rest level is refused: it is flat or disconnected.
+pub(crate) fn calibrate_columns(
+    cols: Vec<Vec<f64>>,
+    cfg: &ChainConfig,
+    who: &str,
+) -> Result<Vec<f64>, PipelineError> {
+    let rest = cfg.preprocess.rest_percentile;
+    if rest <= 0.0 {
+        return column_scales(cols, cfg.preprocess.norm_percentile, who);
+    }
+    let mut lows = Vec::with_capacity(cols.len());
+    for (ch, col) in cols.iter().enumerate() {
+        let mut tmp = col.clone();
+        let lo = percentile_in_place(&mut tmp, rest)
+            .map_err(|e| PipelineError::dsp(format!("{who} channel {}", ch + 1), e))?;
+        lows.push(lo);
+    }
+    let mut highs = column_scales(cols, cfg.preprocess.norm_percentile, who)?;
+    for (ch, (h, &lo)) in highs.iter_mut().zip(&lows).enumerate() {
+        let d = *h - lo;
+        if !(d > 0.0 && d.is_finite() && lo.is_finite()) {
+            return Err(PipelineError::Data(format!(
+                "{who}: channel {} has its {}th-percentile envelope ({h}) not above its rest \
+                 level, the {rest}th percentile ({lo}): it is flat or disconnected",
+                ch + 1,
+                cfg.preprocess.norm_percentile
+            )));
+        }
+        *h = d;
+    }
+    highs.extend(lows);
+    Ok(highs)
 }
 
 /// The `q`th percentile of each channel's calibration values (`cols[c]`), refusing a zero or

@@ -4,7 +4,11 @@
 //!
 //! Both take each subject's normalisation constants (`scales`, one per channel of the
 //! recordings, keyed by subject id) and divide the envelopes by them with
-//! [`wristemg_dsp::Normaliser`], the one implementation of the normalisation step.
+//! [`wristemg_dsp::Normaliser`], the one implementation of the normalisation step. With a
+//! rest level (`preprocess.rest_percentile` above 0, the force pipelines) each subject's
+//! vector holds the scales of every channel followed by the rest levels of every channel
+//! (2 x channels values, as [`StudyData::scales`] gives them), and the rest level is
+//! subtracted before the division.
 
 use crate::chain::FeatureStage;
 use crate::config::ChainConfig;
@@ -15,52 +19,93 @@ use std::collections::BTreeMap;
 use wristemg_dsp::Normaliser;
 use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr};
 
-/// The [`Normaliser`] of `subject` restricted to `channels` (in their order), or of every
-/// channel with `channels = None`. Only the constants used are checked (positive, finite):
-/// a caller may leave the others unset.
+/// One subject's normalisation of the selected channels: the rest levels to subtract
+/// (empty: none), then the division.
+#[derive(Debug, Clone)]
+pub(crate) struct SubjectNorm {
+    /// The division.
+    pub norm: Normaliser,
+    /// The rest levels, one per selected channel, or empty.
+    pub offsets: Vec<f64>,
+}
+
+impl SubjectNorm {
+    /// `out[c] = (input[c] - offset[c]) / scale[c]` (no offset when there are none).
+    pub fn process_frame(&self, input: &[f64], out: &mut [f64]) {
+        self.norm.process_frame(input, out);
+        if !self.offsets.is_empty() {
+            for ((o, &x), (&off, &s)) in out
+                .iter_mut()
+                .zip(input)
+                .zip(self.offsets.iter().zip(self.norm.scales()))
+            {
+                *o = (x - off) / s;
+            }
+        }
+    }
+}
+
+/// The normalisation of `subject` restricted to `channels` (in their order), or of every
+/// channel with `channels = None`; with `rest`, the vector also holds the rest levels
+/// (module docs). Only the constants used are checked (positive, finite): a caller may
+/// leave the others unset.
 pub(crate) fn normaliser_of(
     scales: &BTreeMap<String, Vec<f64>>,
     subject: &str,
     channels: Option<&[usize]>,
-) -> Result<Normaliser, PipelineError> {
+    rest: bool,
+) -> Result<SubjectNorm, PipelineError> {
     let all = scales.get(subject).ok_or_else(|| {
         PipelineError::Data(format!("no normalisation constants for subject {subject}"))
     })?;
-    let picked = match channels {
-        None => all.clone(),
-        Some(chans) => chans
-            .iter()
-            .map(|&c| {
-                all.get(c).copied().ok_or_else(|| {
-                    PipelineError::Data(format!(
-                        "subject {subject} has {} normalisation constants, channel {} was asked for",
-                        all.len(),
-                        c + 1
-                    ))
-                })
-            })
-            .collect::<Result<_, _>>()?,
+    let c = if rest { all.len() / 2 } else { all.len() };
+    if rest && all.len() % 2 != 0 {
+        return Err(PipelineError::Data(format!(
+            "subject {subject} has {} normalisation values, expected a scale and a rest level              per channel",
+            all.len()
+        )));
+    }
+    let every: Vec<usize> = (0..c).collect();
+    let chans = channels.unwrap_or(&every);
+    if let Some(&ch) = chans.iter().find(|&&ch| ch >= c) {
+        return Err(PipelineError::Data(format!(
+            "subject {subject} has {c} normalisation constants, channel {} was asked for",
+            ch + 1
+        )));
+    }
+    let picked: Vec<f64> = chans.iter().map(|&ch| all[ch]).collect();
+    let offsets: Vec<f64> = if rest {
+        chans.iter().map(|&ch| all[c + ch]).collect()
+    } else {
+        Vec::new()
     };
-    Normaliser::from_scales(picked)
-        .map_err(|e| PipelineError::dsp(format!("subject {subject}'s normalisation"), e))
+    let norm = Normaliser::from_scales(picked)
+        .map_err(|e| PipelineError::dsp(format!("subject {subject}'s normalisation"), e))?;
+    Ok(SubjectNorm { norm, offsets })
 }
 
 /// [`normaliser_of`] for every subject of `scales`.
 pub(crate) fn normalisers<'a>(
     scales: &'a BTreeMap<String, Vec<f64>>,
     channels: Option<&[usize]>,
-) -> Result<BTreeMap<&'a str, Normaliser>, PipelineError> {
+    rest: bool,
+) -> Result<BTreeMap<&'a str, SubjectNorm>, PipelineError> {
     scales
         .keys()
-        .map(|s| Ok((s.as_str(), normaliser_of(scales, s, channels)?)))
+        .map(|s| Ok((s.as_str(), normaliser_of(scales, s, channels, rest)?)))
         .collect()
+}
+
+/// Whether the settings subtract a rest level (the layout of the `scales` vectors).
+pub(crate) fn has_rest(cfg: &ChainConfig) -> bool {
+    cfg.preprocess.rest_percentile > 0.0
 }
 
 /// The normaliser of `subject` in a map built by [`normalisers`].
 pub(crate) fn lookup<'a>(
-    norms: &'a BTreeMap<&str, Normaliser>,
+    norms: &'a BTreeMap<&str, SubjectNorm>,
     subject: &str,
-) -> Result<&'a Normaliser, PipelineError> {
+) -> Result<&'a SubjectNorm, PipelineError> {
     norms.get(subject).ok_or_else(|| {
         PipelineError::Data(format!("no normalisation constants for subject {subject}"))
     })
@@ -74,9 +119,10 @@ fn mrmr_rows(
     idx: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
     rectify: bool,
+    rest: bool,
 ) -> Result<Matrix, PipelineError> {
     let c = data.channels;
-    let norms = normalisers(scales, None)?;
+    let norms = normalisers(scales, Some(&(0..c).collect::<Vec<_>>()), rest)?;
     let mut m = Vec::new();
     try_reserve(&mut m, idx.len().saturating_mul(c), || {
         format!("the mRMR matrix ({} instances x {c} channels)", idx.len())
@@ -108,7 +154,7 @@ pub fn rank(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<MrmrRanking, PipelineError> {
     let rectify = cfg.preprocess.signal == crate::config::Signal::Raw;
-    let x = mrmr_rows(data, idx, scales, rectify)?;
+    let x = mrmr_rows(data, idx, scales, rectify, has_rest(cfg))?;
     let params = MrmrParams {
         bins: cfg.model.mrmr_bins,
         criterion: cfg.model.mrmr_criterion,
@@ -137,7 +183,7 @@ pub fn features(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<Matrix, PipelineError> {
     let k = channels.len();
-    let norms = normalisers(scales, Some(channels))?;
+    let norms = normalisers(scales, Some(channels), has_rest(cfg))?;
     let mut rows: Vec<f64> = Vec::new();
     let width = crate::chain::feature_spec(&cfg.features).len(k);
     try_reserve(&mut rows, idx.len().saturating_mul(width), || {
@@ -153,7 +199,11 @@ pub fn features(
         let prep_i = data.instances[idx[j]].prep;
         let p = &data.preps[prep_i];
         let sel = lookup(&norms, &p.subject)?;
-        let mut stage = FeatureStage::new(&cfg.features, sel.scales().to_vec())?;
+        let mut stage = FeatureStage::with_offsets(
+            &cfg.features,
+            sel.norm.scales().to_vec(),
+            sel.offsets.clone(),
+        )?;
         cols = stage.len();
         let mut next = j;
         for pos in 0..p.len() {

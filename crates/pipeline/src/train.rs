@@ -2,7 +2,7 @@
 
 use crate::chain::OnlineChain;
 use crate::config::ChainConfig;
-use crate::dataset::{CalibrationSource, Selection, StudyData, column_scales};
+use crate::dataset::{CalibrationSource, Selection, StudyData, calibrate_columns};
 use crate::error::PipelineError;
 use crate::model::{Fitted, Model, Target, Task, TrainingSummary};
 use crate::steps;
@@ -42,7 +42,7 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
     let mut src = "training data of all subjects";
     for s in &subjects {
         let Some(cal) = data.calibration(cfg, s, &all)? else {
-            return Ok((vec![1.0; c], "none".into()));
+            return Ok((data.scales(cfg, s, &all)?.0, "none".into()));
         };
         if cal.source == CalibrationSource::Mvc {
             src = "mvc recordings of all subjects";
@@ -51,7 +51,7 @@ fn model_scales(cfg: &ChainConfig, data: &StudyData) -> Result<(Vec<f64>, String
             col.extend(v);
         }
     }
-    let scales = column_scales(cols, cfg.preprocess.norm_percentile, "all subjects")?;
+    let scales = calibrate_columns(cols, cfg, "all subjects")?;
     Ok((scales, src.into()))
 }
 
@@ -144,7 +144,11 @@ pub fn train_with_progress(
         }
     };
     let used_scales: Vec<f64> = channels.iter().map(|&c| scales[c]).collect();
-    let fitted = Fitted::fit(cfg, channels.clone(), used_scales, x, target)?;
+    let mut fitted = Fitted::fit(cfg, channels.clone(), used_scales, x, target)?;
+    if steps::has_rest(cfg) {
+        // The rest levels follow the scales (StudyData::scales).
+        fitted.offsets = channels.iter().map(|&c| scales[data.channels + c]).collect();
+    }
     let mut class_counts = BTreeMap::new();
     if opts.task == Task::Gr {
         for i in &data.instances {

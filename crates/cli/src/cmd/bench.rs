@@ -108,6 +108,11 @@ fn describe(m: &Model) -> String {
             }
         ),
         ModelHead::Fe { .. } => "regression tree".into(),
+        ModelHead::Ridge { ridge } => format!(
+            "ridge regression of degree {} in {} dims",
+            ridge.degree(),
+            ridge.dims()
+        ),
         ModelHead::Lda { lda } => format!(
             "LDA over {} classes in {} dims",
             lda.classes().len(),

@@ -68,9 +68,31 @@ impl From<NormArg> for NormSource {
     }
 }
 
+/// `--pipeline NAME`: a named pipeline, or `best`, which names the best one for the task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PipelineArg {
+    /// `best`: [`Pipeline::best_for`] the task.
+    Best,
+    /// A pipeline by name.
+    Named(Pipeline),
+}
+
+impl PipelineArg {
+    /// The pipeline for `task`.
+    pub fn resolve(self, task: Task) -> Pipeline {
+        match self {
+            PipelineArg::Best => Pipeline::best_for(task),
+            PipelineArg::Named(p) => p,
+        }
+    }
+}
+
 /// Parses `--pipeline NAME` (`paper`, `best`, `td-lda`, ...).
-fn parse_pipeline(s: &str) -> Result<Pipeline, String> {
-    Pipeline::parse(s).ok_or_else(|| {
+fn parse_pipeline(s: &str) -> Result<PipelineArg, String> {
+    if s.eq_ignore_ascii_case("best") {
+        return Ok(PipelineArg::Best);
+    }
+    Pipeline::parse(s).map(PipelineArg::Named).ok_or_else(|| {
         let names: Vec<String> = Pipeline::ALL
             .iter()
             .map(|p| p.name().replace('_', "-"))
@@ -92,6 +114,8 @@ pub enum FeatureSetArg {
     Ls4,
     /// LS4, Hudgins and AR.
     Ls4TdAr,
+    /// The window mean only (the force pipelines).
+    Level,
 }
 
 impl From<FeatureSetArg> for FeatureSet {
@@ -102,6 +126,7 @@ impl From<FeatureSetArg> for FeatureSet {
             FeatureSetArg::TdAr => FeatureSet::TdAr,
             FeatureSetArg::Ls4 => FeatureSet::Ls4,
             FeatureSetArg::Ls4TdAr => FeatureSet::Ls4TdAr,
+            FeatureSetArg::Level => FeatureSet::Level,
         }
     }
 }
@@ -152,10 +177,12 @@ pub struct ChainArgs {
     pub preset: PresetArg,
     /// The processing pipeline: `paper` (envelope, window features, PCA, KNN or tree; the
     /// default), `td-lda`, `td-ar-lda`, `ls4-lda`, `ls4-td-ar-lda` (raw-signal features at
-    /// the armband's 200 Hz, LDA; GR only), or `best` (the best for GR, see
+    /// the armband's 200 Hz, LDA; GR only), `rest-mvc-ridge`, `rest-mvc-linear` (envelope
+    /// calibrated between rest and the 95th percentile, ridge regression; FE only), or
+    /// `best` (the best for the task: ls4-td-ar-lda for GR, rest-mvc-ridge for FE; see
     /// docs/PIPELINES.md). The flags below change single settings of it.
     #[arg(long, value_parser = parse_pipeline, default_value = "paper", value_name = "NAME")]
-    pub pipeline: Pipeline,
+    pub pipeline: PipelineArg,
     /// Envelope low-pass: `causal` (what the real-time controller can reach) or `zero-phase`
     /// (offline only).
     #[arg(long, value_enum, default_value_t = EnvelopeArg::from(reference().preprocess.filter))]
@@ -180,6 +207,9 @@ pub struct ChainArgs {
     /// pipelines). Default: the pipeline's (1).
     #[arg(long, value_name = "COUNTS")]
     pub threshold: Option<f64>,
+    /// Ridge penalty (FE ridge pipelines), 0 or more. Default: the pipeline's (1).
+    #[arg(long)]
+    pub ridge_alpha: Option<f64>,
     /// LDA covariance shrinkage, a fraction in [0, 1].
     #[arg(long, default_value_t = reference().model.lda_shrinkage)]
     pub lda_shrinkage: f64,
@@ -206,12 +236,15 @@ pub struct ChainArgs {
 }
 
 impl ChainArgs {
-    /// The chain settings.
-    pub fn config(&self) -> Result<ChainConfig> {
+    /// The chain settings for `task` (`--pipeline best` depends on it).
+    pub fn config(&self, task: Task) -> Result<ChainConfig> {
         // The preset is the reference's settings; the pipeline starts from it.
         let mut c = match self.preset {
-            PresetArg::Reference => self.pipeline.config(),
+            PresetArg::Reference => self.pipeline.resolve(task).config(),
         };
+        if let Some(a) = self.ridge_alpha {
+            c.model.ridge_alpha = a;
+        }
         c.preprocess.filter = self.envelope.into();
         c.preprocess.envelope_cutoff_hz = self.cutoff_hz;
         if let Some(n) = self.norm {
@@ -259,6 +292,7 @@ impl ChainArgs {
                 "features.window" => "--window",
                 "features.threshold" => "--threshold",
                 "model.lda_shrinkage" => "--lda-shrinkage",
+                "model.ridge_alpha" => "--ridge-alpha",
                 "model.pca_variance" => "--pca-variance",
                 "model.knn_k" => "--knn-k",
                 "model.tree_min_leaf" => "--min-leaf",
@@ -437,15 +471,28 @@ mod tests {
     #[test]
     fn defaults_are_the_reference_settings() {
         let cli = Cli::try_parse_from(["x"]).unwrap();
-        assert_eq!(cli.chain.config().unwrap(), ChainConfig::reference());
+        assert_eq!(cli.chain.config(Task::Gr).unwrap(), ChainConfig::reference());
     }
 
     #[test]
     fn pipelines_are_chosen_by_name_and_flags_change_single_settings() {
         let cli = Cli::try_parse_from(["x", "--pipeline", "best"]).unwrap();
-        assert_eq!(cli.chain.config().unwrap(), Pipeline::BEST.config());
+        assert_eq!(cli.chain.config(Task::Gr).unwrap(), Pipeline::BEST.config());
+        // `best` is per task: the FE best is the rest/MVC ridge, GR's stays the LDA.
+        let fe = cli.chain.config(Task::Fe).unwrap();
+        assert_eq!(fe, Pipeline::BEST_FE.config());
+        assert_eq!(fe.pipeline, Pipeline::RestMvcRidge);
+        assert_ne!(Pipeline::BEST, Pipeline::BEST_FE);
+        let cli = Cli::try_parse_from(["x", "--pipeline", "rest-mvc-linear", "--ridge-alpha", "3"])
+            .unwrap();
+        let c = cli.chain.config(Task::Fe).unwrap();
+        assert_eq!((c.model.ridge_degree, c.model.ridge_alpha), (1, 3.0));
+        let cli = Cli::try_parse_from(["x", "--pipeline", "rest-mvc-ridge", "--ridge-alpha", "-1"])
+            .unwrap();
+        let e = cli.chain.config(Task::Fe).unwrap_err().to_string();
+        assert!(e.contains("--ridge-alpha"), "{e}");
         let cli = Cli::try_parse_from(["x", "--pipeline", "td-lda", "--window", "60"]).unwrap();
-        let c = cli.chain.config().unwrap();
+        let c = cli.chain.config(Task::Gr).unwrap();
         assert_eq!(c.pipeline, Pipeline::TdLda);
         assert_eq!(c.features.window, 60);
         assert_eq!(c.preprocess.norm_source, NormSource::None);
@@ -467,7 +514,7 @@ mod tests {
             "mid",
         ])
         .unwrap();
-        let c = cli.chain.config().unwrap();
+        let c = cli.chain.config(Task::Gr).unwrap();
         assert_eq!(c.preprocess.filter, FilterMode::ZeroPhase);
         assert_eq!(c.preprocess.norm_source, NormSource::None);
         assert_eq!(c.model.mrmr_criterion, MrmrCriterion::Mid);

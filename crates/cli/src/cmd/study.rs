@@ -61,11 +61,11 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    let cfg = args.chain.config()?;
+    let task = args.select.task()?;
+    let cfg = args.chain.config(task)?;
     if let Some(p) = &args.plot {
         wristemg_report::ImageFormat::from_path(p)?;
     }
-    let task = args.select.task()?;
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;

@@ -34,8 +34,8 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    let cfg = args.chain.config()?;
     let task = args.select.task()?;
+    let cfg = args.chain.config(task)?;
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let mut sel = args.select.selection()?;
     // `train` uses the training tasks only; test tasks are for `study --cv tasks`.

@@ -4,9 +4,8 @@
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
 use crate::error::{PipelineError, try_filled, try_reserve};
-use crate::steps::{features, lookup, normalisers};
+use crate::steps::{SubjectNorm, features, has_rest, lookup, normalisers};
 use std::collections::BTreeMap;
-use wristemg_dsp::Normaliser;
 use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
 use wristemg_learn::Matrix;
 
@@ -42,10 +41,15 @@ impl FeatureCache {
         let spec = crate::chain::feature_spec(&cfg.features);
         let c = data.channels;
         let all: Vec<usize> = (0..data.instances.len()).collect();
+        // Unit scales (and zero rest levels where the settings have them).
+        let mut unit = vec![1.0; c];
+        if has_rest(cfg) {
+            unit.extend(std::iter::repeat_n(0.0, c));
+        }
         let ones: BTreeMap<String, Vec<f64>> = data
             .subjects()
             .into_iter()
-            .map(|s| (s, vec![1.0; c]))
+            .map(|s| (s, unit.clone()))
             .collect();
         let chans: Vec<usize> = (0..c).collect();
         let m = features(cfg, data, &all, &chans, &ones)?;
@@ -95,6 +99,10 @@ impl FeatureCache {
         channels: &[usize],
         scales: &BTreeMap<String, Vec<f64>>,
     ) -> Result<Matrix, PipelineError> {
+        // A rest level makes the features affine, not a power, in the constants.
+        if has_rest(&self.cfg) {
+            return features(&self.cfg, data, idx, channels, scales);
+        }
         if !self.homogeneous {
             let unit = scales
                 .values()
@@ -112,7 +120,7 @@ impl FeatureCache {
             ..FeatureSpec::paper()
         };
         // Each subject's constants for the selected channels, in their order.
-        let selected: BTreeMap<&str, Normaliser> = normalisers(scales, Some(channels))?;
+        let selected: BTreeMap<&str, SubjectNorm> = normalisers(scales, Some(channels), false)?;
         let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
         let mut out = try_filled(idx.len().saturating_mul(cols), 0.0, || {
             format!(
@@ -127,7 +135,7 @@ impl FeatureCache {
             let p = &data.preps[inst.prep];
             let norm = lookup(&selected, &p.subject)?;
             let base = i * self.channels * pcl;
-            for (j, (&c, &s)) in channels.iter().zip(norm.scales()).enumerate() {
+            for (j, (&c, &s)) in channels.iter().zip(norm.norm.scales()).enumerate() {
                 let src = &self.data[base + c * pcl..base + (c + 1) * pcl];
                 let inv = 1.0 / s;
                 for ((o, &v), &e) in row[j * pcl..(j + 1) * pcl]

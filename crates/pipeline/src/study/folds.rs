@@ -144,6 +144,7 @@ fn fit_predict(
                 .collect::<Result<_, _>>()?;
         }
         ModelHead::Fe { tree } => out.value = tree.predict(&p),
+        ModelHead::Ridge { ridge } => out.value = ridge.predict(&p),
     }
     Ok(out)
 }
