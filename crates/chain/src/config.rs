@@ -404,10 +404,16 @@ pub struct ModelConfig {
     #[serde(default, skip_serializing_if = "Regressor::is_default")]
     pub regressor: Regressor,
     /// Ridge penalty on the weights (standardised PCA scores), 0 or more.
-    #[serde(default = "default_ridge_alpha", skip_serializing_if = "is_default_ridge_alpha")]
+    #[serde(
+        default = "default_ridge_alpha",
+        skip_serializing_if = "is_default_ridge_alpha"
+    )]
     pub ridge_alpha: f64,
     /// Ridge expansion: 1 (linear) or 2 (with the quadratic terms).
-    #[serde(default = "default_ridge_degree", skip_serializing_if = "is_default_ridge_degree")]
+    #[serde(
+        default = "default_ridge_degree",
+        skip_serializing_if = "is_default_ridge_degree"
+    )]
     pub ridge_degree: usize,
 }
 

@@ -45,8 +45,8 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
 use wristemg_learn::{
-    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Ridge, RidgeParams,
-    Standardiser, TreeParams,
+    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Ridge, RidgeParams, Standardiser,
+    TreeParams,
 };
 
 /// The model file's format tag.

@@ -66,8 +66,7 @@ impl FeatureStage {
         offsets: Vec<f64>,
     ) -> Result<Self, ChainError> {
         let k = scales.len();
-        if !(offsets.is_empty() || offsets.len() == k) || offsets.iter().any(|o| !o.is_finite())
-        {
+        if !(offsets.is_empty() || offsets.len() == k) || offsets.iter().any(|o| !o.is_finite()) {
             return Err(ChainError::Setting {
                 name: "rest levels",
                 value: format!("{offsets:?}"),
@@ -208,10 +207,14 @@ fn within_limit(v: &[f64]) -> bool {
 }
 
 enum HeadState {
-    Gr { scratch: KnnScratch },
+    Gr {
+        scratch: KnnScratch,
+    },
     Lda,
     /// The tree or the ridge: the force low-pass.
-    Fe { filter: Option<SosFilter> },
+    Fe {
+        filter: Option<SosFilter>,
+    },
 }
 
 /// A fitted model, ready to process one raw sample at a time.
@@ -303,8 +306,11 @@ impl OnlineChain {
             Signal::Raw => None,
         };
         let decim = Decimator::new(factor).map_err(|e| ChainError::dsp(ctx("decimator"), e))?;
-        let stage =
-            FeatureStage::with_offsets(&cfg.features, fitted.scales.clone(), fitted.offsets.clone())?;
+        let stage = FeatureStage::with_offsets(
+            &cfg.features,
+            fitted.scales.clone(),
+            fitted.offsets.clone(),
+        )?;
         let head = match &fitted.head {
             ModelHead::Gr { knn, .. } => HeadState::Gr {
                 scratch: knn.scratch(),

@@ -231,7 +231,9 @@ impl Ridge {
             return f64::NAN;
         }
         let mut s = self.intercept;
-        expand(x, self.degree, |k, v| s += self.weights[k] * (v - self.mean[k]));
+        expand(x, self.degree, |k, v| {
+            s += self.weights[k] * (v - self.mean[k])
+        });
         s
     }
 
@@ -262,11 +264,27 @@ mod tests {
     #[test]
     fn quadratic_fit_recovers_a_quadratic_and_linear_does_not() {
         let (x, y) = data();
-        let q = Ridge::fit(&x, &y, RidgeParams { alpha: 0.0, degree: 2 }).unwrap();
+        let q = Ridge::fit(
+            &x,
+            &y,
+            RidgeParams {
+                alpha: 0.0,
+                degree: 2,
+            },
+        )
+        .unwrap();
         for (r, t) in x.iter_rows().zip(&y) {
             assert!((q.predict_one(r) - t).abs() < 1e-9);
         }
-        let l = Ridge::fit(&x, &y, RidgeParams { alpha: 0.0, degree: 1 }).unwrap();
+        let l = Ridge::fit(
+            &x,
+            &y,
+            RidgeParams {
+                alpha: 0.0,
+                degree: 1,
+            },
+        )
+        .unwrap();
         let worst = x
             .iter_rows()
             .zip(&y)
@@ -291,9 +309,18 @@ mod tests {
     fn bad_settings_and_inputs_are_refused() {
         let (x, y) = data();
         for p in [
-            RidgeParams { alpha: -1.0, degree: 1 },
-            RidgeParams { alpha: f64::NAN, degree: 1 },
-            RidgeParams { alpha: 1.0, degree: 3 },
+            RidgeParams {
+                alpha: -1.0,
+                degree: 1,
+            },
+            RidgeParams {
+                alpha: f64::NAN,
+                degree: 1,
+            },
+            RidgeParams {
+                alpha: 1.0,
+                degree: 3,
+            },
         ] {
             assert!(Ridge::fit(&x, &y, p).is_err(), "{p:?}");
         }
@@ -303,7 +330,14 @@ mod tests {
         assert!(Ridge::fit(&x, &bad, RidgeParams::default()).is_err());
         // A constant column with no penalty: singular.
         let c = Matrix::from_rows(&[[1.0], [1.0], [1.0]]).unwrap();
-        let e = Ridge::fit(&c, &[1.0, 2.0, 3.0], RidgeParams { alpha: 0.0, degree: 1 });
+        let e = Ridge::fit(
+            &c,
+            &[1.0, 2.0, 3.0],
+            RidgeParams {
+                alpha: 0.0,
+                degree: 1,
+            },
+        );
         assert!(e.is_err());
     }
 

@@ -147,7 +147,10 @@ pub fn train_with_progress(
     let mut fitted = Fitted::fit(cfg, channels.clone(), used_scales, x, target)?;
     if steps::has_rest(cfg) {
         // The rest levels follow the scales (StudyData::scales).
-        fitted.offsets = channels.iter().map(|&c| scales[data.channels + c]).collect();
+        fitted.offsets = channels
+            .iter()
+            .map(|&c| scales[data.channels + c])
+            .collect();
     }
     let mut class_counts = BTreeMap::new();
     if opts.task == Task::Gr {

@@ -479,3 +479,169 @@ fn non_finite_input_is_an_error_naming_the_sample() {
         "{msg}"
     );
 }
+
+/// One edit of a model file's JSON.
+type Edit = dyn Fn(&mut serde_json::Value);
+
+/// Loads the model's JSON with one edit; the field the refusal names.
+fn refused_field(model: &Model, dir: &Path, edit: impl Fn(&mut serde_json::Value)) -> String {
+    let mut v = serde_json::to_value(model).unwrap();
+    edit(&mut v);
+    let p = dir.join("edited.json");
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    match Model::load(&p).unwrap_err() {
+        ChainError::ModelFile {
+            path,
+            field,
+            reason,
+            ..
+        } => {
+            assert!(path.ends_with("edited.json"), "{path}");
+            assert!(!reason.is_empty());
+            field.unwrap_or_default()
+        }
+        other => panic!("expected a model-file error, got {other:?}"),
+    }
+}
+
+/// The force pipeline (`best` for FE): the per-sample chain gives the ridge's batch
+/// predictions, the file round-trips, the paper's files carry none of the new fields, and
+/// every new field is checked on loading (the refusal names it).
+#[test]
+fn fe_ridge_pipeline_chain_file_and_refusals() {
+    let ds = read_dataset("grip-force/recording_force_v5.mat");
+    let cfg = wristemg_pipeline::config::Pipeline::BEST_FE.config();
+    assert_eq!(cfg.pipeline.name(), "rest_mvc_ridge");
+    let model = train(&cfg, &ds, &Selection::default(), &opts(Task::Fe, None)).unwrap();
+    let ModelHead::Ridge { ridge } = &model.fitted.head else {
+        panic!("the ridge head")
+    };
+    assert_eq!(ridge.degree(), 2);
+    assert_eq!(model.fitted.offsets.len(), 3);
+    let rec = ds.recordings[0].clone();
+    let online = run_chain(&model, &rec);
+    let (data, off) = offline_features(&model, &rec, Task::Fe);
+    assert_features_equal("grip v5 ridge", &online, &off, 2, &data);
+    let batch = ridge.predict(&batch_scores(&model, off));
+    let raw: Vec<f64> = online.iter().map(|o| o.2.force_raw.unwrap()).collect();
+    assert_eq!(batch, raw);
+    let truth: Vec<f64> = data.instances.iter().map(|i| i.force).collect();
+    let r2 = wristemg_learn::r2(&truth, &raw).unwrap();
+    assert!(r2 > 0.5, "in-sample R^2 {r2}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ridge.json");
+    model.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.config, model.config);
+    assert_eq!(back.fitted.offsets, model.fitted.offsets);
+    assert_eq!(
+        predict_recording(&model, &rec).unwrap(),
+        predict_recording(&back, &rec).unwrap()
+    );
+    let text = std::fs::read_to_string(&path).unwrap();
+    for key in [
+        "\"offsets\"",
+        "\"rest_percentile\"",
+        "\"regressor\"",
+        "\"ridge\"",
+    ] {
+        assert!(text.contains(key), "{key} written for the ridge pipeline");
+    }
+    // The paper's model files do not change: none of the new keys.
+    let paper = dir.path().join("paper.json");
+    p1_model().save(&paper).unwrap();
+    let text = std::fs::read_to_string(&paper).unwrap();
+    for key in [
+        "offsets",
+        "rest_percentile",
+        "regressor",
+        "ridge_alpha",
+        "ridge_degree",
+        "\"MEAN\"",
+    ] {
+        assert!(!text.contains(key), "{key} in a paper model file");
+    }
+
+    let d = dir.path();
+    let cases: Vec<(&str, Box<Edit>)> = vec![
+        (
+            "fitted.offsets",
+            Box::new(|v| {
+                v["fitted"]["offsets"].as_array_mut().unwrap().pop();
+            }),
+        ),
+        (
+            "fitted.offsets",
+            Box::new(|v| {
+                v["fitted"].as_object_mut().unwrap().remove("offsets");
+            }),
+        ),
+        (
+            "fitted.offsets[1]",
+            Box::new(|v| v["fitted"]["offsets"][1] = "high".into()),
+        ),
+        (
+            "fitted.head.ridge.ridge.weights",
+            Box::new(|v| {
+                v["fitted"]["head"]["ridge"]["ridge"]["weights"]
+                    .as_array_mut()
+                    .unwrap()
+                    .pop();
+            }),
+        ),
+        (
+            "fitted.head.ridge.ridge.degree",
+            Box::new(|v| v["fitted"]["head"]["ridge"]["ridge"]["degree"] = 3.into()),
+        ),
+        (
+            "fitted.head.ridge.ridge.dims",
+            Box::new(|v| v["fitted"]["head"]["ridge"]["ridge"]["dims"] = 0.into()),
+        ),
+        (
+            "fitted.head.ridge.ridge.degree",
+            Box::new(|v| v["config"]["model"]["ridge_degree"] = 1.into()),
+        ),
+        (
+            "config.model.ridge_degree",
+            Box::new(|v| v["config"]["model"]["ridge_degree"] = 5.into()),
+        ),
+        (
+            "config.model.ridge_alpha",
+            Box::new(|v| v["config"]["model"]["ridge_alpha"] = (-1.0).into()),
+        ),
+        (
+            "config.model.regressor",
+            Box::new(|v| v["config"]["model"]["regressor"] = "forest".into()),
+        ),
+        (
+            "fitted.head",
+            Box::new(|v| {
+                v["config"]["model"]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("regressor");
+            }),
+        ),
+        (
+            "config.preprocess.rest_percentile",
+            Box::new(|v| v["config"]["preprocess"]["rest_percentile"] = 99.0.into()),
+        ),
+        (
+            "fitted.offsets",
+            Box::new(|v| {
+                v["config"]["preprocess"]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("rest_percentile");
+            }),
+        ),
+        (
+            "config.features.set",
+            Box::new(|v| v["config"]["features"]["set"] = "loudness".into()),
+        ),
+    ];
+    for (want, edit) in &cases {
+        assert_eq!(&refused_field(&model, d, edit), want);
+    }
+}

@@ -85,6 +85,25 @@ fn real_models_allocate_nothing_per_sample() {
         );
     }
 
+    // The force pipeline (`best` for FE: rest levels, quadratic ridge) at 200 Hz.
+    let fe_cfg = wristemg_pipeline::config::Pipeline::BEST_FE.config();
+    let ridge = common::train_fe_sim_with(&fe_cfg, Some((0..8).collect()));
+    assert!(matches!(
+        ridge.fitted.head,
+        wristemg_pipeline::ModelHead::Ridge { .. }
+    ));
+    let mut e = engine(&gr8, &ridge, sim.rate_hz);
+    let samples = ReplaySource::from_recording(&sim, None)
+        .unwrap()
+        .samples()
+        .to_vec();
+    let (n, torque) = count(&mut e, &samples, 100);
+    assert_eq!(n, 0, "{n} allocations with the ridge force pipeline");
+    assert!(
+        torque > 100,
+        "the ridge chain ran: torque on {torque} samples"
+    );
+
     // The counter works: a Vec allocates.
     let b = allocs();
     drop(std::hint::black_box(vec![1u8; 10]));

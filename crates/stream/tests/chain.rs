@@ -117,7 +117,59 @@ fn streaming_equals_offline_gr(gr: &Model) {
 
 #[test]
 fn streaming_equals_offline_fe_at_200_hz_with_hold() {
-    let fe = train_fe_sim(None);
+    streaming_equals_offline_fe(&train_fe_sim(None));
+}
+
+/// The force pipeline (`best` for FE: envelope calibrated between rest and the 95th
+/// percentile, quadratic ridge): the same equality, and the window features of the
+/// engine's chain against the batch path with the model's rest levels and scales.
+#[test]
+fn streaming_equals_offline_fe_rest_mvc_ridge() {
+    let cfg = wristemg_pipeline::config::Pipeline::BEST_FE.config();
+    let fe = common::train_fe_sim_with(&cfg, None);
+    assert!(matches!(
+        fe.fitted.head,
+        wristemg_pipeline::ModelHead::Ridge { .. }
+    ));
+    assert_eq!(fe.fitted.offsets.len(), fe.fitted.channels.len());
+    streaming_equals_offline_fe(&fe);
+
+    let rec = sim_right(7).pop().unwrap();
+    let mut m = ChainModel::new(fe.clone(), rec.rate_hz).unwrap();
+    let prep = wristemg_pipeline::prepare::prepare(0, &rec, &fe.config.preprocess).unwrap();
+    let mut stage = FeatureStage::with_offsets(
+        &fe.config.features,
+        fe.fitted.scales.clone(),
+        fe.fitted.offsets.clone(),
+    )
+    .unwrap();
+    let mut est = wristemg_stream::ModelOutput::default();
+    let mut pick = vec![0.0; fe.fitted.channels.len()];
+    let mut checked = 0;
+    for (i, raw) in rec.emg.rows().enumerate() {
+        m.process(raw, &mut est);
+        // The chain runs at 100 Hz: it keeps the even samples of the 200 Hz input.
+        if i % 2 != 0 {
+            continue;
+        }
+        for (p, &c) in pick.iter_mut().zip(&fe.fitted.channels) {
+            *p = prep.envelope.row(i / 2)[c];
+        }
+        if stage.push(&pick) {
+            for (j, (a, b)) in m.features().iter().zip(stage.features()).enumerate() {
+                assert!(
+                    close_rel(*a, *b, 1e-9),
+                    "sample {i} feature {j}: {a} vs {b}"
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 1000, "{checked} windows compared");
+}
+
+fn streaming_equals_offline_fe(fe: &Model) {
+    let fe = fe.clone();
     // Another seed: not the training data.
     let rec = sim_right(7).pop().unwrap();
     assert_eq!(rec.rate_hz, 200.0);

@@ -471,7 +471,10 @@ mod tests {
     #[test]
     fn defaults_are_the_reference_settings() {
         let cli = Cli::try_parse_from(["x"]).unwrap();
-        assert_eq!(cli.chain.config(Task::Gr).unwrap(), ChainConfig::reference());
+        assert_eq!(
+            cli.chain.config(Task::Gr).unwrap(),
+            ChainConfig::reference()
+        );
     }
 
     #[test]

@@ -101,6 +101,14 @@ pub fn run(args: Args) -> Result<()> {
         if task == Task::Gr && cfg.model.classifier == Classifier::Lda {
             text = text.replacen("(KNN k=10)", "(LDA)", 1);
         }
+        if task == Task::Fe && cfg.model.regressor == wristemg_pipeline::config::Regressor::Ridge {
+            let what = if cfg.model.ridge_degree == 2 {
+                "(quadratic ridge)"
+            } else {
+                "(linear ridge)"
+            };
+            text = text.replacen("(regression tree)", what, 1);
+        }
         text = format!(
             "pipeline {}: {} signal, {:?} features over {} samples at {} Hz\n{text}",
             cfg.pipeline,

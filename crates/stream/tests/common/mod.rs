@@ -58,6 +58,11 @@ pub fn sim_right(seed: u64) -> Vec<Recording> {
 }
 
 pub fn train_fe_sim(channels: Option<Vec<usize>>) -> Model {
+    train_fe_sim_with(&ChainConfig::reference(), channels)
+}
+
+/// [`train_fe_sim`] with other settings (e.g. a force pipeline's).
+pub fn train_fe_sim_with(cfg: &ChainConfig, channels: Option<Vec<usize>>) -> Model {
     let ds = Dataset {
         format: "sim".into(),
         recordings: sim_right(1),
@@ -70,5 +75,5 @@ pub fn train_fe_sim(channels: Option<Vec<usize>>) -> Model {
         cv: None,
         data_path: "sim".into(),
     };
-    wristemg_pipeline::train(&ChainConfig::reference(), &ds, &Selection::default(), &opts).unwrap()
+    wristemg_pipeline::train(cfg, &ds, &Selection::default(), &opts).unwrap()
 }
