@@ -115,6 +115,14 @@ fn offline_features(model: &Model, rec: &Recording, task: Task) -> (StudyData, M
     for (&c, &s) in model.fitted.channels.iter().zip(&model.fitted.scales) {
         full[c] = s;
     }
+    // With rest levels, they follow the scales of every channel (StudyData::scales).
+    if !model.fitted.offsets.is_empty() {
+        let n = model.input_channels;
+        full.resize(2 * n, f64::NAN);
+        for (&c, &o) in model.fitted.channels.iter().zip(&model.fitted.offsets) {
+            full[n + c] = o;
+        }
+    }
     let scales: BTreeMap<String, Vec<f64>> = [(rec.meta.subject.clone(), full)].into();
     let idx: Vec<usize> = (0..data.instances.len()).collect();
     let m = features(cfg, &data, &idx, &model.fitted.channels, &scales).unwrap();
