@@ -61,11 +61,11 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    let cfg = args.chain.config()?;
+    let task = args.select.task()?;
+    let cfg = args.chain.config(task)?;
     if let Some(p) = &args.plot {
         wristemg_report::ImageFormat::from_path(p)?;
     }
-    let task = args.select.task()?;
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
@@ -100,6 +100,14 @@ pub fn run(args: Args) -> Result<()> {
     if cfg.pipeline != Pipeline::Paper {
         if task == Task::Gr && cfg.model.classifier == Classifier::Lda {
             text = text.replacen("(KNN k=10)", "(LDA)", 1);
+        }
+        if task == Task::Fe && cfg.model.regressor == wristemg_pipeline::config::Regressor::Ridge {
+            let what = if cfg.model.ridge_degree == 2 {
+                "(quadratic ridge)"
+            } else {
+                "(linear ridge)"
+            };
+            text = text.replacen("(regression tree)", what, 1);
         }
         text = format!(
             "pipeline {}: {} signal, {:?} features over {} samples at {} Hz\n{text}",
