@@ -45,7 +45,7 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
 use wristemg_learn::{
-    Knn, KnnParams, Lda, LdaParams, Matrix, Pca, RegressionTree, Standardiser, TreeParams,
+    Knn, KnnParams, Lda, LdaParams, LdaStats, Matrix, Pca, RegressionTree, Standardiser, TreeParams,
 };
 
 /// The model file's format tag.
@@ -151,9 +151,23 @@ impl Fitted {
         cfg: &ChainConfig,
         channels: Vec<usize>,
         scales: Vec<f64>,
-        mut x: Matrix,
+        x: Matrix,
         target: Target<'_>,
     ) -> Result<Self, ChainError> {
+        Ok(Self::fit_with_stats(cfg, channels, scales, x, target)?.0)
+    }
+
+    /// [`Fitted::fit`], also returning, for an LDA head, the statistics it was fitted from
+    /// ([`LdaStats`], in the PCA space), which a per-user calibration adapts. The fitted
+    /// steps are the same as [`Fitted::fit`]'s.
+    pub fn fit_with_stats(
+        cfg: &ChainConfig,
+        channels: Vec<usize>,
+        scales: Vec<f64>,
+        mut x: Matrix,
+        target: Target<'_>,
+    ) -> Result<(Self, Option<LdaStats>), ChainError> {
+        let mut stats = None;
         let standardiser =
             Standardiser::fit(&x).map_err(|e| ChainError::learn("standardiser", e))?;
         standardiser.transform(&mut x);
@@ -161,7 +175,7 @@ impl Fitted {
         let p = pca.transform(&x);
         let head = match target {
             Target::Classes(y) if cfg.model.classifier == Classifier::Lda => {
-                let lda = Lda::fit(
+                let (lda, st) = Lda::fit_with_stats(
                     &p,
                     y,
                     LdaParams {
@@ -169,6 +183,7 @@ impl Fitted {
                     },
                 )
                 .map_err(|e| ChainError::learn("lda", e))?;
+                stats = Some(st);
                 ModelHead::Lda { lda }
             }
             Target::Classes(y) => {
@@ -199,13 +214,16 @@ impl Fitted {
                 ModelHead::Fe { tree }
             }
         };
-        Ok(Self {
-            channels,
-            scales,
-            standardiser,
-            pca,
-            head,
-        })
+        Ok((
+            Self {
+                channels,
+                scales,
+                standardiser,
+                pca,
+                head,
+            },
+            stats,
+        ))
     }
 
     /// Checks the fitted steps against each other and the settings (module docs, "What

@@ -58,6 +58,18 @@ impl Lda {
     /// length, non-finite values, a shrinkage outside [0, 1], or a covariance that stays
     /// singular (all features constant with shrinkage 0).
     pub fn fit(x: &Matrix, y: &[u8], params: LdaParams) -> Result<Self, LearnError> {
+        Ok(Self::fit_with_stats(x, y, params)?.0)
+    }
+
+    /// [`Lda::fit`], also returning the class means, counts and shrunk pooled covariance it
+    /// was built from ([`LdaStats`]), which [`LdaStats::adapted`] re-uses to move the class
+    /// means towards a new user's without refitting. The discriminant is the same as
+    /// [`Lda::fit`]'s, number for number.
+    pub fn fit_with_stats(
+        x: &Matrix,
+        y: &[u8],
+        params: LdaParams,
+    ) -> Result<(Self, LdaStats), LearnError> {
         if !(0.0..=1.0).contains(&params.shrinkage) {
             return Err(LearnError::InvalidParam {
                 name: "shrinkage",
@@ -114,28 +126,15 @@ impl Lda {
         for a in 0..p {
             sigma[(a, a)] += g * target;
         }
-        let chol = sigma.cholesky().ok_or_else(|| LearnError::Invalid {
-            field: "covariance".into(),
-            reason: "the pooled within-class covariance is singular: use a shrinkage above 0"
-                .into(),
-        })?;
-        let mut weights = vec![0.0; nc * p];
-        let mut bias = vec![0.0; nc];
-        let n = x.rows as f64;
-        for j in 0..nc {
-            let m = nalgebra::DVector::from_column_slice(&means[j * p..(j + 1) * p]);
-            let w = chol.solve(&m);
-            weights[j * p..(j + 1) * p].copy_from_slice(w.as_slice());
-            bias[j] = -0.5 * m.dot(&w) + (counts[j] as f64 / n).ln();
-        }
-        let lda = Self {
+        let stats = LdaStats {
             dims: p,
             classes,
-            weights,
-            bias,
+            counts,
+            means,
+            covariance: sigma.transpose().as_slice().to_vec(),
         };
-        lda.check()?;
-        Ok(lda)
+        let lda = stats.discriminant(sigma, &stats.means)?;
+        Ok((lda, stats))
     }
 
     /// Input dimension.
@@ -231,6 +230,163 @@ impl Lda {
     }
 }
 
+/// What an [`Lda`] was fitted from: its classes, their training counts and means, and the
+/// shrunk pooled within-class covariance. Kept beside a model that a per-user calibration
+/// may adapt ([`LdaStats::adapted`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LdaStats {
+    dims: usize,
+    classes: Vec<u8>,
+    counts: Vec<usize>,
+    /// `classes.len() x dims`, row-major.
+    means: Vec<f64>,
+    /// `dims x dims`, row-major (symmetric).
+    covariance: Vec<f64>,
+}
+
+impl LdaStats {
+    /// Input dimension.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// The class codes, increasing.
+    pub fn classes(&self) -> &[u8] {
+        &self.classes
+    }
+
+    /// The training mean of class `classes()[j]`.
+    pub fn mean(&self, j: usize) -> &[f64] {
+        &self.means[j * self.dims..(j + 1) * self.dims]
+    }
+
+    /// Checks stored statistics: shapes, finite numbers, positive counts.
+    pub fn check(&self) -> Result<(), LearnError> {
+        let bad = |field: &str, reason: String| LearnError::Invalid {
+            field: field.into(),
+            reason,
+        };
+        if self.dims == 0 {
+            return Err(bad("dims", "0 dimensions".into()));
+        }
+        if self.classes.is_empty() || self.classes.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(bad(
+                "classes",
+                "expected a non-empty list of distinct class codes in increasing order".into(),
+            ));
+        }
+        let nc = self.classes.len();
+        if self.counts.len() != nc {
+            return Err(bad(
+                "counts",
+                format!("{} values for {nc} classes", self.counts.len()),
+            ));
+        }
+        if let Some(i) = self.counts.iter().position(|&n| n == 0) {
+            return Err(bad(&format!("counts[{i}]"), "0 training rows".into()));
+        }
+        if self.means.len() != nc.saturating_mul(self.dims) {
+            return Err(bad(
+                "means",
+                format!(
+                    "{} values for {nc} classes x {} dimensions",
+                    self.means.len(),
+                    self.dims
+                ),
+            ));
+        }
+        if self.covariance.len() != self.dims.saturating_mul(self.dims) {
+            return Err(bad(
+                "covariance",
+                format!(
+                    "{} values for {} x {} dimensions",
+                    self.covariance.len(),
+                    self.dims,
+                    self.dims
+                ),
+            ));
+        }
+        if let Some(i) = self.means.iter().position(|v| !v.is_finite()) {
+            return Err(bad(&format!("means[{i}]"), "not a finite number".into()));
+        }
+        if let Some(i) = self.covariance.iter().position(|v| !v.is_finite()) {
+            return Err(bad(
+                &format!("covariance[{i}]"),
+                "not a finite number".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The discriminant with class means `means` (`classes x dims`), the stored covariance
+    /// and the stored priors.
+    fn discriminant(&self, sigma: DMatrix<f64>, means: &[f64]) -> Result<Lda, LearnError> {
+        let p = self.dims;
+        let nc = self.classes.len();
+        let chol = sigma.cholesky().ok_or_else(|| LearnError::Invalid {
+            field: "covariance".into(),
+            reason: "the pooled within-class covariance is singular: use a shrinkage above 0"
+                .into(),
+        })?;
+        let mut weights = vec![0.0; nc * p];
+        let mut bias = vec![0.0; nc];
+        let n: usize = self.counts.iter().sum();
+        let n = n as f64;
+        for j in 0..nc {
+            let m = nalgebra::DVector::from_column_slice(&means[j * p..(j + 1) * p]);
+            let w = chol.solve(&m);
+            weights[j * p..(j + 1) * p].copy_from_slice(w.as_slice());
+            bias[j] = -0.5 * m.dot(&w) + (self.counts[j] as f64 / n).ln();
+        }
+        let lda = Lda {
+            dims: p,
+            classes: self.classes.clone(),
+            weights,
+            bias,
+        };
+        lda.check()?;
+        Ok(lda)
+    }
+
+    /// The discriminant with each class mean moved towards a new user's:
+    /// `(1 - weight) * trained + weight * user` for the classes `user` gives (class code,
+    /// mean of the user's rows of that class); the other classes, the covariance and the
+    /// priors stay as trained. `weight` 0 gives the trained discriminant. Errors: a weight
+    /// outside [0, 1], a class the model does not know, a mean of another length or with
+    /// a non-finite value.
+    pub fn adapted(&self, user: &[(u8, Vec<f64>)], weight: f64) -> Result<Lda, LearnError> {
+        if !(0.0..=1.0).contains(&weight) {
+            return Err(LearnError::InvalidParam {
+                name: "adaptation weight",
+                value: weight.to_string(),
+                expected: "a fraction in [0, 1]",
+            });
+        }
+        self.check()?;
+        let p = self.dims;
+        let mut means = self.means.clone();
+        for (c, m) in user {
+            let Ok(j) = self.classes.binary_search(c) else {
+                return Err(LearnError::Invalid {
+                    field: "class".into(),
+                    reason: format!("class {c} is not one of the model's {:?}", self.classes),
+                });
+            };
+            if m.len() != p || !m.iter().all(|v| v.is_finite()) {
+                return Err(LearnError::Invalid {
+                    field: format!("user mean of class {c}"),
+                    reason: format!("expected {p} finite values, got {}", m.len()),
+                });
+            }
+            for (t, &u) in means[j * p..(j + 1) * p].iter_mut().zip(m) {
+                *t = (1.0 - weight) * *t + weight * u;
+            }
+        }
+        let sigma = DMatrix::from_row_slice(p, p, &self.covariance);
+        self.discriminant(sigma, &means)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,6 +440,29 @@ mod tests {
         assert!(lda.predict_one(&[1.0, 2.0]).is_none());
         let mut broken = lda.clone();
         broken.bias.pop();
+        assert!(broken.check().is_err());
+    }
+
+    #[test]
+    fn stats_rebuild_the_same_discriminant_and_adapt_the_means() {
+        let x = Matrix::from_rows(&[[0.0, 0.1], [0.2, 0.0], [0.1, 0.3], [3.0, 3.1], [3.2, 2.9]])
+            .unwrap();
+        let y = [1, 1, 1, 4, 4];
+        let plain = Lda::fit(&x, &y, LdaParams::default()).unwrap();
+        let (lda, stats) = Lda::fit_with_stats(&x, &y, LdaParams::default()).unwrap();
+        assert_eq!(plain, lda);
+        assert_eq!(stats.adapted(&[], 0.5).unwrap(), lda);
+        assert_eq!(stats.adapted(&[(4, vec![9.0, 9.0])], 0.0).unwrap(), lda);
+        // A user whose class 4 sits at (1.2, 1.2): trained, (1.4, 1.4) is class 4 only
+        // just; moved fully to the user's mean, a point at (1.0, 1.0) becomes class 4.
+        assert_eq!(lda.predict_one(&[1.0, 1.0]).unwrap().class, 1);
+        let moved = stats.adapted(&[(4, vec![1.2, 1.2])], 1.0).unwrap();
+        assert_eq!(moved.predict_one(&[1.0, 1.0]).unwrap().class, 4);
+        assert!(stats.adapted(&[(2, vec![0.0, 0.0])], 0.5).is_err());
+        assert!(stats.adapted(&[(4, vec![0.0])], 0.5).is_err());
+        assert!(stats.adapted(&[(4, vec![0.0, 0.0])], 1.5).is_err());
+        let mut broken = stats.clone();
+        broken.covariance.pop();
         assert!(broken.check().is_err());
     }
 }

@@ -107,7 +107,7 @@ pub use error::LearnError;
 pub use knn::{
     KDTREE_LEAF, KDTREE_MAX_DIMS, Knn, KnnAlgorithm, KnnParams, KnnPrediction, KnnScratch,
 };
-pub use lda::{Lda, LdaParams, LdaPrediction};
+pub use lda::{Lda, LdaParams, LdaPrediction, LdaStats};
 pub use matrix::Matrix;
 pub use metrics::{ConfusionMatrix, MdapeThreshold, accuracy, balanced_accuracy, mdape, r2, rmse};
 pub use mrmr::{

@@ -72,6 +72,53 @@ impl Standardiser {
         Ok(Self { mean, scale })
     }
 
+    /// A standardiser from its means and scales, checked as [`Standardiser::check`] does.
+    pub fn from_parts(mean: Vec<f64>, scale: Vec<f64>) -> Result<Self, LearnError> {
+        let s = Self { mean, scale };
+        s.check()?;
+        Ok(s)
+    }
+
+    /// One standardiser doing `first` then `then`: `((x - m1) / s1 - m2) / s2` is
+    /// `(x - (m1 + s1 m2)) / (s1 s2)`, equal up to rounding. Used to put a new user's own
+    /// feature statistics in front of a model trained on per-subject standardised
+    /// features. Errors: different dimensions.
+    ///
+    /// ```
+    /// # use wristemg_learn::Standardiser;
+    /// let a = Standardiser::from_parts(vec![1.0], vec![2.0]).unwrap();
+    /// let b = Standardiser::from_parts(vec![0.5], vec![4.0]).unwrap();
+    /// let ab = Standardiser::composed(&a, &b).unwrap();
+    /// let (mut x, mut y) = ([7.0], [7.0]);
+    /// a.transform_row(&mut x);
+    /// b.transform_row(&mut x);
+    /// ab.transform_row(&mut y);
+    /// assert!((x[0] - y[0]).abs() < 1e-12);
+    /// ```
+    pub fn composed(first: &Standardiser, then: &Standardiser) -> Result<Self, LearnError> {
+        if first.dims() != then.dims() {
+            return Err(LearnError::Shape {
+                what: "composed standardiser",
+                expected: first.dims(),
+                got: then.dims(),
+            });
+        }
+        let mean = first
+            .mean
+            .iter()
+            .zip(&first.scale)
+            .zip(&then.mean)
+            .map(|((m1, s1), m2)| m1 + s1 * m2)
+            .collect();
+        let scale = first
+            .scale
+            .iter()
+            .zip(&then.scale)
+            .map(|(s1, s2)| s1 * s2)
+            .collect();
+        Self::from_parts(mean, scale)
+    }
+
     /// Number of columns.
     ///
     /// ```

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use wristemg_pipeline::config::{Classifier, Pipeline, Signal};
 use wristemg_pipeline::{
     ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
-    StudyResult, Task, run_study_with_progress,
+    StudyResult, Task, UserCalibration, run_study_with_progress,
 };
 
 /// Arguments of `wristemg study`.
@@ -34,6 +34,22 @@ pub struct Args {
     /// Also evaluate every channel subset (slow: 2^K - 1 subsets per fold).
     #[arg(long)]
     pub exhaustive: bool,
+    /// `loso` with a short per-user calibration: the first SECONDS of each recording of the
+    /// held-out subject's first cycle (one per gesture) calibrate the model, the test is its
+    /// other recordings (docs/PIPELINES.md, "New users"). Without it, plain `loso`.
+    #[arg(long, value_name = "SECONDS")]
+    pub calibration_s: Option<f64>,
+    /// What the calibration does, comma separated: `rotate` (armband rotation correction),
+    /// `align` (also align the training subjects' channels), `norm` (per-subject
+    /// re-normalisation of the features), `adapt` (LDA class means moved towards the user's,
+    /// weight chosen on the training subjects) or `adapt=W`; `none` keeps only the split.
+    #[arg(
+        long,
+        value_name = "STEPS",
+        default_value = "rotate,norm,adapt",
+        requires = "calibration_s"
+    )]
+    pub calibration_steps: String,
     /// Seed of the shuffled folds.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -82,7 +98,16 @@ pub fn run(args: Args) -> Result<()> {
     let mut results = Vec::new();
     let bar = super::progress::Bar::new(args.quiet);
     for name in &args.cv {
-        let scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
+        let mut scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
+        if let Some(secs) = args.calibration_s {
+            if scheme.name != SchemeName::Loso {
+                anyhow::bail!("--calibration-s is for --cv loso, not {name}");
+            }
+            scheme.calibration = Some(
+                UserCalibration::parse(secs, &args.calibration_steps)
+                    .context("--calibration-s / --calibration-steps")?,
+            );
+        }
         let opts = StudyOptions {
             task,
             scheme,
@@ -114,6 +139,13 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     write!(out, "{text}")?;
+    for r in &results {
+        for sr in &r.per_subject {
+            if let Some(c) = &sr.calibration {
+                writeln!(out, "calibration {} {}: {c}", r.cv, sr.subject)?;
+            }
+        }
+    }
     if let Some(p) = &args.json {
         let mut doc = to_json(&results)?;
         doc["settings"] = serde_json::to_value(&cfg)?;

@@ -186,6 +186,7 @@ pub(crate) fn score_unit(
             confusion_by_set: confusion,
             pca_components: pca,
             best_subsets,
+            calibration: preds.calibration.get(s.as_str()).cloned(),
         });
     }
     Ok(out)

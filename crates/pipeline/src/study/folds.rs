@@ -66,6 +66,8 @@ pub(crate) struct UnitPreds {
     pub components: BTreeMap<ChannelSet, Vec<usize>>,
     /// Exhaustive search: out-of-fold predictions by channel subset (0-based).
     pub subsets: BTreeMap<Vec<usize>, SetPreds>,
+    /// Calibrated `loso`: what each held-out subject's calibration found.
+    pub calibration: BTreeMap<String, serde_json::Value>,
 }
 
 /// Out-of-fold predictions of one channel set in one fold.
@@ -191,6 +193,10 @@ pub(crate) fn evaluate_unit(
         subjects,
         ..UnitPreds::default()
     };
+    if let Some(uc) = &opts.scheme.calibration {
+        evaluate_calibrated(cfg, opts, data, cache, &folds, sets, uc, &mut out, progress)?;
+        return Ok(out);
+    }
     for fold in &folds {
         let mut scales = BTreeMap::new();
         for s in &out.subjects {
@@ -221,4 +227,87 @@ pub(crate) fn evaluate_unit(
         }
     }
     Ok(out)
+}
+
+/// The calibrated `loso` folds ([`super::calibrated`]), in parallel: each held-out
+/// subject's normalisation constants come from its calibration part only, and only its
+/// test part is predicted.
+#[allow(clippy::too_many_arguments)]
+fn evaluate_calibrated(
+    cfg: &ChainConfig,
+    opts: &StudyOptions,
+    data: &StudyData,
+    cache: &FeatureCache,
+    folds: &[Fold],
+    sets: &[ChannelSet],
+    uc: &super::calibrated::UserCalibration,
+    out: &mut UnitPreds,
+    progress: &dyn super::Progress,
+) -> Result<(), PipelineError> {
+    use rayon::prelude::*;
+    type FoldOut = (String, serde_json::Value, Vec<(ChannelSet, FoldPred)>);
+    let subjects = out.subjects.clone();
+    let done: Vec<FoldOut> = folds
+        .par_iter()
+        .map(|fold| -> Result<FoldOut, PipelineError> {
+            let fc = super::calibrated::prepare_fold(data, uc, &fold.train, &fold.test)?;
+            let mut scales = BTreeMap::new();
+            for s in &subjects {
+                let from = if *s == fc.subject {
+                    &fc.cal
+                } else {
+                    &fold.train
+                };
+                scales.insert(s.clone(), data.scales(cfg, s, from)?.0);
+            }
+            let ranking = rank(cfg, opts.task, data, &fold.train, &scales)?;
+            let mut preds = Vec::new();
+            let mut weights = serde_json::Map::new();
+            for set in sets {
+                let channels: Vec<usize> = match set {
+                    ChannelSet::TopK(k) => ranking.order[..*k].to_vec(),
+                    ChannelSet::Fixed(c) => c.channels().to_vec(),
+                };
+                let (class, components, w) = super::calibrated::fit_predict(
+                    cfg,
+                    data,
+                    cache,
+                    uc,
+                    &fc,
+                    &fold.train,
+                    &channels,
+                    &scales,
+                )?;
+                weights.insert(set.to_string(), w.into());
+                preds.push((
+                    set.clone(),
+                    FoldPred {
+                        test: fc.test.clone(),
+                        value: Vec::new(),
+                        class,
+                        components,
+                    },
+                ));
+                progress.advance(1);
+            }
+            let info = serde_json::json!({
+                "seconds": uc.seconds,
+                "calibration_instances": fc.cal.len(),
+                "shift": fc.shifts.get(&fc.subject).copied().unwrap_or(0),
+                "adaptation_weight": weights,
+            });
+            Ok((fc.subject, info, preds))
+        })
+        .collect::<Result<_, _>>()?;
+    for (subject, info, preds) in done {
+        for (set, fp) in preds {
+            out.components
+                .entry(set.clone())
+                .or_default()
+                .push(fp.components);
+            out.by_set.entry(set).or_default().extend(&fp);
+        }
+        out.calibration.insert(subject, info);
+    }
+    Ok(())
 }

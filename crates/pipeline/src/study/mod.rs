@@ -14,11 +14,13 @@
 
 mod aggregate;
 pub mod cache;
+pub mod calibrated;
 mod folds;
 pub mod results;
 pub mod scheme;
 
 pub use cache::FeatureCache;
+pub use calibrated::{AdaptWeight, UserCalibration};
 pub use results::{
     BestSubset, ChannelList, ChannelSet, ChannelSetParseError, Confusion, DataSummary, Metric,
     RankingOut, StudyResult, SubjectResult,
@@ -102,6 +104,13 @@ pub fn run_study_with_progress(
     progress: &dyn Progress,
 ) -> Result<StudyResult, PipelineError> {
     cfg.validate()?;
+    if opts.scheme.calibration.is_some() && opts.scheme.name != SchemeName::Loso {
+        return Err(PipelineError::Setting {
+            name: "calibration",
+            value: opts.scheme.name.to_string(),
+            expected: "the loso scheme (a per-user calibration needs a new user)".into(),
+        });
+    }
     let units: Vec<Vec<usize>> = if opts.scheme.per_subject {
         data.subjects()
             .iter()
@@ -156,7 +165,7 @@ pub fn run_study_with_progress(
     let ranking = RankingOut::from(&rank(cfg, opts.task, data, &all, &scales)?);
     Ok(StudyResult {
         task: opts.task.name().into(),
-        cv: opts.scheme.name.to_string(),
+        cv: opts.scheme.label(),
         leakage_free: opts.scheme.leakage_free(),
         envelope: cfg.preprocess.filter.name().into(),
         mean_by_k,

@@ -262,6 +262,10 @@ pub struct SubjectResult {
     /// Exhaustive search: the best subset of each size and its metric (with `exhaustive`).
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub best_subsets: Vec<BestSubset>,
+    /// Calibrated `loso`: what the subject's calibration found (channel shift, and by
+    /// channel set the adaptation weight), absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub calibration: Option<serde_json::Value>,
 }
 
 /// A confusion matrix with gesture names (GR).

@@ -87,6 +87,9 @@ pub struct SchemeSpec {
     pub scheme: CvScheme,
     /// Whether folds are formed within each subject (all but `loso`).
     pub per_subject: bool,
+    /// `loso` only: the short per-user calibration taken from each held-out subject before
+    /// its test ([`super::calibrated`]); `None` for every other scheme.
+    pub calibration: Option<super::calibrated::UserCalibration>,
 }
 
 impl SchemeSpec {
@@ -137,6 +140,7 @@ impl SchemeSpec {
             name,
             scheme,
             per_subject,
+            calibration: None,
         })
     }
 
@@ -149,6 +153,15 @@ impl SchemeSpec {
         test_tasks: &[String],
     ) -> Result<Self, PipelineError> {
         Self::new(s.parse()?, cfg, seed, train_tasks, test_tasks)
+    }
+
+    /// The scheme's name as results show it: the name, and for a calibrated `loso` its
+    /// calibration (`loso+cal2s[rotate,norm,adapt]`).
+    pub fn label(&self) -> String {
+        match &self.calibration {
+            Some(c) => format!("{}{}", self.name, c.describe()),
+            None => self.name.to_string(),
+        }
     }
 
     /// True for the schemes whose test instances never neighbour a training window of the
