@@ -13,11 +13,12 @@
 //! [`Calibration`]).
 
 use crate::config::PreprocessConfig;
-use crate::model::Model;
+use crate::model::{Model, ModelHead};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::Path;
 use wristemg_core::EmgUnit;
+use wristemg_learn::Standardiser;
 
 /// Format tag of a calibration file.
 pub const CALIBRATION_FORMAT: &str = "wristemg-calibration";
@@ -46,6 +47,261 @@ pub struct Calibration {
     pub scales: Vec<f64>,
     /// The recordings it was computed from.
     pub sources: Vec<String>,
+    /// For a model trained with a calibration (it carries [`crate::model::Adaptation`]):
+    /// the wearer's channel shift, feature statistics and class means. Absent in files
+    /// that hold only normalisation constants (every file written before), and then not
+    /// written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<UserAdaptation>,
+}
+
+/// A wearer's adaptation of one trained model (`wristemg calibrate --model` of a model
+/// trained with `--calibration-s`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UserAdaptation {
+    /// The checksum of the trained model it was computed for (it applies to no other).
+    pub model_checksum: String,
+    /// Seconds taken from the start of each calibration recording.
+    pub seconds: f64,
+    /// Armband rotation: the model's channel `c` reads the wearer's channel
+    /// `(c + channel_shift) mod input channels`. 0 without rotation correction.
+    pub channel_shift: usize,
+    /// Per-subject re-normalisation: the mean of each of the model's features over the
+    /// calibration windows (with the shift applied), in the model's feature order.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_mean: Option<Vec<f64>>,
+    /// Their standard deviations (1 for a constant feature), as many as `feature_mean`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_scale: Option<Vec<f64>>,
+    /// Class-mean adaptation: the wearer's mean of each calibrated class in the model's
+    /// PCA space.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub class_means: Vec<ClassMean>,
+    /// Weight of `class_means` against the trained means, in [0, 1] (the model's).
+    pub weight: f64,
+}
+
+/// One class's mean.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClassMean {
+    /// The class code.
+    pub class: u8,
+    /// The mean, one value per PCA component.
+    pub mean: Vec<f64>,
+}
+
+/// What a model records about the adaptation applied to it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AppliedAdaptation {
+    /// The channel shift applied.
+    pub channel_shift: usize,
+    /// The channels the model was trained with (before the shift).
+    pub trained_channels: Vec<usize>,
+    /// Whether the wearer's feature statistics replaced the standardiser's.
+    pub restandardised: bool,
+    /// The classes whose means were adapted, and with which weight.
+    pub adapted_classes: Vec<u8>,
+    /// The weight.
+    pub weight: f64,
+}
+
+impl UserAdaptation {
+    /// Checks every field; `Err((field, reason))` with the field below `adaptation`.
+    pub fn check(&self, input_channels: usize) -> Result<(), (String, String)> {
+        let f = |name: &str| format!("adaptation.{name}");
+        if self.model_checksum.len() != 64
+            || !self
+                .model_checksum
+                .bytes()
+                .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+        {
+            return Err((
+                f("model_checksum"),
+                "expected 64 lower-case hex digits".into(),
+            ));
+        }
+        if !(self.seconds.is_finite() && self.seconds > 0.0) {
+            return Err((
+                f("seconds"),
+                format!("{} is not a positive number", self.seconds),
+            ));
+        }
+        if self.channel_shift >= input_channels {
+            return Err((
+                f("channel_shift"),
+                format!(
+                    "{} for {input_channels} channels (expected 0..{input_channels})",
+                    self.channel_shift
+                ),
+            ));
+        }
+        match (&self.feature_mean, &self.feature_scale) {
+            (None, None) => {}
+            (Some(m), Some(sc)) => {
+                if m.is_empty() || m.len() != sc.len() {
+                    return Err((
+                        f("feature_scale"),
+                        format!(
+                            "{} scales for {} means (expected as many, at least one)",
+                            sc.len(),
+                            m.len()
+                        ),
+                    ));
+                }
+                if let Some(i) = m.iter().position(|v| !v.is_finite()) {
+                    return Err((
+                        f(&format!("feature_mean[{i}]")),
+                        "not a finite number".into(),
+                    ));
+                }
+                if let Some(i) = sc.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                    return Err((
+                        f(&format!("feature_scale[{i}]")),
+                        "not a positive finite number".into(),
+                    ));
+                }
+            }
+            (Some(_), None) => {
+                return Err((f("feature_scale"), "missing beside feature_mean".into()));
+            }
+            (None, Some(_)) => {
+                return Err((f("feature_mean"), "missing beside feature_scale".into()));
+            }
+        }
+        let dims = self.class_means.first().map_or(0, |c| c.mean.len());
+        for (i, c) in self.class_means.iter().enumerate() {
+            if i > 0 && self.class_means[i - 1].class >= c.class {
+                return Err((
+                    f(&format!("class_means[{i}].class")),
+                    "classes must be distinct and increasing".into(),
+                ));
+            }
+            if c.mean.is_empty() || c.mean.len() != dims {
+                return Err((
+                    f(&format!("class_means[{i}].mean")),
+                    format!("{} values, expected {dims} (at least one)", c.mean.len()),
+                ));
+            }
+            if let Some(j) = c.mean.iter().position(|v| !v.is_finite()) {
+                return Err((
+                    f(&format!("class_means[{i}].mean[{j}]")),
+                    "not a finite number".into(),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.weight) {
+            return Err((
+                f("weight"),
+                format!("{} is not a fraction in [0, 1]", self.weight),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Applies the adaptation to `model` (see [`Calibration::apply`]); `scales` are the
+    /// calibration's constants, per input channel.
+    fn apply_to(
+        &self,
+        model: &mut Model,
+        scales: &[f64],
+        file: &str,
+    ) -> Result<AppliedAdaptation, String> {
+        let Some(a) = model.fitted.adaptation.clone() else {
+            return Err(format!(
+                "calibration {file} adapts a model trained with a calibration (wristemg train                  --calibration-s), {} carries none",
+                model.name()
+            ));
+        };
+        if model
+            .calibration
+            .as_ref()
+            .is_some_and(|c| c.adaptation.is_some())
+        {
+            return Err(format!(
+                "{} carries an adaptation already: apply calibration {file} to the trained model",
+                model.name()
+            ));
+        }
+        if self.model_checksum != model.checksum() {
+            return Err(format!(
+                "calibration {file} was computed for the model with checksum {}, {} has {}:                  compute it with `wristemg calibrate --model` of this model",
+                self.model_checksum,
+                model.name(),
+                model.checksum()
+            ));
+        }
+        let n = model.input_channels;
+        let trained_channels = model.fitted.channels.clone();
+        let channels: Vec<usize> = trained_channels
+            .iter()
+            .map(|&c| (c + self.channel_shift) % n)
+            .collect();
+        let mut new_scales = Vec::with_capacity(channels.len());
+        for &c in &channels {
+            let Some(&s) = scales.get(c) else {
+                return Err(format!("calibration {file} has no channel {}", c + 1));
+            };
+            new_scales.push(s);
+        }
+        let restandardised = match (
+            &a.inner_standardiser,
+            &self.feature_mean,
+            &self.feature_scale,
+        ) {
+            (Some(inner), Some(m), Some(sc)) => {
+                let user = Standardiser::from_parts(m.clone(), sc.clone()).map_err(|e| {
+                    format!("calibration {file}: field 'adaptation.feature_mean': {e}")
+                })?;
+                model.fitted.standardiser = Standardiser::composed(&user, inner).map_err(|e| {
+                    format!(
+                        "calibration {file}: field 'adaptation.feature_mean': {} features, the                          model has {} ({e})",
+                        m.len(),
+                        inner.dims()
+                    )
+                })?;
+                true
+            }
+            (None, None, _) => false,
+            (Some(_), _, _) => {
+                return Err(format!(
+                    "calibration {file} holds no feature statistics, the model needs them                      (it was trained on per-subject standardised features)"
+                ));
+            }
+            (None, Some(_), _) => {
+                return Err(format!(
+                    "calibration {file} holds feature statistics, the model was trained                      without per-subject standardisation"
+                ));
+            }
+        };
+        let mut adapted_classes = Vec::new();
+        if !self.class_means.is_empty() {
+            let (Some(stats), ModelHead::Lda { lda }) = (&a.lda, &mut model.fitted.head) else {
+                return Err(format!(
+                    "calibration {file} holds class means, the model has no adaptable LDA"
+                ));
+            };
+            let means: Vec<(u8, Vec<f64>)> = self
+                .class_means
+                .iter()
+                .map(|c| (c.class, c.mean.clone()))
+                .collect();
+            *lda = stats
+                .adapted(&means, self.weight)
+                .map_err(|e| format!("calibration {file}: field 'adaptation.class_means': {e}"))?;
+            adapted_classes = means.iter().map(|m| m.0).collect();
+        }
+        model.fitted.channels = channels;
+        model.fitted.scales = new_scales;
+        Ok(AppliedAdaptation {
+            channel_shift: self.channel_shift,
+            trained_channels,
+            restandardised,
+            adapted_classes,
+            weight: self.weight,
+        })
+    }
 }
 
 /// What a model records about the calibration applied to it.
@@ -59,6 +315,10 @@ pub struct Applied {
     pub subject: String,
     /// The model's constants before, per used channel.
     pub trained_scales: Vec<f64>,
+    /// The per-user adaptation applied (channel shift, feature statistics, class means),
+    /// if the calibration held one; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<AppliedAdaptation>,
 }
 
 fn err(path: &Path, field: &str, msg: String) -> String {
@@ -122,6 +382,10 @@ impl Calibration {
                 format!("{v} is not a positive finite number"),
             ));
         }
+        if let Some(a) = &c.adaptation {
+            a.check(c.scales.len())
+                .map_err(|(field, reason)| err(path, &field, reason))?;
+        }
         let sha: String = Sha256::digest(&bytes)
             .iter()
             .map(|b| format!("{b:02x}"))
@@ -158,19 +422,26 @@ impl Calibration {
             Some(prev) => prev.trained_scales.clone(),
             None => model.fitted.scales.clone(),
         };
-        let mut new = Vec::with_capacity(trained.len());
-        for &c in &model.fitted.channels {
-            let Some(&s) = self.scales.get(c) else {
-                return Err(format!("calibration {file} has no channel {}", c + 1));
-            };
-            new.push(s);
-        }
-        model.fitted.scales = new;
+        let adaptation = match &self.adaptation {
+            Some(a) => Some(a.apply_to(model, &self.scales, file)?),
+            None => {
+                let mut new = Vec::with_capacity(trained.len());
+                for &c in &model.fitted.channels {
+                    let Some(&s) = self.scales.get(c) else {
+                        return Err(format!("calibration {file} has no channel {}", c + 1));
+                    };
+                    new.push(s);
+                }
+                model.fitted.scales = new;
+                None
+            }
+        };
         model.calibration = Some(Applied {
             file: file.to_string(),
             sha256: sha256.to_string(),
             subject: self.subject.clone(),
             trained_scales: trained,
+            adaptation,
         });
         model
             .check()

@@ -60,5 +60,5 @@ pub use config::{
     Pipeline, PreprocessConfig, Signal, decimation_factor,
 };
 pub use error::ChainError;
-pub use model::{Fitted, Model, ModelHead, Target, Task, TrainingSummary};
+pub use model::{Adaptation, Fitted, Model, ModelHead, Target, Task, TrainingSummary};
 pub use online::{ChainFault, Estimate, FeatureStage, OnlineChain, SCORE_LIMIT, feature_spec};

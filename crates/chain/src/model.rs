@@ -143,6 +143,119 @@ pub struct Fitted {
     pub pca: Pca,
     /// The classifier or regressor.
     pub head: ModelHead,
+    /// What a per-user calibration adapts (models trained with `--calibration-s`); absent
+    /// otherwise, and then not written (older files and their checksums are unchanged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<Adaptation>,
+}
+
+/// The parts of a model that a short per-user calibration adapts
+/// ([`crate::calibration::Calibration::apply`]), written by training with a calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Adaptation {
+    /// Seconds of each calibration recording the model was tuned for.
+    pub seconds: f64,
+    /// The gesture classes of the reference activity profile, increasing; empty without
+    /// rotation correction.
+    pub profile_classes: Vec<u8>,
+    /// Reference activity profile: per class of `profile_classes`, the mean |x| of each
+    /// input channel (training subjects' profiles, each scaled by its own mean, averaged),
+    /// `profile_classes.len() x input_channels`, row-major.
+    pub profile: Vec<f64>,
+    /// With per-subject re-normalisation: the standardiser the model applies after the
+    /// subject's own feature statistics. `fitted.standardiser` holds it composed with the
+    /// training subjects' mean statistics (for use without a calibration); a calibration
+    /// composes it with the user's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inner_standardiser: Option<Standardiser>,
+    /// With class-mean adaptation: the LDA's class means, counts and covariance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lda: Option<LdaStats>,
+    /// Weight of the user's class means, chosen on the training subjects, in [0, 1].
+    pub weight: f64,
+}
+
+impl Adaptation {
+    /// Checks the parts against each other and the model (`n_features` features before
+    /// the PCA, `components` after, `classes` the head's). `Err((field, reason))` with the
+    /// field below `fitted.adaptation`.
+    pub fn check(
+        &self,
+        input_channels: usize,
+        n_features: usize,
+        components: usize,
+        classes: Option<&[u8]>,
+    ) -> Result<(), (String, String)> {
+        let f = |name: &str| format!("fitted.adaptation.{name}");
+        if !(self.seconds.is_finite() && self.seconds > 0.0) {
+            return Err((
+                f("seconds"),
+                format!("{} is not a positive number of seconds", self.seconds),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.weight) {
+            return Err((
+                f("weight"),
+                format!("{} is not a fraction in [0, 1]", self.weight),
+            ));
+        }
+        if self.profile_classes.windows(2).any(|w| w[0] >= w[1]) {
+            return Err((
+                f("profile_classes"),
+                "expected distinct class codes in increasing order".into(),
+            ));
+        }
+        if self.profile.len() != self.profile_classes.len().saturating_mul(input_channels) {
+            return Err((
+                f("profile"),
+                format!(
+                    "{} values for {} classes x {input_channels} channels",
+                    self.profile.len(),
+                    self.profile_classes.len()
+                ),
+            ));
+        }
+        if let Some(i) = self
+            .profile
+            .iter()
+            .position(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return Err((
+                f(&format!("profile[{i}]")),
+                "not a finite non-negative number".into(),
+            ));
+        }
+        if let Some(st) = &self.inner_standardiser {
+            st.check()
+                .map_err(|e| (f("inner_standardiser"), e.to_string()))?;
+            if st.dims() != n_features {
+                return Err((
+                    f("inner_standardiser"),
+                    format!("{} features, the model has {n_features}", st.dims()),
+                ));
+            }
+        }
+        if let Some(l) = &self.lda {
+            l.check().map_err(|e| (f("lda"), e.to_string()))?;
+            if l.dims() != components {
+                return Err((
+                    f("lda"),
+                    format!("{} dimensions, the PCA gives {components}", l.dims()),
+                ));
+            }
+            match classes {
+                Some(c) if c == l.classes() => {}
+                _ => {
+                    return Err((
+                        f("lda"),
+                        "its classes are not the model's LDA classes".into(),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Fitted {
@@ -221,6 +334,7 @@ impl Fitted {
                 standardiser,
                 pca,
                 head,
+                adaptation: None,
             },
             stats,
         ))
@@ -381,6 +495,13 @@ impl Fitted {
                     format!("the head does not match the task '{}'", t.name()),
                 ));
             }
+        }
+        if let Some(a) = &self.adaptation {
+            let classes = match &self.head {
+                ModelHead::Lda { lda } => Some(lda.classes()),
+                _ => None,
+            };
+            a.check(input_channels, n_features, comps, classes)?;
         }
         Ok(())
     }

@@ -63,6 +63,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod adapt;
 pub mod chain;
 pub mod config;
 pub mod dataset;

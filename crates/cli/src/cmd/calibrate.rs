@@ -34,6 +34,11 @@ pub struct Args {
     /// SHA-256 and the trained constants it replaced, so the file says what it carries.
     #[arg(long, value_name = "FILE", requires = "model")]
     pub model_out: Option<PathBuf>,
+    /// For a model trained with `--calibration-s`: the seconds taken from the start of each
+    /// recording (default: the model's). The recordings must hold labelled gestures (e.g.
+    /// the Myo data set's `classe_<i>.dat` files of one cycle, one per gesture).
+    #[arg(long, value_name = "SECONDS", requires = "model")]
+    pub calibration_s: Option<f64>,
 }
 
 /// Runs the subcommand.
@@ -67,6 +72,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut unit = None;
     let mut subject = args.subject.clone();
     let mut sources = Vec::new();
+    let mut recordings = Vec::new();
     for p in &args.recordings {
         let rec = wristemg_io::read_recording(p, &Default::default())
             .with_context(|| format!("reading {}", p.display()))?;
@@ -98,9 +104,16 @@ pub fn run(args: Args) -> Result<()> {
             col.extend(prep.envelope.channel(c));
         }
         sources.push(p.display().to_string());
+        recordings.push(rec);
     }
     let mut scales = Vec::with_capacity(cols.len());
+    // A model without normalisation (the raw-signal pipelines) keeps constants of one.
+    let normalises = pre.norm_source != wristemg_chain::NormSource::None;
     for (c, mut col) in cols.into_iter().enumerate() {
+        if !normalises {
+            scales.push(1.0);
+            continue;
+        }
         let s = wristemg_dsp::percentile_in_place(&mut col, pre.norm_percentile)
             .with_context(|| format!("channel {}", c + 1))?;
         if !(s.is_finite() && s > 0.0) {
@@ -113,6 +126,24 @@ pub fn run(args: Args) -> Result<()> {
         }
         scales.push(s);
     }
+    let adaptation = match &model {
+        Some(m) if m.fitted.adaptation.is_some() => {
+            let ds = wristemg_core::Dataset {
+                recordings,
+                ..Default::default()
+            };
+            Some(
+                wristemg_pipeline::adapt::user_adaptation(m, &ds, args.calibration_s)
+                    .context("adapting the model to the wearer")?,
+            )
+        }
+        _ => {
+            if args.calibration_s.is_some() {
+                bail!("--calibration-s: the model was trained without a calibration");
+            }
+            None
+        }
+    };
     let cal = Calibration {
         format: CALIBRATION_FORMAT.into(),
         version: CALIBRATION_VERSION,
@@ -121,6 +152,7 @@ pub fn run(args: Args) -> Result<()> {
         preprocess: pre,
         scales,
         sources,
+        adaptation,
     };
     cal.save(&args.out).map_err(anyhow::Error::msg)?;
     outln!(
@@ -133,6 +165,19 @@ pub fn run(args: Args) -> Result<()> {
             .collect::<Vec<_>>()
             .join(" ")
     );
+    if let Some(a) = &cal.adaptation {
+        outln!(
+            "adaptation: channel shift {}, {}, {} class means (weight {})",
+            a.channel_shift,
+            if a.feature_mean.is_some() {
+                "feature statistics"
+            } else {
+                "no feature statistics"
+            },
+            a.class_means.len(),
+            a.weight
+        );
+    }
     if let (Some(mut model), Some(out)) = (model, &args.model_out) {
         // Read the calibration back as `run --calibration` would, so the recorded checksum
         // is the file's as written.

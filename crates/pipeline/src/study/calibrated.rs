@@ -126,7 +126,7 @@ impl UserCalibration {
     }
 }
 
-fn subject_of<'a>(data: &'a StudyData, i: usize) -> &'a str {
+pub(crate) fn subject_of<'a>(data: &'a StudyData, i: usize) -> &'a str {
     &data.preps[data.instances[i].prep].subject
 }
 
@@ -178,7 +178,7 @@ pub fn calibration_split(
 
 /// The activity profile of instances `idx`: per class (sorted), the mean |value| of each
 /// channel at the instances' samples, all divided by their overall mean.
-fn profile(data: &StudyData, idx: &[usize]) -> BTreeMap<u8, Vec<f64>> {
+pub(crate) fn profile(data: &StudyData, idx: &[usize]) -> BTreeMap<u8, Vec<f64>> {
     let c = data.channels;
     let mut sums: BTreeMap<u8, (Vec<f64>, usize)> = BTreeMap::new();
     for &i in idx {
@@ -244,7 +244,10 @@ pub fn best_shift(reference: &BTreeMap<u8, Vec<f64>>, user: &BTreeMap<u8, Vec<f6
 }
 
 /// The mean of several profiles (each already scaled by its own mean).
-fn mean_profile(profiles: &[&BTreeMap<u8, Vec<f64>>], shifts: &[usize]) -> BTreeMap<u8, Vec<f64>> {
+pub(crate) fn mean_profile(
+    profiles: &[&BTreeMap<u8, Vec<f64>>],
+    shifts: &[usize],
+) -> BTreeMap<u8, Vec<f64>> {
     let mut sum: BTreeMap<u8, (Vec<f64>, usize)> = BTreeMap::new();
     for (p, &s) in profiles.iter().zip(shifts) {
         for (k, v) in p.iter() {
@@ -259,6 +262,31 @@ fn mean_profile(profiles: &[&BTreeMap<u8, Vec<f64>>], shifts: &[usize]) -> BTree
     sum.into_iter()
         .map(|(k, (v, n))| (k, v.into_iter().map(|x| x / n as f64).collect()))
         .collect()
+}
+
+/// The reference activity profile of the subjects `by_subject` (their instances), and
+/// each subject's channel shift: 0, or with `align` the shift aligning it to the
+/// reference, re-estimated three times with the reference of the aligned profiles.
+pub(crate) fn reference_profile(
+    data: &StudyData,
+    by_subject: &BTreeMap<String, Vec<usize>>,
+    align: bool,
+) -> (BTreeMap<u8, Vec<f64>>, BTreeMap<String, usize>) {
+    let profiles: Vec<BTreeMap<u8, Vec<f64>>> =
+        by_subject.values().map(|idx| profile(data, idx)).collect();
+    let refs: Vec<&BTreeMap<u8, Vec<f64>>> = profiles.iter().collect();
+    let mut sh = vec![0usize; refs.len()];
+    let mut reference = mean_profile(&refs, &sh);
+    if align {
+        for _ in 0..3 {
+            for (j, p) in refs.iter().enumerate() {
+                sh[j] = best_shift(&reference, p);
+            }
+            reference = mean_profile(&refs, &sh);
+        }
+    }
+    let shifts = by_subject.keys().cloned().zip(sh).collect();
+    (reference, shifts)
 }
 
 /// Everything a fold's calibration needs that does not depend on the channel set.
@@ -309,26 +337,9 @@ pub(crate) fn prepare_fold(
     for (s, idx) in &by_subject {
         parts.insert(s.clone(), calibration_split(data, idx, uc.seconds)?);
     }
-    let mut shifts: BTreeMap<String, usize> = by_subject.keys().map(|s| (s.clone(), 0)).collect();
+    let (reference, mut shifts) = reference_profile(data, &by_subject, uc.align_training);
     shifts.insert(subject.clone(), 0);
     if uc.rotate {
-        let names: Vec<&String> = by_subject.keys().collect();
-        let profiles: Vec<BTreeMap<u8, Vec<f64>>> =
-            by_subject.values().map(|idx| profile(data, idx)).collect();
-        let refs: Vec<&BTreeMap<u8, Vec<f64>>> = profiles.iter().collect();
-        let mut sh = vec![0usize; refs.len()];
-        let mut reference = mean_profile(&refs, &sh);
-        if uc.align_training {
-            for _ in 0..3 {
-                for (j, p) in refs.iter().enumerate() {
-                    sh[j] = best_shift(&reference, p);
-                }
-                reference = mean_profile(&refs, &sh);
-            }
-            for (n, s) in names.iter().zip(&sh) {
-                shifts.insert((*n).clone(), *s);
-            }
-        }
         shifts.insert(
             subject.clone(),
             best_shift(&reference, &profile(data, &cal)),
@@ -345,7 +356,7 @@ pub(crate) fn prepare_fold(
 
 /// Feature rows of `idx` (sorted by recording) on `channels`, each subject's channels
 /// shifted by its shift.
-fn shifted_rows(
+pub(crate) fn shifted_rows(
     data: &StudyData,
     cache: &FeatureCache,
     idx: &[usize],
@@ -374,7 +385,7 @@ fn shifted_rows(
 }
 
 /// The rows of `m` at positions `pos`.
-fn pick_rows(m: &Matrix, pos: &[usize]) -> Matrix {
+pub(crate) fn pick_rows(m: &Matrix, pos: &[usize]) -> Matrix {
     let mut d = Vec::with_capacity(pos.len() * m.cols);
     for &p in pos {
         d.extend_from_slice(m.row(p));
@@ -387,7 +398,7 @@ fn pick_rows(m: &Matrix, pos: &[usize]) -> Matrix {
 }
 
 /// Per-class means of the rows of `x` with labels `y`.
-fn class_means(x: &Matrix, y: &[u8]) -> Vec<(u8, Vec<f64>)> {
+pub(crate) fn class_means(x: &Matrix, y: &[u8]) -> Vec<(u8, Vec<f64>)> {
     let mut sums: BTreeMap<u8, (Vec<f64>, usize)> = BTreeMap::new();
     for (r, &c) in x.iter_rows().zip(y) {
         let e = sums.entry(c).or_insert_with(|| (vec![0.0; x.cols], 0));
@@ -437,7 +448,7 @@ fn accuracy(pred: &[u8], truth: &[u8]) -> f64 {
 
 /// Standardises, subject by subject, the rows of `x` (instances `idx`) with the statistics
 /// of that subject's calibration rows.
-fn renormalise_training(
+pub(crate) fn renormalise_training(
     data: &StudyData,
     x: &mut Matrix,
     idx: &[usize],
@@ -460,7 +471,7 @@ fn renormalise_training(
 }
 
 /// The adaptation weight chosen on the training subjects (module docs).
-fn inner_weight(
+pub(crate) fn inner_weight(
     cfg: &ChainConfig,
     data: &StudyData,
     x: &Matrix,

@@ -1,0 +1,298 @@
+//! Models that a short per-user calibration adapts, and the calibration itself: the
+//! deployable side of the calibrated `loso` scheme ([`crate::study::calibrated`]), with the
+//! same steps and the same code.
+//!
+//! - [`train_adaptable`] trains as [`crate::train()`] does, then refits the model as the
+//!   calibrated study does on its training subjects: each subject's channels aligned to the
+//!   reference profile (with `align`), its features standardised with the statistics of
+//!   its own calibration part (with `norm`), the LDA's statistics kept and the adaptation
+//!   weight chosen on the subjects (with `adapt`). The model's [`Adaptation`] says what it
+//!   carries.
+//! - [`user_adaptation`] computes a wearer's [`UserAdaptation`] from calibration
+//!   recordings (their first seconds, labelled gestures): the channel shift, the feature
+//!   statistics and the class means in the model's PCA space. `wristemg calibrate` writes
+//!   it into the calibration file, and [`wristemg_chain::calibration::Calibration::apply`]
+//!   rewrites the model's channels, standardiser and LDA with it, so the per-sample chain
+//!   runs unchanged.
+
+use crate::config::{Classifier, NormSource};
+use crate::dataset::{Selection, StudyData};
+use crate::error::PipelineError;
+use crate::model::{Adaptation, Fitted, Model, ModelHead, Target, Task};
+use crate::study::calibrated::{
+    AdaptWeight, UserCalibration, best_shift, calibration_split, class_means, inner_weight,
+    pick_rows, profile, reference_profile, renormalise_training, shifted_rows, subject_of,
+};
+use crate::study::{self, FeatureCache};
+use crate::train::TrainOptions;
+use std::collections::BTreeMap;
+use wristemg_chain::calibration::{ClassMean, UserAdaptation};
+use wristemg_core::{Dataset, Gesture};
+use wristemg_learn::Standardiser;
+
+fn ones(data: &StudyData) -> BTreeMap<String, Vec<f64>> {
+    data.subjects()
+        .into_iter()
+        .map(|s| (s, vec![1.0; data.channels]))
+        .collect()
+}
+
+/// Trains a model that [`user_adaptation`] can adapt (module docs). GR with an LDA
+/// pipeline and no normalisation constants (the raw-signal pipelines) only.
+pub fn train_adaptable(
+    cfg: &crate::config::ChainConfig,
+    ds: &Dataset,
+    sel: &Selection,
+    opts: &TrainOptions,
+    uc: &UserCalibration,
+    progress: &dyn study::Progress,
+) -> Result<Model, PipelineError> {
+    if opts.task != Task::Gr
+        || cfg.model.classifier != Classifier::Lda
+        || cfg.preprocess.norm_source != NormSource::None
+    {
+        return Err(PipelineError::Setting {
+            name: "calibration",
+            value: cfg.pipeline.name().into(),
+            expected: "gesture recognition with an LDA pipeline without normalisation \
+                       constants (e.g. --pipeline best)"
+                .into(),
+        });
+    }
+    let base = crate::train::train_with_progress(cfg, ds, sel, opts, progress)?;
+    let data = StudyData::build(
+        ds,
+        cfg,
+        &Selection {
+            task: Some(Task::Gr),
+            ..sel.clone()
+        },
+    )?;
+    let cache = FeatureCache::build(cfg, &data)?;
+    let scales = ones(&data);
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    let mut by_subject: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for &i in &all {
+        by_subject
+            .entry(subject_of(&data, i).to_string())
+            .or_default()
+            .push(i);
+    }
+    let mut parts = BTreeMap::new();
+    for (s, idx) in &by_subject {
+        parts.insert(s.clone(), calibration_split(&data, idx, uc.seconds)?);
+    }
+    let (reference, shifts) = reference_profile(&data, &by_subject, uc.align_training);
+    let channels = base.fitted.channels.clone();
+    let mut x = shifted_rows(&data, &cache, &all, &channels, &scales, &shifts)?;
+    // The subjects' mean statistics, for the model used without a calibration.
+    let mut typical: Option<Standardiser> = None;
+    if uc.renormalise {
+        let mut mean = vec![0.0; x.cols];
+        let mut scale = vec![0.0; x.cols];
+        for (cal, _) in parts.values() {
+            let pos: Vec<usize> = cal
+                .iter()
+                .filter_map(|i| all.binary_search(i).ok())
+                .collect();
+            let st = Standardiser::fit(&pick_rows(&x, &pos))
+                .map_err(|e| PipelineError::learn("a subject's statistics", e))?;
+            for (m, v) in mean.iter_mut().zip(st.mean()) {
+                *m += v / parts.len() as f64;
+            }
+            for (m, v) in scale.iter_mut().zip(st.scale()) {
+                *m += v / parts.len() as f64;
+            }
+        }
+        typical = Some(
+            Standardiser::from_parts(mean, scale)
+                .map_err(|e| PipelineError::learn("the subjects' mean statistics", e))?,
+        );
+        renormalise_training(&data, &mut x, &all, &parts)?;
+    }
+    let y: Vec<u8> = data.instances.iter().map(|i| i.class).collect();
+    let weight = match uc.adapt {
+        AdaptWeight::Off => 0.0,
+        AdaptWeight::Fixed(w) => w,
+        AdaptWeight::Inner => inner_weight(cfg, &data, &x, &all, &y, &parts, &channels)?,
+    };
+    let (mut fitted, stats) = Fitted::fit_with_stats(
+        cfg,
+        channels.clone(),
+        vec![1.0; channels.len()],
+        x,
+        Target::Classes(&y),
+    )?;
+    let inner_standardiser = match typical {
+        Some(t) => {
+            let inner = fitted.standardiser.clone();
+            fitted.standardiser = Standardiser::composed(&t, &inner)
+                .map_err(|e| PipelineError::learn("standardiser", e))?;
+            Some(inner)
+        }
+        None => None,
+    };
+    let (profile_classes, profile) = if uc.rotate {
+        (
+            reference.keys().copied().collect(),
+            reference.values().flatten().copied().collect(),
+        )
+    } else {
+        (vec![], vec![])
+    };
+    fitted.adaptation = Some(Adaptation {
+        seconds: uc.seconds,
+        profile_classes,
+        profile,
+        inner_standardiser,
+        lda: if uc.adapt == AdaptWeight::Off {
+            None
+        } else {
+            stats
+        },
+        weight,
+    });
+    let mut training = base.training.clone();
+    training.channel_choice = format!("{}; calibration{}", training.channel_choice, uc.describe());
+    let model = Model::new(
+        base.task,
+        base.config.clone(),
+        base.input_channels,
+        base.input_rate_hz,
+        base.emg_unit,
+        fitted,
+        training,
+        base.cv.clone(),
+    );
+    model.check().map_err(|(field, reason)| {
+        PipelineError::Data(format!(
+            "the trained model fails its check: field {field}: {reason}"
+        ))
+    })?;
+    Ok(model)
+}
+
+/// A wearer's adaptation of `model` (trained by [`train_adaptable`]) from the
+/// calibration recordings of `ds` (labelled gestures; the first `seconds` of each are used,
+/// the model's own seconds when `None`).
+pub fn user_adaptation(
+    model: &Model,
+    ds: &Dataset,
+    seconds: Option<f64>,
+) -> Result<UserAdaptation, PipelineError> {
+    let Some(a) = &model.fitted.adaptation else {
+        return Err(PipelineError::Data(format!(
+            "{} was trained without a calibration (wristemg train --calibration-s): it has \
+             nothing to adapt",
+            model.name()
+        )));
+    };
+    if model.calibration.is_some() {
+        return Err(PipelineError::Data(format!(
+            "{} carries a calibration already: calibrate the trained model",
+            model.name()
+        )));
+    }
+    let seconds = seconds.unwrap_or(a.seconds);
+    let classes: Vec<u8> = match &model.fitted.head {
+        ModelHead::Lda { lda } => lda.classes().to_vec(),
+        _ => {
+            return Err(PipelineError::Data(
+                "an adaptable model has an LDA head".into(),
+            ));
+        }
+    };
+    let cfg = &model.config;
+    let data = StudyData::build(
+        ds,
+        cfg,
+        &Selection {
+            task: Some(Task::Gr),
+            all_gestures: classes.iter().any(|&c| c > Gesture::HandClose.code()),
+            ..Selection::default()
+        },
+    )?;
+    if data.channels != model.input_channels {
+        return Err(PipelineError::Data(format!(
+            "the calibration recordings have {} channels, {} takes {}",
+            data.channels,
+            model.name(),
+            model.input_channels
+        )));
+    }
+    let cal: Vec<usize> = (0..data.instances.len())
+        .filter(|&i| {
+            let inst = &data.instances[i];
+            classes.binary_search(&inst.class).is_ok()
+                && (inst.pos as f64) < seconds * data.preps[inst.prep].rate_hz
+        })
+        .collect();
+    if cal.is_empty() {
+        return Err(PipelineError::Data(format!(
+            "the first {seconds} s of the calibration recordings hold no window of the \
+             model's classes (windows are {} samples)",
+            cfg.features.window
+        )));
+    }
+    let n = model.input_channels;
+    let channel_shift = if a.profile_classes.is_empty() {
+        0
+    } else {
+        let reference: BTreeMap<u8, Vec<f64>> = a
+            .profile_classes
+            .iter()
+            .zip(a.profile.chunks(n))
+            .map(|(c, p)| (*c, p.to_vec()))
+            .collect();
+        best_shift(&reference, &profile(&data, &cal))
+    };
+    let cache = FeatureCache::build(cfg, &data)?;
+    let shifts: BTreeMap<String, usize> = data
+        .subjects()
+        .into_iter()
+        .map(|s| (s, channel_shift))
+        .collect();
+    let mut x = shifted_rows(
+        &data,
+        &cache,
+        &cal,
+        &model.fitted.channels,
+        &ones(&data),
+        &shifts,
+    )?;
+    let (feature_mean, feature_scale, then) = match &a.inner_standardiser {
+        Some(inner) => {
+            let st = Standardiser::fit(&x)
+                .map_err(|e| PipelineError::learn("the wearer's feature statistics", e))?;
+            st.transform(&mut x);
+            (
+                Some(st.mean().to_vec()),
+                Some(st.scale().to_vec()),
+                inner.clone(),
+            )
+        }
+        None => (None, None, model.fitted.standardiser.clone()),
+    };
+    let class_means = if a.lda.is_some() {
+        then.transform(&mut x);
+        let y: Vec<u8> = cal.iter().map(|&i| data.instances[i].class).collect();
+        class_means(&model.fitted.pca.transform(&x), &y)
+            .into_iter()
+            .map(|(class, mean)| ClassMean { class, mean })
+            .collect()
+    } else {
+        vec![]
+    };
+    let ua = UserAdaptation {
+        model_checksum: model.checksum().to_string(),
+        seconds,
+        channel_shift,
+        feature_mean,
+        feature_scale,
+        class_means,
+        weight: a.weight,
+    };
+    ua.check(n)
+        .map_err(|(f, r)| PipelineError::Data(format!("the wearer's adaptation: {f}: {r}")))?;
+    Ok(ua)
+}
