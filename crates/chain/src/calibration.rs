@@ -450,3 +450,136 @@ impl Calibration {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_adaptation() -> Calibration {
+        Calibration {
+            format: CALIBRATION_FORMAT.into(),
+            version: CALIBRATION_VERSION,
+            subject: "U".into(),
+            emg_unit: EmgUnit::default(),
+            preprocess: PreprocessConfig::default(),
+            scales: vec![1.0; 8],
+            sources: vec!["a.dat".into()],
+            adaptation: Some(UserAdaptation {
+                model_checksum: "0123456789abcdef".repeat(4),
+                seconds: 2.0,
+                channel_shift: 3,
+                feature_mean: Some(vec![0.5, -1.0]),
+                feature_scale: Some(vec![2.0, 0.25]),
+                class_means: vec![
+                    ClassMean {
+                        class: 0,
+                        mean: vec![0.1, 0.2, 0.3],
+                    },
+                    ClassMean {
+                        class: 2,
+                        mean: vec![1.0, 2.0, 3.0],
+                    },
+                ],
+                weight: 0.4,
+            }),
+        }
+    }
+
+    /// Writes `c` as JSON edited by `edit` and loads it.
+    fn load_edited(
+        name: &str,
+        c: &Calibration,
+        edit: impl Fn(&mut serde_json::Value),
+    ) -> Result<Calibration, String> {
+        let path = std::env::temp_dir().join(format!(
+            "wristemg-calibration-{}-{name}.json",
+            std::process::id()
+        ));
+        let mut v = serde_json::to_value(c).unwrap();
+        edit(&mut v);
+        std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+        let r = Calibration::load(&path).map(|(c, _)| c);
+        let _ = std::fs::remove_file(&path);
+        r
+    }
+
+    #[test]
+    fn files_with_and_without_adaptation_load() {
+        let c = with_adaptation();
+        assert_eq!(load_edited("full", &c, |_| {}).unwrap(), c);
+        // A file of the earlier layout (no adaptation field) still loads, and is written
+        // without one.
+        let mut old = c.clone();
+        old.adaptation = None;
+        let json = serde_json::to_string(&old).unwrap();
+        assert!(!json.contains("adaptation"));
+        assert_eq!(load_edited("old", &old, |_| {}).unwrap(), old);
+    }
+
+    #[test]
+    fn every_corrupted_adaptation_field_is_refused_by_name() {
+        let c = with_adaptation();
+        let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+            (
+                "adaptation.model_checksum",
+                Box::new(|v| v["adaptation"]["model_checksum"] = "xyz".into()),
+            ),
+            (
+                "adaptation.seconds",
+                Box::new(|v| v["adaptation"]["seconds"] = (-1.0).into()),
+            ),
+            (
+                "adaptation.channel_shift",
+                Box::new(|v| v["adaptation"]["channel_shift"] = 8.into()),
+            ),
+            (
+                "adaptation.feature_scale",
+                Box::new(|v| v["adaptation"]["feature_scale"] = serde_json::json!([1.0])),
+            ),
+            (
+                "adaptation.feature_scale[1]",
+                Box::new(|v| v["adaptation"]["feature_scale"][1] = 0.0.into()),
+            ),
+            (
+                "adaptation.feature_mean",
+                Box::new(|v| {
+                    v["adaptation"]
+                        .as_object_mut()
+                        .unwrap()
+                        .remove("feature_mean");
+                }),
+            ),
+            (
+                "adaptation.class_means[1].class",
+                Box::new(|v| v["adaptation"]["class_means"][1]["class"] = 0.into()),
+            ),
+            (
+                "adaptation.class_means[1].mean",
+                Box::new(|v| v["adaptation"]["class_means"][1]["mean"] = serde_json::json!([1.0])),
+            ),
+            (
+                "adaptation.weight",
+                Box::new(|v| v["adaptation"]["weight"] = 1.5.into()),
+            ),
+            (
+                "adaptation.class_means[0].class",
+                Box::new(|v| v["adaptation"]["class_means"][0]["class"] = 300.into()),
+            ),
+            (
+                "adaptation",
+                Box::new(|v| v["adaptation"]["surprise"] = 1.into()),
+            ),
+            (
+                "adaptation.channel_shift",
+                Box::new(|v| v["adaptation"]["channel_shift"] = "three".into()),
+            ),
+        ];
+        for (i, (field, edit)) in cases.iter().enumerate() {
+            let e = load_edited(&format!("bad{i}"), &c, edit).unwrap_err();
+            assert!(
+                e.contains(&format!("field '{field}")),
+                "case {i}: expected field '{field}', got: {e}"
+            );
+        }
+    }
+}

@@ -296,3 +296,93 @@ pub fn user_adaptation(
         .map_err(|(f, r)| PipelineError::Data(format!("the wearer's adaptation: {f}: {r}")))?;
     Ok(ua)
 }
+
+/// Offline predictions of `model` (as trained) adapted by `ua`, computed the calibrated
+/// study's way: the wearer's channels shifted, the window features standardised with the
+/// wearer's statistics and then by the model's inner standardiser, the PCA, and the LDA
+/// with adapted class means. One `(recording index in ds, sample at the chain's rate,
+/// class)` per labelled sample with a full window. The real-time chain with the same
+/// calibration applied ([`wristemg_chain::calibration::Calibration::apply`]) gives the same
+/// classes (tests/calibrated.rs).
+pub fn predict_adapted(
+    model: &Model,
+    ua: &UserAdaptation,
+    ds: &Dataset,
+) -> Result<Vec<(usize, usize, u8)>, PipelineError> {
+    let Some(a) = &model.fitted.adaptation else {
+        return Err(PipelineError::Data(format!(
+            "{} was trained without a calibration",
+            model.name()
+        )));
+    };
+    let cfg = &model.config;
+    let data = StudyData::build(
+        ds,
+        cfg,
+        &Selection {
+            task: Some(Task::Gr),
+            all_gestures: true,
+            instance_stride: Some(1),
+            ..Selection::default()
+        },
+    )?;
+    let cache = FeatureCache::build(cfg, &data)?;
+    let shifts: BTreeMap<String, usize> = data
+        .subjects()
+        .into_iter()
+        .map(|s| (s, ua.channel_shift))
+        .collect();
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    let mut x = shifted_rows(
+        &data,
+        &cache,
+        &all,
+        &model.fitted.channels,
+        &ones(&data),
+        &shifts,
+    )?;
+    let then = match (&a.inner_standardiser, &ua.feature_mean, &ua.feature_scale) {
+        (Some(inner), Some(m), Some(s)) => {
+            Standardiser::from_parts(m.clone(), s.clone())
+                .map_err(|e| PipelineError::learn("the wearer's feature statistics", e))?
+                .transform(&mut x);
+            inner
+        }
+        (None, None, _) => &model.fitted.standardiser,
+        _ => {
+            return Err(PipelineError::Data(
+                "the adaptation's feature statistics do not fit the model".into(),
+            ));
+        }
+    };
+    then.transform(&mut x);
+    let p = model.fitted.pca.transform(&x);
+    let ModelHead::Lda { lda } = &model.fitted.head else {
+        return Err(PipelineError::Data(
+            "an adaptable model has an LDA head".into(),
+        ));
+    };
+    let lda = match (&a.lda, ua.class_means.is_empty()) {
+        (Some(stats), false) => {
+            let means: Vec<(u8, Vec<f64>)> = ua
+                .class_means
+                .iter()
+                .map(|c| (c.class, c.mean.clone()))
+                .collect();
+            stats
+                .adapted(&means, ua.weight)
+                .map_err(|e| PipelineError::learn("lda adaptation", e))?
+        }
+        _ => lda.clone(),
+    };
+    lda.predict_batch(&p)
+        .into_iter()
+        .zip(&data.instances)
+        .map(|(c, inst)| {
+            let c = c.ok_or_else(|| {
+                PipelineError::Data("the LDA gave no class (a non-finite feature)".into())
+            })?;
+            Ok((data.preps[inst.prep].index, inst.pos, c))
+        })
+        .collect()
+}
