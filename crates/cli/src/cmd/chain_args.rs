@@ -490,8 +490,8 @@ mod tests {
             .unwrap();
         let c = cli.chain.config(Task::Fe).unwrap();
         assert_eq!((c.model.ridge_degree, c.model.ridge_alpha), (1, 3.0));
-        let cli = Cli::try_parse_from(["x", "--pipeline", "rest-mvc-ridge", "--ridge-alpha", "-1"])
-            .unwrap();
+        let cli =
+            Cli::try_parse_from(["x", "--pipeline", "rest-mvc-ridge", "--ridge-alpha=-1"]).unwrap();
         let e = cli.chain.config(Task::Fe).unwrap_err().to_string();
         assert!(e.contains("--ridge-alpha"), "{e}");
         let cli = Cli::try_parse_from(["x", "--pipeline", "td-lda", "--window", "60"]).unwrap();
