@@ -149,6 +149,9 @@ pub enum DeviceEvent {
     Force(ForceBatch),
     /// Battery level, percent.
     Battery(u8),
+    /// One IMU notification of a Myo (orientation, acceleration, angular rate; 50 Hz),
+    /// scaled per devices.md §1.5.
+    Imu(myo::Imu),
     /// The link was lost at this time (s on the [`AcqClock`]); the driver is trying to
     /// reconnect. Samples after a [`DeviceEvent::Reconnected`] start a new segment.
     Disconnected {

@@ -306,8 +306,11 @@ pub struct MyoStats {
     pub emg_notifications: u64,
     /// EMG samples delivered (2 per notification).
     pub emg_samples: u64,
-    /// IMU notifications received.
+    /// IMU notifications received and delivered as [`DeviceEvent::Imu`].
     pub imu_notifications: u64,
+    /// IMU notifications whose value was not the 20 bytes of devices.md §1.5, skipped (also
+    /// counted in `bad_packets`).
+    pub bad_imu: u64,
     /// EMG notifications missing from the 0x2B -> 0x2E -> 0x31 -> 0x34 rotation (devices.md
     /// §5.1; a run of 4 or more in a row cannot be seen).
     pub suspected_lost: u64,
@@ -837,7 +840,8 @@ impl MyoDriver {
         Ok(())
     }
 
-    /// A notification's value, as an event (EMG, battery) or stored (IMU).
+    /// A notification's value, as an event (EMG, IMU, battery); malformed values are counted
+    /// and skipped.
     fn on_value(&mut self, handle: u16, value: &[u8], t: f64) -> Option<DeviceEvent> {
         if let Some(ch) = gatt::emg_index(handle) {
             if value.len() != gatt::EMG_VALUE_LEN {
@@ -866,16 +870,18 @@ impl MyoDriver {
             }));
         }
         match handle {
-            gatt::IMU => {
-                match Imu::decode(value, t) {
-                    Some(imu) => {
-                        self.stats.imu_notifications += 1;
-                        self.last_imu = Some(imu);
-                    }
-                    None => self.stats.bad_packets += 1,
+            gatt::IMU => match Imu::decode(value, t) {
+                Some(imu) => {
+                    self.stats.imu_notifications += 1;
+                    self.last_imu = Some(imu);
+                    Some(DeviceEvent::Imu(imu))
                 }
-                None
-            }
+                None => {
+                    self.stats.bad_imu += 1;
+                    self.stats.bad_packets += 1;
+                    None
+                }
+            },
             gatt::BATTERY => match value {
                 [pct] => Some(DeviceEvent::Battery(*pct)),
                 _ => {
@@ -1075,5 +1081,64 @@ impl Device for MyoDriver {
 impl Drop for MyoDriver {
     fn drop(&mut self) {
         let _ = self.stop();
+    }
+}
+
+#[cfg(test)]
+mod imu_codec_tests {
+    use super::*;
+
+    /// devices.md §2.6: an IMU notification is `80 19 04 05 00 1C 00 01 14` + 20 bytes of ten
+    /// little-endian int16 (§1.5: quaternion w,x,y,z / 16384, accelerometer x,y,z / 2048 g,
+    /// gyroscope x,y,z / 16 deg/s).
+    #[test]
+    fn an_imu_notification_decodes_with_the_spec_scales() {
+        let mut bytes = vec![0x80, 0x19, 0x04, 0x05, 0x00, 0x1C, 0x00, 0x01, 0x14];
+        bytes.extend([
+            0x00, 0x20, // w = 8192 -> 0.5
+            0x00, 0xE0, // x = -8192 -> -0.5
+            0x00, 0x40, // y = 16384 -> 1.0
+            0x00, 0x00, // z = 0
+            0x00, 0x08, // ax = 2048 -> 1 g
+            0x00, 0xF0, // ay = -4096 -> -2 g
+            0x00, 0x01, // az = 256 -> 0.125 g
+            0x10, 0x00, // gx = 16 -> 1 deg/s
+            0xE0, 0xFF, // gy = -32 -> -2 deg/s
+            0xFF, 0x7F, // gz = 32767 -> 2047.9375 deg/s
+        ]);
+        let mut f = Framer::new(Direction::FromDongle, "test");
+        f.push(&bytes).unwrap();
+        let p = f.next_packet().unwrap().expect("one packet");
+        let Some(Event::AttributeValue {
+            handle,
+            value_type,
+            value,
+            ..
+        }) = Event::decode(&p)
+        else {
+            panic!("not an attribute value: {p:?}");
+        };
+        assert_eq!((handle, value_type), (gatt::IMU, 1));
+        let imu = Imu::decode(&value, 2.5).unwrap();
+        assert_eq!(imu.quat, [0.5, -0.5, 1.0, 0.0]);
+        assert_eq!(imu.accel_g, [1.0, -2.0, 0.125]);
+        assert_eq!(imu.gyro_dps, [1.0, -2.0, 2047.9375]);
+        assert_eq!(imu.arrival_s, 2.5);
+    }
+
+    #[test]
+    fn an_imu_value_of_another_length_is_refused() {
+        for n in [0, 1, 19, 21, 40] {
+            assert!(Imu::decode(&vec![0u8; n], 0.0).is_none(), "{n} bytes");
+        }
+        // The extremes of int16 stay finite and in the documented ranges.
+        let v: Vec<u8> = [i16::MIN; 10]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        let imu = Imu::decode(&v, 0.0).unwrap();
+        assert_eq!(imu.quat[0], -2.0);
+        assert_eq!(imu.accel_g[0], -16.0);
+        assert_eq!(imu.gyro_dps[0], -2048.0);
     }
 }

@@ -5,7 +5,7 @@
 
 use std::time::{Duration, Instant};
 use wristemg_acquire::bgapi::BdAddr;
-use wristemg_acquire::myo::{MyoConfig, MyoDriver};
+use wristemg_acquire::myo::{Imu, MyoConfig, MyoDriver};
 use wristemg_acquire::sim::bled112::{Faults, SimBled112, SimConfig, emg_counts};
 use wristemg_acquire::{AcquireError, Device, DeviceEvent, Vibration};
 use wristemg_core::Hand;
@@ -46,6 +46,7 @@ struct Got {
     samples: Vec<[i8; 8]>,
     arrivals: Vec<f64>,
     events: Vec<DeviceEvent>,
+    imu: Vec<Imu>,
     error: Option<AcquireError>,
 }
 
@@ -60,6 +61,7 @@ fn collect(d: &mut MyoDriver, want: usize, limit: Duration) -> Got {
                 g.arrivals.push(b.arrival_s);
                 g.samples.extend(b.samples);
             }
+            Ok(Some(DeviceEvent::Imu(i))) => g.imu.push(i),
             Ok(Some(e)) => g.events.push(e),
             Ok(None) => {}
             Err(e) => {
@@ -115,6 +117,16 @@ fn driver_records_exactly_the_recordings_samples_in_order() {
     assert_eq!(imu.quat, [1.0, 0.0, 0.0, 0.0]);
     assert_eq!(imu.accel_g, [0.0, 0.0, 1.0]);
     assert_eq!(imu.gyro_dps, [1.0, -2.0, 3.0]);
+    // Each one reached the consumer as an event, with the same values.
+    assert_eq!(g.imu.len() as u64, st.imu_notifications);
+    assert_eq!(st.bad_imu, 0);
+    for i in &g.imu {
+        assert_eq!(
+            (i.quat, i.accel_g, i.gyro_dps),
+            (imu.quat, imu.accel_g, imu.gyro_dps)
+        );
+    }
+    assert!(g.imu.windows(2).all(|w| w[0].arrival_s <= w[1].arrival_s));
     d.vibrate(Vibration::Medium).unwrap();
     d.stop().unwrap();
     d.stop().unwrap();
@@ -331,7 +343,7 @@ fn a_dropped_link_is_a_disconnect_then_a_reconnect_with_the_gap_marked() {
     let kinds: Vec<&DeviceEvent> = g
         .events
         .iter()
-        .filter(|e| !matches!(e, DeviceEvent::Battery(_)))
+        .filter(|e| !matches!(e, DeviceEvent::Battery(_) | DeviceEvent::Imu(_)))
         .collect();
     assert_eq!(kinds.len(), 2, "{kinds:?}");
     let (DeviceEvent::Disconnected { at_s, reason }, DeviceEvent::Reconnected { at_s: back }) =
@@ -414,4 +426,34 @@ fn a_zero_timeout_still_takes_what_has_arrived() {
         }
     }
     assert_eq!(n, 20);
+}
+
+#[test]
+fn malformed_imu_notifications_are_counted_and_skipped_not_fatal() {
+    let emg = recording();
+    let faults = Faults {
+        bad_imu: vec![0, 3, 10],
+        ..Faults::default()
+    };
+    let sim = SimBled112::start(fast(emg.clone(), faults)).unwrap();
+    let mut d = MyoDriver::open(sim.path(), quick_cfg()).unwrap();
+    let g = collect(&mut d, 200, Duration::from_secs(15));
+    assert!(g.error.is_none(), "{:?}", g.error);
+    assert!(g.samples == emg[..200], "the EMG is untouched");
+    let st = d.stats();
+    assert_eq!(st.bad_imu, 3, "{st:?}");
+    assert!(st.bad_packets >= 3, "{st:?}");
+    assert_eq!(g.imu.len() as u64, st.imu_notifications);
+    d.stop().unwrap();
+    let s = sim.stop();
+    // Every IMU notification sent is either delivered or counted as malformed (the last
+    // ones may still be in flight when the driver stops reading).
+    assert!(
+        st.imu_notifications + st.bad_imu <= s.imu_sent,
+        "{s:?} {st:?}"
+    );
+    assert!(
+        st.imu_notifications + st.bad_imu + 4 >= s.imu_sent,
+        "{s:?} {st:?}"
+    );
 }

@@ -624,3 +624,44 @@ fn predict_labels_onset_relabels_the_recording() {
         "onset labels equal the protocol labels everywhere"
     );
 }
+
+/// Without the `lsl` feature, every LSL flag fails at once with the rebuild command.
+#[cfg(not(feature = "lsl"))]
+#[test]
+fn lsl_flags_without_the_feature_name_the_rebuild_command() {
+    let rebuild = "cargo build --release --features lsl";
+    for args in [
+        &["run", "--gr-model", "none.json", "--source", "lsl:MyoEMG"][..],
+        &["run", "--gr-model", "none.json", "--source", "lsl:type=EMG"][..],
+        &[
+            "run",
+            "--gr-model",
+            "none.json",
+            "--source",
+            "sim",
+            "--lsl-out",
+        ][..],
+        &[
+            "record",
+            "--protocol",
+            "pilot",
+            "--subject",
+            "S1",
+            "--hand",
+            "right",
+            "--out",
+            "/nonexistent/x",
+            "--simulate",
+            "--lsl",
+            "r",
+        ][..],
+    ] {
+        let err = fails(args);
+        assert!(err.contains(rebuild), "{args:?}: {err}");
+        assert!(err.contains("Lab Streaming Layer"), "{args:?}: {err}");
+    }
+    // A malformed spec is refused by the argument parser (exit code 2), feature or not.
+    let o = wristemg(&["run", "--gr-model", "m.json", "--source", "lsl:it's"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("lsl:type=TYPE"), "{}", stderr(&o));
+}

@@ -17,8 +17,9 @@
 //!   outlet maps it onto LSL's `local_clock` with one offset taken at its first frame, so the
 //!   spacing of the timestamps is the spacing of the sample times (not of their arrival).
 //! - The inlet (`LslSource`, feature `lsl`) resolves a stream by type or name with a
-//!   timeout, then reads it on the engine's source thread; a stream that stops sending is not
-//!   an error of the source: the engine's stall detection latches its fault.
+//!   timeout, then reads it on the engine's source thread; a stream that stops sending is
+//!   first the engine's business (its watchdog latches a `stalled` fault, zero torque), and
+//!   after a longer silence limit, when one is set, an error of the source that ends the run.
 
 #![deny(missing_docs)]
 
@@ -29,7 +30,7 @@ use std::time::Duration;
 #[cfg(feature = "lsl")]
 mod live;
 #[cfg(feature = "lsl")]
-pub use live::{LslOutlet, LslSource, ResolvedStream, resolve};
+pub use live::{LslOutlet, LslSource, MAX_PULL, ResolvedStream, pull_samples, resolve};
 
 /// The most channels one frame carries (the Myo's 8 pods).
 pub const MAX_FRAME_CHANNELS: usize = 8;
@@ -382,6 +383,13 @@ impl OutletWorker {
         self.finish()
     }
 
+    /// [`OutletWorker::close`], with the final counts: (frames sent, frames dropped, the
+    /// thread's outcome).
+    pub fn close_counted(mut self) -> (u64, u64, Result<(), LslError>) {
+        let r = self.finish();
+        (self.sent(), self.dropped, r)
+    }
+
     fn finish(&mut self) -> Result<(), LslError> {
         self.stop.store(true, Ordering::Relaxed);
         match self.thread.take() {
@@ -425,7 +433,9 @@ mod tests {
         for k in 0..1000 {
             assert!(w.push(k as f64 * 0.005, &[k as f64, -(k as f64)]));
         }
-        w.close().unwrap();
+        let (sent, dropped, r) = w.close_counted();
+        r.unwrap();
+        assert_eq!((sent, dropped), (1000, 0));
         let v = got.lock().unwrap();
         assert_eq!(v.len(), 1000);
         for (k, f) in v.iter().enumerate() {
@@ -470,6 +480,12 @@ mod tests {
         w.push(0.0, &[1.0]);
         let e = w.close().unwrap_err();
         assert!(e.to_string().contains("gone"), "{e}");
+        // The counts at the close: nothing sent by a failing sink.
+        let mut w = OutletWorker::spawn("f2", 8, || Ok(Failing)).unwrap();
+        w.push(0.0, &[1.0]);
+        let (sent, _, r) = w.close_counted();
+        assert_eq!(sent, 0);
+        assert!(r.is_err());
         assert!(OutletWorker::spawn("z", 0, || Ok(Slow)).is_err());
     }
 

@@ -3,7 +3,9 @@
 
 use crate::{Frame, FrameSink, LslError, StreamDesc, ValueFormat};
 use lsl::{ExPushable, Pullable};
+use std::time::{Duration, Instant};
 use wristemg_stream::source::{Feed, Source};
+use wristemg_stream::spec::LslStream;
 use wristemg_stream::{Sample, StreamError};
 
 fn lsl_err(what: &str, e: lsl::Error) -> LslError {
@@ -127,10 +129,47 @@ pub struct ResolvedStream {
     pub hostname: String,
 }
 
-fn find(query: &str, timeout_s: f64) -> Result<Vec<lsl::StreamInfo>, LslError> {
-    let q = query.replace('\'', "");
-    let pred = format!("type='{q}' or name='{q}'");
-    lsl::resolve_bypred(&pred, 1, timeout_s).map_err(|e| lsl_err("resolving streams", e))
+/// What a resolution looks for: a type or name (the first stream with either), or an exact
+/// [`LslStream`] (by name or by type).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Query {
+    Either(String),
+    Exact(LslStream),
+}
+
+impl Query {
+    fn predicate(&self) -> String {
+        match self {
+            Query::Either(q) => {
+                let q = q.replace('\'', "");
+                format!("type='{q}' or name='{q}'")
+            }
+            Query::Exact(s) => s.predicate(),
+        }
+    }
+
+    fn text(&self) -> String {
+        match self {
+            Query::Either(q) => q.clone(),
+            Query::Exact(s) => s.to_string(),
+        }
+    }
+}
+
+fn check_timeout(timeout_s: f64) -> Result<(), LslError> {
+    if timeout_s.is_finite() && (0.0..=3600.0).contains(&timeout_s) {
+        Ok(())
+    } else {
+        Err(LslError::Invalid(format!(
+            "timeout {timeout_s} s: expected 0..=3600 s"
+        )))
+    }
+}
+
+fn find(query: &Query, timeout_s: f64) -> Result<Vec<lsl::StreamInfo>, LslError> {
+    check_timeout(timeout_s)?;
+    lsl::resolve_bypred(&query.predicate(), 1, timeout_s)
+        .map_err(|e| lsl_err("resolving streams", e))
 }
 
 /// Looks for a stream whose type or name is `query` for at most `timeout_s` seconds; the
@@ -141,9 +180,13 @@ pub fn resolve(query: &str, timeout_s: f64) -> Result<ResolvedStream, LslError> 
             "stream query '{query}': expected a type or name"
         )));
     }
+    resolve_query(&Query::Either(query.into()), timeout_s)
+}
+
+fn resolve_query(query: &Query, timeout_s: f64) -> Result<ResolvedStream, LslError> {
     let found = find(query, timeout_s)?;
     let info = found.first().ok_or_else(|| LslError::NotFound {
-        query: query.into(),
+        query: query.text(),
         waited_s: timeout_s,
     })?;
     Ok(ResolvedStream {
@@ -162,8 +205,9 @@ pub fn resolve(query: &str, timeout_s: f64) -> Result<ResolvedStream, LslError> 
 #[derive(Debug)]
 pub struct LslSource {
     stream: ResolvedStream,
-    query: String,
+    query: Query,
     timeout_s: f64,
+    silence: Option<Duration>,
 }
 
 /// How long one pull waits before the stop flag is looked at again, s.
@@ -173,7 +217,31 @@ impl LslSource {
     /// Resolves the stream (type or name `query`, waiting at most `timeout_s`) and checks
     /// that the engine can take it.
     pub fn resolve(query: &str, timeout_s: f64) -> Result<Self, LslError> {
-        let stream = resolve(query, timeout_s)?;
+        if query.is_empty() || query.contains('\0') {
+            return Err(LslError::Invalid(format!(
+                "stream query '{query}': expected a type or name"
+            )));
+        }
+        Self::with_query(Query::Either(query.into()), timeout_s)
+    }
+
+    /// Resolves the stream `stream` names (by name or by type, `wristemg run --source
+    /// lsl:...`), waiting at most `timeout_s`, and checks that the engine can take it.
+    pub fn find(stream: &LslStream, timeout_s: f64) -> Result<Self, LslError> {
+        Self::with_query(Query::Exact(stream.clone()), timeout_s)
+    }
+
+    /// Ends the source with an error once no sample has come for `limit` (from the moment
+    /// the inlet is open, then from the last sample): the outlet has gone for good. Without
+    /// it the source waits for the outlet to come back until the run is stopped. Either way
+    /// the engine's watchdog faults an active controller (zero torque, latched) long before.
+    pub fn with_silence_limit(mut self, limit: Duration) -> Self {
+        self.silence = Some(limit);
+        self
+    }
+
+    fn with_query(query: Query, timeout_s: f64) -> Result<Self, LslError> {
+        let stream = resolve_query(&query, timeout_s)?;
         if !(1..=wristemg_stream::MAX_CHANNELS).contains(&stream.channels) {
             return Err(LslError::Unusable {
                 stream: stream.name,
@@ -195,8 +263,9 @@ impl LslSource {
         }
         Ok(LslSource {
             stream,
-            query: query.into(),
+            query,
             timeout_s,
+            silence: None,
         })
     }
 
@@ -206,25 +275,70 @@ impl LslSource {
     }
 
     fn open(&self) -> Result<lsl::StreamInlet, LslError> {
-        // Found again here, on the source's thread (liblsl's handles are not `Send`): the
-        // same stream by its source id when it has one.
-        let infos = find(&self.query, self.timeout_s)?;
-        let info = infos
-            .iter()
-            .find(|i| self.stream.source_id.is_empty() || i.source_id() == self.stream.source_id)
-            .ok_or_else(|| LslError::NotFound {
-                query: self.query.clone(),
-                waited_s: self.timeout_s,
-            })?;
-        // A real-time inlet: 1 s of buffer, samples as they come, recovery of a restarted
-        // outlet with the same source id.
-        let inlet =
-            lsl::StreamInlet::new(info, 1, 1, true).map_err(|e| lsl_err("opening the inlet", e))?;
-        inlet
-            .open_stream(self.timeout_s)
-            .map_err(|e| lsl_err("opening the stream", e))?;
-        Ok(inlet)
+        open_inlet(&self.query, &self.stream, self.timeout_s)
     }
+}
+
+/// Finds the stream again (on the calling thread: liblsl's handles are not `Send`), the
+/// same one by its source id when it has one, and opens a real-time inlet on it: 1 s of
+/// buffer, samples as they come, recovery of a restarted outlet with the same source id.
+fn open_inlet(
+    query: &Query,
+    stream: &ResolvedStream,
+    timeout_s: f64,
+) -> Result<lsl::StreamInlet, LslError> {
+    let infos = find(query, timeout_s)?;
+    let info = infos
+        .iter()
+        .find(|i| stream.source_id.is_empty() || i.source_id() == stream.source_id)
+        .ok_or_else(|| LslError::NotFound {
+            query: query.text(),
+            waited_s: timeout_s,
+        })?;
+    let inlet =
+        lsl::StreamInlet::new(info, 1, 1, true).map_err(|e| lsl_err("opening the inlet", e))?;
+    inlet
+        .open_stream(timeout_s)
+        .map_err(|e| lsl_err("opening the stream", e))?;
+    Ok(inlet)
+}
+
+/// The most samples [`pull_samples`] collects in one call.
+pub const MAX_PULL: usize = 1 << 20;
+
+/// Reads up to `n` samples (LSL timestamp, values) of the stream `stream` names, for checks
+/// and tools: resolves it within `find_s` seconds, then pulls until `n` samples have come or
+/// none has come for `silence_s` seconds. Only samples pushed after the inlet connected
+/// arrive.
+pub fn pull_samples(
+    stream: &LslStream,
+    n: usize,
+    find_s: f64,
+    silence_s: f64,
+) -> Result<Vec<(f64, Vec<f64>)>, LslError> {
+    if n > MAX_PULL {
+        return Err(LslError::Invalid(format!(
+            "{n} samples asked: expected at most {MAX_PULL}"
+        )));
+    }
+    check_timeout(silence_s)?;
+    let query = Query::Exact(stream.clone());
+    let found = resolve_query(&query, find_s)?;
+    let inlet = open_inlet(&query, &found, find_s)?;
+    let mut out = Vec::with_capacity(n);
+    let mut buf: Vec<f64> = Vec::with_capacity(found.channels.min(4096));
+    let mut last = Instant::now();
+    let wait = Duration::from_secs_f64(silence_s);
+    while out.len() < n && last.elapsed() < wait {
+        let ts = inlet
+            .pull_sample_buf(&mut buf, PULL_WAIT_S)
+            .map_err(|e| lsl_err("pulling a sample", e))?;
+        if ts != 0.0 {
+            out.push((ts, buf.clone()));
+            last = Instant::now();
+        }
+    }
+    Ok(out)
 }
 
 fn io_err(what: &str, e: LslError) -> StreamError {
@@ -241,14 +355,32 @@ impl Source for LslSource {
         let correction = inlet.time_correction(self.timeout_s).unwrap_or(0.0);
         let mut buf: Vec<f64> = Vec::with_capacity(self.stream.channels);
         let mut seq = 0u64;
+        let mut last = Instant::now();
         while !feed.stopped() {
             let ts = inlet
                 .pull_sample_buf(&mut buf, PULL_WAIT_S)
                 .map_err(|e| io_err(&what, lsl_err("pulling a sample", e)))?;
             if ts == 0.0 {
-                // Nothing within the wait: the engine's stall detection judges silence.
+                // Nothing within the wait: the engine's watchdog judges short silences; a
+                // long one ends the source (when a limit is set).
+                if let Some(limit) = self.silence
+                    && last.elapsed() >= limit
+                {
+                    return Err(StreamError::Io {
+                        what: what.clone(),
+                        source: std::io::Error::new(
+                            std::io::ErrorKind::TimedOut,
+                            format!(
+                                "no sample for {:.1} s: its outlet has stopped or is \
+                                 unreachable",
+                                limit.as_secs_f64()
+                            ),
+                        ),
+                    });
+                }
                 continue;
             }
+            last = Instant::now();
             match Sample::new(ts + correction, seq, &buf, None) {
                 Ok(s) => {
                     feed.push(s);

@@ -5,7 +5,6 @@
 //! scope, TTL 0). Built with the `lsl` feature only (`.ci/lsl`).
 #![cfg(feature = "lsl")]
 
-use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -13,60 +12,19 @@ use wristemg_control::{Controller, ControllerConfig};
 use wristemg_lsl::{LslError, LslOutlet, LslSource, OutletWorker, StreamDesc, loopback_config};
 use wristemg_stream::testing::{CollectSink, MockModel};
 use wristemg_stream::{Engine, EngineConfig, Event, RunOptions, SampleModel, run_threads};
+use wristemg_testkit::netns;
 
-const INSIDE: &str = "WRISTEMG_LSL_NETNS";
-
-/// Runs `body` inside a fresh network namespace with only `lo` (up), by re-running this test
-/// binary there for the one test `name`.
+/// Runs `body` in a network namespace of its own with only `lo` and the loopback-only LSL
+/// configuration (session id of this test).
 fn isolated(name: &str, body: impl FnOnce()) {
-    if std::env::var_os(INSIDE).is_some() {
-        body();
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("lsl_api.cfg");
-    std::fs::write(&cfg, loopback_config(&format!("wristemg-test-{name}"))).unwrap();
-    let exe = std::env::current_exe().unwrap();
-    let script = r#"ip link set lo up && exec "$0" "$1" --exact --nocapture --test-threads 1"#;
-    let mut last = String::new();
-    for flags in [&["--net"][..], &["-r", "-n"][..]] {
-        let out = Command::new("unshare")
-            .args(flags)
-            .args(["--", "sh", "-c", script])
-            .arg(&exe)
-            .arg(name)
-            .env(INSIDE, "1")
-            .env("LSLAPICFG", &cfg)
-            .current_dir(dir.path())
-            .output()
-            .expect("running unshare (util-linux)");
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        if out.status.success() {
-            assert!(
-                stdout.contains("1 passed"),
-                "the test did not run inside: {stdout}{err}"
-            );
-            return;
-        }
-        if stdout.contains("running 1 test") {
-            panic!("{name} failed inside its network namespace:\n{stdout}\n{err}");
-        }
-        last = format!("unshare {flags:?}: {err}");
-    }
-    panic!("cannot make a network namespace (needs root or user namespaces): {last}");
+    netns::isolated(
+        name,
+        &loopback_config(&format!("wristemg-test-{name}")),
+        body,
+    );
 }
 
-/// Only `lo` exists in the namespace.
-fn assert_only_loopback() {
-    let out = Command::new("ip").args(["-o", "link"]).output().unwrap();
-    let links = String::from_utf8_lossy(&out.stdout);
-    let names: Vec<&str> = links
-        .lines()
-        .filter_map(|l| l.split(':').nth(1).map(str::trim))
-        .collect();
-    assert_eq!(names, vec!["lo"], "{links}");
-}
+use netns::assert_only_loopback;
 
 fn emg_outlet(source_id: &str) -> OutletWorker {
     let desc = StreamDesc::myo_emg(source_id, "right");

@@ -33,8 +33,19 @@ pub struct EmgTimeline {
     k: u64,
     last_t: Option<f64>,
     lost_at: Option<f64>,
+    /// Set when the current segment was restarted because notifications stopped coming
+    /// without a disconnect event (the time the last one was expected).
+    silent_since: Option<f64>,
+    late_limit_s: f64,
     gaps: Vec<Quirk>,
 }
+
+/// How much later than the notification order says a notification may arrive before the
+/// samples in between are taken as lost (a silent gap, no disconnect event), s. The Myo
+/// sends a notification every 10 ms (devices.md §1.5, §5.1: 100 EMG notifications/s); BLE
+/// delivery jitter is tens of ms, and the armband's clock drifts from the host's by well
+/// under 0.1 s per hour.
+pub const LATE_LIMIT_S: f64 = 0.5;
 
 impl Default for EmgTimeline {
     fn default() -> Self {
@@ -51,13 +62,37 @@ impl EmgTimeline {
             k: 0,
             last_t: None,
             lost_at: None,
+            silent_since: None,
+            late_limit_s: LATE_LIMIT_S,
             gaps: Vec::new(),
         }
     }
 
+    /// Sets the lateness beyond which samples are taken as lost ([`LATE_LIMIT_S`] by
+    /// default).
+    pub fn with_late_limit(mut self, limit_s: f64) -> Self {
+        if limit_s.is_finite() && limit_s > 0.0 {
+            self.late_limit_s = limit_s;
+        }
+        self
+    }
+
     /// The samples of a notification with their times.
+    ///
+    /// A notification that arrives more than the late limit after the time its samples
+    /// should have (the stream went silent without a disconnect event: notifications lost
+    /// on the air) starts a new segment at its arrival, and the gap is marked like a
+    /// disconnect's, never filled.
     pub fn push(&mut self, b: &EmgBatch, out: &mut Vec<TimedEmg>) {
         let dt = 1.0 / self.rate_hz;
+        if let Some(t0) = self.t0 {
+            let n = b.samples.len().saturating_sub(1) as f64;
+            let expected_newest = t0 + (self.k as f64 + n) * dt;
+            if b.arrival_s - expected_newest > self.late_limit_s {
+                self.t0 = None;
+                self.silent_since = Some(t0 + self.k as f64 * dt);
+            }
+        }
         let t0 = match self.t0 {
             Some(t) => t,
             None => {
@@ -66,14 +101,18 @@ impl EmgTimeline {
                 if let Some(last) = self.last_t {
                     // A new segment never goes back in time.
                     t = t.max(last + dt);
+                    let why = match (self.lost_at.take(), self.silent_since.take()) {
+                        (Some(l), _) => format!("EMG link lost at {l:.3} s"),
+                        (None, Some(_)) => "EMG notifications stopped without a disconnect \
+                                            (lost on the air)"
+                            .to_string(),
+                        (None, None) => "EMG link lost".to_string(),
+                    };
                     self.gaps.push(Quirk {
                         kind: "gap".into(),
                         detail: format!(
-                            "EMG link lost{}: no samples from {last:.3} s to {t:.3} s ({:.0} \
-                             samples missing, not filled)",
-                            self.lost_at
-                                .map(|l| format!(" at {l:.3} s"))
-                                .unwrap_or_default(),
+                            "{why}: no samples from {last:.3} s to {t:.3} s ({:.0} samples \
+                             missing, not filled)",
                             ((t - last) * self.rate_hz - 1.0).round().max(0.0)
                         ),
                     });
@@ -216,6 +255,37 @@ mod tests {
             assert!((s.t_s - want).abs() < 1e-12, "{k}: {} vs {want}", s.t_s);
             assert_eq!(s.emg[0], k as i8);
         }
+        assert!(tl.take_gaps().is_empty());
+    }
+
+    #[test]
+    fn a_silent_stretch_without_a_disconnect_is_a_marked_gap() {
+        let mut tl = EmgTimeline::default();
+        let mut out = Vec::new();
+        for i in 0..10 {
+            tl.push(&batch(0.005 + i as f64 * 0.01, 0, 1), &mut out);
+        }
+        // 0.3 s late: jitter, not loss (the order still gives the times).
+        tl.push(&batch(0.405, 2, 3), &mut out);
+        assert!(tl.take_gaps().is_empty());
+        assert!((out[21].t_s - 0.105).abs() < 1e-12, "{}", out[21].t_s);
+        // Then nothing for 1 s, with no disconnect event: the next notification starts a
+        // new segment at its arrival, and the gap is marked.
+        tl.push(&batch(1.415, 4, 5), &mut out);
+        let gaps = tl.take_gaps();
+        assert_eq!(gaps.len(), 1, "{gaps:?}");
+        assert!(
+            gaps[0].detail.contains("without a disconnect"),
+            "{}",
+            gaps[0].detail
+        );
+        assert!(gaps[0].detail.contains("not filled"), "{}", gaps[0].detail);
+        assert_eq!(out.len(), 24, "nothing is filled in");
+        assert!((out[22].t_s - 1.41).abs() < 1e-12, "{}", out[22].t_s);
+        assert!((out[23].t_s - 1.415).abs() < 1e-12);
+        // And the stream goes on from there, by the order again.
+        tl.push(&batch(1.425, 6, 7), &mut out);
+        assert!((out[25].t_s - 1.425).abs() < 1e-12);
         assert!(tl.take_gaps().is_empty());
     }
 

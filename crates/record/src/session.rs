@@ -149,6 +149,15 @@ struct Arm {
     newest_t: f64,
 }
 
+/// Something that sees every row as it is recorded (`wristemg record --lsl`: an outlet
+/// republishing the recording). It runs on the session's thread: [`RowTap::row`] must
+/// return at once (queue or drop and count, never wait).
+pub trait RowTap: Send {
+    /// One recorded row: the forearm, its time on the session clock (s), the 8 EMG values
+    /// (Myo counts) and the force resampled at that time, if there is a dynamometer.
+    fn row(&mut self, hand: Hand, t_s: f64, emg: &[f64], force: Option<f64>);
+}
+
 /// Real time the session waits after the protocol's end for the last samples.
 const GRACE: Duration = Duration::from_secs(1);
 
@@ -159,6 +168,7 @@ pub struct Session {
     emg: Vec<Box<dyn Device>>,
     force: Option<Box<dyn Device>>,
     participant: Option<Participant>,
+    tap: Option<Box<dyn RowTap>>,
 }
 
 impl std::fmt::Debug for Session {
@@ -235,7 +245,14 @@ impl Session {
             emg,
             force,
             participant: None,
+            tap: None,
         })
+    }
+
+    /// A tap that sees every row recorded, in order, per forearm.
+    pub fn with_tap(mut self, tap: Box<dyn RowTap>) -> Self {
+        self.tap = Some(tap);
+        self
     }
 
     /// A simulated participant to cue with the protocol's plan (for the simulators).
@@ -328,7 +345,10 @@ impl Session {
             .map(|(i, d)| Arm {
                 hand: d.id().hand,
                 device: i,
-                timeline: EmgTimeline::default(),
+                // Lateness in real time: a simulated session's clock runs `speed` times
+                // faster, and a hiccup of the machine must not read as lost notifications.
+                timeline: EmgTimeline::default()
+                    .with_late_limit(crate::align::LATE_LIMIT_S * self.clock.speed()),
                 queue: VecDeque::new(),
                 open: None,
                 level: [0.0; MYO_CHANNELS],
@@ -432,6 +452,8 @@ impl Session {
                                 force.push(&b);
                                 last_force = b.newtons.last().map(|&v| v as f64);
                             }
+                            // Not recorded (the .wemg files hold EMG and force).
+                            DeviceEvent::Imu(_) => {}
                             DeviceEvent::Battery(p) => {
                                 guide.note(&format!("{}: battery {p} %", names[d]));
                             }
@@ -581,6 +603,9 @@ impl Session {
                     }
                     let st = steps[i];
                     o.w.push(&row[..n], st.gesture, st.phase)?;
+                    if let Some(t) = self.tap.as_mut() {
+                        t.row(a.hand, s.t_s, &row[1..1 + MYO_CHANNELS], f.map(|(v, _)| v));
+                    }
                 }
                 if let Some(o) = a.open.as_mut() {
                     o.w.tick()?;

@@ -9,7 +9,22 @@ use wristemg_acquire::sim::godirect::SimGoDirect;
 use wristemg_acquire::{AcqClock, AcquireError, Device, DeviceEvent, DeviceId, MYO_CHANNELS};
 use wristemg_core::{Gesture, Hand, Phase};
 use wristemg_record::guide::LineGuide;
-use wristemg_record::{Protocol, Session, SessionConfig};
+use wristemg_record::{Protocol, RowTap, Session, SessionConfig};
+
+/// A row as the session's tap saw it: forearm, session time, EMG, force.
+type TappedRow = (Hand, f64, Vec<f64>, Option<f64>);
+
+/// Keeps every row the session reports as recorded.
+struct RowCopy(Arc<Mutex<Vec<TappedRow>>>);
+
+impl RowTap for RowCopy {
+    fn row(&mut self, hand: Hand, t_s: f64, emg: &[f64], force: Option<f64>) {
+        self.0
+            .lock()
+            .unwrap()
+            .push((hand, t_s, emg.to_vec(), force));
+    }
+}
 
 /// Passes events through and keeps a copy of every EMG sample streamed.
 struct Tap {
@@ -59,7 +74,14 @@ phase = "hold"
 effort = 1.0
 "#;
 
-fn run(speed: f64, faults: EmgFaults) -> (Vec<wristemg_record::Written>, Vec<[i8; 8]>, String) {
+type Outcome = (
+    Vec<wristemg_record::Written>,
+    Vec<[i8; 8]>,
+    String,
+    Vec<TappedRow>,
+);
+
+fn run(speed: f64, faults: EmgFaults) -> Outcome {
     let dir = tempfile::tempdir().unwrap().keep();
     let clock = AcqClock::scaled(speed);
     let who = Participant::new();
@@ -75,18 +97,21 @@ fn run(speed: f64, faults: EmgFaults) -> (Vec<wristemg_record::Written>, Vec<[i8
     gd.start().unwrap();
     let mut cfg = SessionConfig::new("S9", Protocol::from_toml(PROTOCOL).unwrap(), &dir);
     cfg.lead_in_s = 0.5;
+    let tapped = Arc::new(Mutex::new(Vec::new()));
     let s = Session::new(cfg, clock, vec![Box::new(emg)], Some(Box::new(gd)))
         .unwrap()
-        .with_participant(who);
+        .with_participant(who)
+        .with_tap(Box::new(RowCopy(tapped.clone())));
     let mut out = Vec::new();
     let written = s.run(&mut LineGuide::new(&mut out)).unwrap();
     let streamed = seen.lock().unwrap().clone();
-    (written, streamed, String::from_utf8(out).unwrap())
+    let tapped = tapped.lock().unwrap().clone();
+    (written, streamed, String::from_utf8(out).unwrap(), tapped)
 }
 
 #[test]
 fn the_files_hold_the_streamed_samples_with_the_protocol_labels_and_the_force() {
-    let (written, streamed, log) = run(5.0, EmgFaults::default());
+    let (written, streamed, log, tapped) = run(5.0, EmgFaults::default());
     assert_eq!(written.len(), 2, "{log}");
     assert!(
         log.contains("task 1/2 grip, step 2/2 (1.5 s): squeeze to 40 N [target 40 N]"),
@@ -110,6 +135,24 @@ fn the_files_hold_the_streamed_samples_with_the_protocol_labels_and_the_force() 
     assert!((499..=501).contains(&recs[0].len()), "{}", recs[0].len());
     assert!((199..=201).contains(&recs[1].len()), "{}", recs[1].len());
     assert_eq!(recs[0].meta.task, "grip");
+    // The tap saw exactly the rows written (EMG and force), in order, on the session clock.
+    let forces: Vec<f64> = recs
+        .iter()
+        .flat_map(|r| r.primary_force().unwrap().values.clone())
+        .collect();
+    assert_eq!(tapped.len(), all.len());
+    for (k, (hand, _, emg, force)) in tapped.iter().enumerate() {
+        assert_eq!(*hand, Hand::Right);
+        let as_i8: Vec<i8> = emg.iter().map(|&v| v as i8).collect();
+        assert_eq!(as_i8, all[k], "tapped row {k}");
+        assert_eq!(*force, Some(forces[k]), "tapped force {k}");
+    }
+    assert!(
+        tapped[..recs[0].len()]
+            .windows(2)
+            .all(|w| w[1].1 > w[0].1 && (w[1].1 - w[0].1) < 0.0051),
+        "tapped times are not the 200 Hz grid"
+    );
     // Every row is a streamed sample, in order, none skipped: a contiguous run of the stream.
     let first = streamed
         .iter()
@@ -156,10 +199,11 @@ fn the_files_hold_the_streamed_samples_with_the_protocol_labels_and_the_force() 
 
 #[test]
 fn a_disconnect_leaves_a_marked_gap_not_filled_samples() {
-    let (written, _, log) = run(
+    let (written, _, log, _) = run(
         5.0,
         EmgFaults {
             disconnect: Some((1.5, 0.5)),
+            ..EmgFaults::default()
         },
     );
     assert!(log.contains("link lost"), "{log}");
@@ -175,4 +219,41 @@ fn a_disconnect_leaves_a_marked_gap_not_filled_samples() {
     let t = r.time_s.as_ref().unwrap();
     let jumps = t.windows(2).filter(|w| w[1] - w[0] > 0.1).count();
     assert_eq!(jumps, 1);
+}
+
+#[test]
+fn notifications_lost_without_a_disconnect_leave_a_marked_gap() {
+    let (written, _, log, _) = run(
+        5.0,
+        EmgFaults {
+            silence: Some((1.5, 1.0)),
+            ..EmgFaults::default()
+        },
+    );
+    assert!(
+        !log.contains("link lost"),
+        "no disconnect was announced: {log}"
+    );
+    let r = wristemg_io::read_recording(&written[0].path, &Default::default()).unwrap();
+    let gap = r
+        .quirks
+        .iter()
+        .find(|q| q.kind == "gap")
+        .unwrap_or_else(|| panic!("no gap quirk: {:?}", r.quirks));
+    assert!(
+        gap.detail.contains("without a disconnect"),
+        "{}",
+        gap.detail
+    );
+    assert!(gap.detail.contains("not filled"), "{}", gap.detail);
+    // 1 s of the 2.5 s task is missing: about 300 rows, and one jump of about 1 s.
+    assert!((280..=320).contains(&r.len()), "{}", r.len());
+    let t = r.time_s.as_ref().unwrap();
+    let jumps: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|&d| d > 0.1)
+        .collect();
+    assert_eq!(jumps.len(), 1, "{jumps:?}");
+    assert!((jumps[0] - 1.0).abs() < 0.1, "{jumps:?}");
 }

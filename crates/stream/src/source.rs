@@ -57,16 +57,32 @@ impl SourceStats {
     }
 }
 
+/// Something that sees every sample a source offers, before it is queued for the engine
+/// (e.g. an outlet copying the received stream elsewhere). It runs on the source thread, so
+/// [`SampleTap::offer`] must return at once: queue the sample or drop and count it, never
+/// wait.
+pub trait SampleTap: Send + 'static {
+    /// One sample, in the order the source offers them (including those the engine's queue
+    /// then drops).
+    fn offer(&mut self, s: &Sample);
+    /// The source has ended (called once, on the source thread, after its last sample).
+    fn finish(&mut self) {}
+}
+
 /// The source thread's side of the queue.
 pub struct Feed {
     prod: Producer<SourceMsg>,
     stats: Arc<SourceStats>,
     stop: Arc<AtomicBool>,
+    tap: Option<Box<dyn SampleTap>>,
 }
 
 impl Feed {
     /// Pushes a sample; on a full queue counts a drop and returns false (never waits).
     pub fn push(&mut self, s: Sample) -> bool {
+        if let Some(t) = self.tap.as_mut() {
+            t.offer(&s);
+        }
         match self.prod.push(SourceMsg::Sample(s)) {
             Ok(()) => {
                 self.stats.pushed.fetch_add(1, Ordering::Relaxed);
@@ -90,6 +106,16 @@ impl Feed {
             std::thread::sleep(Duration::from_micros(20));
         }
         self.push(s)
+    }
+
+    /// Puts a tap on the feed (replacing any): it sees every sample pushed from now on.
+    pub fn set_tap(&mut self, tap: Box<dyn SampleTap>) {
+        self.tap = Some(tap);
+    }
+
+    /// Takes the tap off the feed.
+    pub fn take_tap(&mut self) -> Option<Box<dyn SampleTap>> {
+        self.tap.take()
     }
 
     /// Counts a malformed input that was skipped.
@@ -182,6 +208,7 @@ pub fn spawn_source(
         prod,
         stats: stats.clone(),
         stop: stop.clone(),
+        tap: None,
     };
     let join = std::thread::Builder::new()
         .name("wristemg-source".into())
@@ -208,6 +235,37 @@ pub fn spawn_source(
         })
         .map_err(|e| StreamError::io("spawning the source thread", e))?;
     Ok(SourceHandle { join, stats, stop })
+}
+
+/// A source whose samples a [`SampleTap`] sees as they are pushed (`wristemg run
+/// --lsl-out`: the received EMG republished). The tap is finished when the inner source
+/// returns, whatever its result.
+pub struct TappedSource {
+    inner: Box<dyn Source>,
+    tap: Option<Box<dyn SampleTap>>,
+}
+
+impl TappedSource {
+    /// `inner`'s samples, also offered to `tap`.
+    pub fn new(inner: Box<dyn Source>, tap: Box<dyn SampleTap>) -> Self {
+        Self {
+            inner,
+            tap: Some(tap),
+        }
+    }
+}
+
+impl Source for TappedSource {
+    fn run(&mut self, feed: &mut Feed) -> Result<(), StreamError> {
+        if let Some(t) = self.tap.take() {
+            feed.set_tap(t);
+        }
+        let r = self.inner.run(feed);
+        if let Some(mut t) = feed.take_tap() {
+            t.finish();
+        }
+        r
+    }
 }
 
 /// Paces samples to their timestamps: sample `t` is released at `start + (t - t0) / speed`.
@@ -555,6 +613,14 @@ impl std::fmt::Debug for Feed {
     }
 }
 
+impl std::fmt::Debug for TappedSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TappedSource")
+            .field("tapped", &self.tap.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
 impl std::fmt::Debug for SourceHandle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SourceHandle")
@@ -578,5 +644,55 @@ impl<R> std::fmt::Debug for ReaderSource<R> {
             .field("origin", &self.origin)
             .field("format", &self.format)
             .finish_non_exhaustive()
+    }
+}
+
+#[cfg(test)]
+mod tap_tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    #[derive(Default)]
+    struct Seen {
+        seqs: Vec<u64>,
+        finished: u32,
+    }
+
+    struct Tap(Arc<Mutex<Seen>>);
+
+    impl SampleTap for Tap {
+        fn offer(&mut self, s: &Sample) {
+            self.0.lock().unwrap().seqs.push(s.seq);
+        }
+        fn finish(&mut self) {
+            self.0.lock().unwrap().finished += 1;
+        }
+    }
+
+    #[test]
+    fn a_tap_sees_every_sample_offered_also_those_the_queue_drops() {
+        let samples: Vec<Sample> = (0..50)
+            .map(|k| Sample::new(k as f64 * 0.005, k, &[k as f64, 1.0], None).unwrap())
+            .collect();
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        // Real-time pace at 100x, into a queue of 8 that nobody reads: most samples are
+        // dropped by the queue, none is missed by the tap.
+        let inner = Box::new(ReplaySource::new(samples, Some(100.0)));
+        let src = TappedSource::new(inner, Box::new(Tap(seen.clone())));
+        let (prod, cons) = rtrb::RingBuffer::new(8);
+        let h = spawn_source(Box::new(src), prod).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while seen.lock().unwrap().finished == 0 {
+            assert!(Instant::now() < deadline, "the tapped replay did not end");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        drop(cons);
+        let (counts, r) = h.join_within(Duration::from_secs(5));
+        r.unwrap();
+        let s = seen.lock().unwrap();
+        assert_eq!(s.seqs, (0..50).collect::<Vec<u64>>());
+        assert_eq!(s.finished, 1);
+        assert_eq!(counts.pushed, 8);
+        assert_eq!(counts.dropped, 42);
     }
 }

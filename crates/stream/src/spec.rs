@@ -11,10 +11,12 @@
 //! | `sim`, `sim:SEED` | the simulator, live (seed 1 by default) |
 //! | `myo:PORT` | a Myo Armband through the BLED112 dongle on serial port `PORT` (e.g. `/dev/ttyACM0`), 200 Hz raw EMG |
 //! | `myo:PORT@left,PORT2@right` | one armband per dongle, each tagged with its forearm (`left`/`right`); the first listed drives the engine, the others must stay connected |
+//! | `lsl:NAME`, `lsl:name=NAME` | a Lab Streaming Layer stream found by its name (needs a build with the `lsl` feature) |
+//! | `lsl:type=TYPE` | a Lab Streaming Layer stream found by its content type, e.g. `lsl:type=EMG` |
 //!
 //! Sinks: `stdout` (JSON lines), `csv:FILE`, `udp:HOST:PORT` (one JSON object per datagram).
 //!
-//! Building the source itself is the caller's business for `replay:`, `sim` and `myo:`
+//! Building the source itself is the caller's business for `replay:`, `sim`, `myo:` and `lsl:`
 //! (reading a recording, running the simulator or a serial port needs crates the real-time
 //! side does not depend on).
 
@@ -40,6 +42,71 @@ pub enum SourceSpec {
     /// Myo Armbands through their BLED112 dongles, one per port (1 or 2; the first drives
     /// the engine).
     Myo(Vec<MyoPort>),
+    /// A Lab Streaming Layer stream (an inlet), found by name or by type.
+    Lsl(LslStream),
+}
+
+/// Which Lab Streaming Layer stream a [`SourceSpec::Lsl`] (or anything else) looks for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LslStream {
+    /// The stream whose `name` is this.
+    Name(String),
+    /// The first stream whose `type` (content type, e.g. `EMG`) is this.
+    Type(String),
+}
+
+/// The longest stream name or type an `lsl:` spec takes, bytes.
+pub const MAX_LSL_QUERY: usize = 200;
+
+impl LslStream {
+    /// Parses `NAME`, `name=NAME` or `type=TYPE` (what follows `lsl:`). The text must be
+    /// 1..=[`MAX_LSL_QUERY`] bytes without quotes, NUL or control characters (it goes into
+    /// LSL's query expression).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let (by_type, text) = if let Some(t) = s.strip_prefix("type=") {
+            (true, t)
+        } else if let Some(n) = s.strip_prefix("name=") {
+            (false, n)
+        } else {
+            (false, s)
+        };
+        if text.is_empty() || text.len() > MAX_LSL_QUERY {
+            return Err(format!(
+                "a stream name or type of 1..={MAX_LSL_QUERY} bytes, got {}",
+                text.len()
+            ));
+        }
+        if let Some(c) = text
+            .chars()
+            .find(|&c| c == '\'' || c == '"' || c.is_control())
+        {
+            return Err(format!(
+                "a stream name or type without quotes or control characters (found {c:?})"
+            ));
+        }
+        Ok(if by_type {
+            LslStream::Type(text.to_string())
+        } else {
+            LslStream::Name(text.to_string())
+        })
+    }
+
+    /// LSL's query expression for it (XPath 1.0 over the stream info), e.g. `name='X'`.
+    pub fn predicate(&self) -> String {
+        match self {
+            LslStream::Name(n) => format!("name='{n}'"),
+            LslStream::Type(t) => format!("type='{t}'"),
+        }
+    }
+}
+
+impl fmt::Display for LslStream {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LslStream::Name(n) => write!(f, "name={n}"),
+            LslStream::Type(t) => write!(f, "type={t}"),
+        }
+    }
 }
 
 /// One armband of a [`SourceSpec::Myo`]: its dongle's serial port and its forearm.
@@ -93,8 +160,10 @@ pub struct SpecError {
     pub expected: &'static str,
 }
 
-const SOURCES: &str =
-    "replay:FILE, stdin, stdin:binary, udp:PORT, udp:HOST:PORT, sim, sim:SEED or myo:PORT";
+const SOURCES: &str = "replay:FILE, stdin, stdin:binary, udp:PORT, udp:HOST:PORT, sim, sim:SEED, \
+                       myo:PORT, lsl:NAME or lsl:type=TYPE";
+const LSL: &str = "lsl:NAME, lsl:name=NAME or lsl:type=TYPE (an LSL stream's name or content \
+                   type, 1..=200 bytes without quotes or control characters)";
 const MYO: &str = "myo:PORT, myo:PORT@left or myo:PORT@left,PORT2@right (one dongle port per \
                    armband, each with its forearm, left or right)";
 const SINKS: &str = "stdout, csv:FILE or udp:HOST:PORT";
@@ -111,6 +180,11 @@ impl FromStr for SourceSpec {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         if let Some(list) = s.strip_prefix("myo:") {
             return parse_myo(s, list);
+        }
+        if let Some(q) = s.strip_prefix("lsl:") {
+            return LslStream::parse(q)
+                .map(SourceSpec::Lsl)
+                .map_err(|_| err(s, LSL));
         }
         if let Some(file) = s.strip_prefix("replay:") {
             if file.is_empty() {
@@ -152,6 +226,7 @@ impl fmt::Display for SourceSpec {
             SourceSpec::StdinBinary => f.write_str("stdin:binary"),
             SourceSpec::Udp(a) => write!(f, "udp:{a}"),
             SourceSpec::Sim(seed) => write!(f, "sim:{seed}"),
+            SourceSpec::Lsl(q) => write!(f, "lsl:{q}"),
             SourceSpec::Myo(ports) => {
                 f.write_str("myo:")?;
                 for (i, m) in ports.iter().enumerate() {
@@ -299,6 +374,38 @@ mod tests {
                 e.to_string().contains("myo:PORT@left,PORT2@right"),
                 "{bad}: {e}"
             );
+        }
+    }
+
+    #[test]
+    fn lsl_sources_parse_and_print_back() {
+        let cases = [
+            ("lsl:MyoEMG-right", LslStream::Name("MyoEMG-right".into())),
+            ("lsl:name=wristemg", LslStream::Name("wristemg".into())),
+            ("lsl:type=EMG", LslStream::Type("EMG".into())),
+            ("lsl:a b=c", LslStream::Name("a b=c".into())),
+        ];
+        for (text, want) in cases {
+            let got: SourceSpec = text.parse().unwrap();
+            assert_eq!(got, SourceSpec::Lsl(want.clone()), "{text}");
+            assert_eq!(got.to_string().parse::<SourceSpec>().unwrap(), got);
+            assert!(!got.is_offline());
+        }
+        assert_eq!(LslStream::Type("EMG".into()).predicate(), "type='EMG'");
+        assert_eq!(LslStream::Name("x y".into()).predicate(), "name='x y'");
+        let long = format!("lsl:{}", "n".repeat(201));
+        for bad in [
+            "lsl:",
+            "lsl:type=",
+            "lsl:name=",
+            "lsl:it's",
+            "lsl:type=EMG' or name='x",
+            "lsl:a\"b",
+            "lsl:a\nb",
+            long.as_str(),
+        ] {
+            let e = bad.parse::<SourceSpec>().unwrap_err();
+            assert!(e.to_string().contains("lsl:type=TYPE"), "{bad}: {e}");
         }
     }
 

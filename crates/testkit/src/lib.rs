@@ -12,6 +12,8 @@
 //!   transposed, from the golden filter coefficients), for tests that must not trust the crate
 //!   they check.
 //! - [`seeded`]: reproducible random numbers (`WRISTEMG_TEST_SEED`).
+//! - [`netns`]: tests that keep every packet on this machine, inside a network namespace
+//!   with only loopback (the LSL tests of the lsl crate and the CLI).
 //! - The data paths of `wristemg_core::testing` ([`data_path`], [`golden_path`],
 //!   [`shared_dir`]): the real data is read from `../shared` beside the checkout and never
 //!   copied into the repository.
@@ -24,6 +26,7 @@ pub use wristemg_core::testing::{data_path, golden_path, shared_dir};
 pub mod data;
 pub mod golden;
 pub mod myo;
+pub mod netns;
 pub mod reference;
 pub mod seeded;
 pub mod tol;

@@ -59,6 +59,9 @@ pub struct Faults {
     pub unplug_after: Option<u64>,
     /// Never send connection_status after connect_direct (an armband that is not there).
     pub never_connect: bool,
+    /// Send these IMU notifications (0-based index of IMU notifications made) with 19
+    /// bytes instead of 20 (a malformed payload the host must count and skip).
+    pub bad_imu: Vec<u64>,
 }
 
 /// What the simulated dongle and armband are.
@@ -214,6 +217,8 @@ struct Sim {
     cccd: HashMap<u16, u16>,
     emg_mode: u8,
     imu_mode: u8,
+    /// IMU notifications made so far (for [`Faults::bad_imu`]).
+    imu_made: u64,
     next_tick: Instant,
     tick: u64,
     cursor: usize,
@@ -247,6 +252,7 @@ impl Sim {
             cccd: HashMap::new(),
             emg_mode: 0,
             imu_mode: 0,
+            imu_made: 0,
             next_tick: now,
             tick: 0,
             cursor: 0,
@@ -537,7 +543,11 @@ impl Sim {
             && idx % 2 == 0
         {
             let vals: [i16; 10] = [16384, 0, 0, 0, 0, 0, 2048, 16, -32, 48];
-            let v: Vec<u8> = vals.iter().flat_map(|x| x.to_le_bytes()).collect();
+            let mut v: Vec<u8> = vals.iter().flat_map(|x| x.to_le_bytes()).collect();
+            if f.bad_imu.contains(&self.imu_made) {
+                v.pop();
+            }
+            self.imu_made += 1;
             self.send(rsp::attribute_value(0, gatt::IMU, 1, &v));
             self.stat(|s| s.imu_sent += 1);
         }

@@ -124,6 +124,9 @@ pub struct EmgFaults {
     /// Lose the link at this clock time for this many seconds: a `Disconnected` event, no
     /// notifications meanwhile, then `Reconnected`.
     pub disconnect: Option<(f64, f64)>,
+    /// Go silent at this clock time for this many seconds without any event (notifications
+    /// lost on the air, the link still up); the notifications of the silence are lost.
+    pub silence: Option<(f64, f64)>,
 }
 
 /// A simulated Myo Armband (EMG only) following a [`Participant`].
@@ -231,6 +234,21 @@ impl Device for SimEmg {
                     return Ok(Some(DeviceEvent::Reconnected { at_s: now }));
                 }
             }
+            if let Some((at, dur)) = self.faults.silence
+                && now >= at
+            {
+                if now < at + dur {
+                    let wait = self.clock.real_duration(at + dur - now);
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    std::thread::sleep(wait.min(left));
+                    if Instant::now() >= deadline {
+                        return Ok(None);
+                    }
+                    continue;
+                }
+                self.faults.silence = None;
+                self.sent = ((now - self.t0) * Self::NOTIFY_HZ).floor() as u64;
+            }
             let due_at = self.t0 + (self.sent + 1) as f64 / Self::NOTIFY_HZ;
             if now >= due_at {
                 let k = self.sent;
@@ -311,6 +329,7 @@ mod tests {
         let clock = AcqClock::scaled(50.0);
         let mut d = SimEmg::new(clock, Hand::Left, Participant::new(), 2).with_faults(EmgFaults {
             disconnect: Some((1.0, 0.5)),
+            ..EmgFaults::default()
         });
         let mut seen = Vec::new();
         let mut count = 0u64;

@@ -6,6 +6,7 @@ pub mod chain_args;
 pub mod demo;
 pub mod force_source;
 pub mod inspect;
+pub mod lsl;
 pub mod myo_source;
 pub mod predict;
 pub mod progress;

@@ -84,6 +84,17 @@ pub struct Args {
     /// Seed of the simulated signals.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also publish what is recorded as Lab Streaming Layer streams, row by row as it is
+    /// written: the EMG of each forearm (type EMG, int8 counts, 200 Hz) named NAME (default
+    /// `wristemg-record`; NAME-left and NAME-right for both forearms) and, with a
+    /// dynamometer, the force at those samples (type Force, N) named NAME-force. The
+    /// timestamps are the session clock's (with --simulate --speed X they advance X times
+    /// faster than LSL's clock). A queue that never holds the recorder up; drops are counted
+    /// and printed at the end. Needs a build with `--features lsl`.
+    #[arg(long, value_name = "NAME", num_args = 0..=1,
+          default_missing_value = super::lsl::DEFAULT_RECORD_OUTLET,
+          value_parser = super::lsl::parse_outlet_name)]
+    pub lsl: Option<String>,
 }
 
 /// Opens a Myo Armband through a BLED112 dongle on `port`, worn on `hand`, stamping its
@@ -111,6 +122,10 @@ fn open_godirect(path: &Path, period_ms: u32, clock: AcqClock) -> Result<Box<dyn
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
+    #[cfg(not(feature = "lsl"))]
+    if args.lsl.is_some() {
+        bail!("--lsl: {}", super::lsl::NO_LSL);
+    }
     let protocol = Protocol::resolve(&args.protocol)?;
     if !(1..=1000).contains(&args.period_ms) {
         bail!("--period-ms {}: expected 1..=1000 ms", args.period_ms);
@@ -168,17 +183,44 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut cfg = SessionConfig::new(&args.subject, protocol, &args.out);
     cfg.vibrate = args.vibrate;
+    let has_force = force.is_some();
     let mut session = Session::new(cfg, clock, emg, force)?;
     if args.simulate {
         session = session.with_participant(participant);
     }
+    #[cfg(feature = "lsl")]
+    let outlets = match &args.lsl {
+        Some(name) => {
+            let (tap, counts) =
+                super::lsl::RecordOutlets::open(name, &args.subject, &hands, has_force)?;
+            session = session.with_tap(Box::new(tap));
+            eprintln!(
+                "wristemg record: LSL outlet(s) '{name}'{}",
+                if has_force {
+                    format!(" and '{name}-force'")
+                } else {
+                    String::new()
+                }
+            );
+            Some(counts)
+        }
+        None => None,
+    };
+    #[cfg(not(feature = "lsl"))]
+    let _ = has_force;
     let stdout = std::io::stdout();
     let mut guide: Box<dyn Guide> = if stdout.is_terminal() {
         Box::new(TerminalGuide::new(stdout.lock()))
     } else {
         Box::new(LineGuide::new(stdout.lock()))
     };
-    let written = session.run(guide.as_mut())?;
+    let result = session.run(guide.as_mut());
+    // The session (and with it the outlets' tap) is gone: their counts are final.
+    #[cfg(feature = "lsl")]
+    if let Some(c) = outlets {
+        c.report("wristemg record");
+    }
+    let written = result?;
     let rows: usize = written.iter().map(|w| w.rows).sum();
     guide.note(&format!(
         "done: {} files, {rows} samples in {}",

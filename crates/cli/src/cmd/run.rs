@@ -14,6 +14,8 @@ use wristemg_control::{Controller, ControllerConfig};
 use wristemg_core::Hand;
 use wristemg_pipeline::{Model, Progress, Task};
 use wristemg_stream::sink::{CsvSink, JsonLinesSink, RecordSink, UdpSink};
+#[cfg(feature = "lsl")]
+use wristemg_stream::source::TappedSource;
 use wristemg_stream::source::{
     FnSource, ReaderSource, ReplaySource, Source, StreamFormat, UdpSource,
 };
@@ -42,9 +44,27 @@ pub struct Args {
     /// see the stream crate's PROTOCOL.md), `udp:PORT` (bound on 127.0.0.1) or
     /// `udp:HOST:PORT` (one binary frame per datagram; only loopback senders and those of
     /// `--allow-from` count), `sim` or `sim:SEED` (the simulator, live: one subject's
-    /// right-forearm protocol, endlessly).
+    /// right-forearm protocol, endlessly), `myo:PORT` (a Myo Armband through its BLED112
+    /// dongle), `lsl:NAME` or `lsl:type=TYPE` (a Lab Streaming Layer stream found by its name
+    /// or content type, e.g. `lsl:type=EMG`; needs a build with `--features lsl`).
     #[arg(long, value_name = "SRC")]
     pub source: SourceSpec,
+    /// Publish the EMG this run receives (and the force, when the source has one: a replay
+    /// with a force column, sim, myo with --force) as Lab Streaming Layer streams: type EMG
+    /// named NAME (default `wristemg`), type Force named NAME-force. Samples go out as the
+    /// source hands them to the engine, through a queue that never holds the engine up (a
+    /// full queue drops and counts; the counts are printed at the end). Needs a build with
+    /// `--features lsl`.
+    #[arg(long, value_name = "NAME", num_args = 0..=1,
+          default_missing_value = super::lsl::DEFAULT_RUN_OUTLET,
+          value_parser = super::lsl::parse_outlet_name)]
+    pub lsl_out: Option<String>,
+    /// With an `lsl:` source: how long to look for the stream, s, and how long it may then
+    /// stay silent before the source gives up (the run ends with exit code 4). An armed
+    /// controller faults much sooner: its watchdog (100 ms by default) latches `stalled`
+    /// with zero torque.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub lsl_timeout: f64,
     /// Measured force next to a `myo:` source: `godirect:DEVICE`, a Go Direct hand
     /// dynamometer on a hidraw node (e.g. `godirect:/dev/hidraw0`). Its force, put on the
     /// armband's clock, is each record's `force_meas`; losing it is a fault (zero torque),
@@ -198,6 +218,9 @@ struct BuiltSource {
     what: String,
     /// An offline source at full speed: back-pressure instead of drops.
     lossless: bool,
+    /// The unit of the samples' force, when the source has one (for `--lsl-out`).
+    #[cfg_attr(not(feature = "lsl"), allow(dead_code))]
+    force_unit: Option<String>,
 }
 
 fn build_source(
@@ -284,6 +307,7 @@ fn build_source(
             };
             BuiltSource {
                 lossless: speed.is_none(),
+                force_unit: rec.primary_force().map(|f| f.unit.clone()),
                 source,
                 rate_hz: rec.rate_hz,
                 channels: Some(rec.channels()),
@@ -318,6 +342,7 @@ fn build_source(
             };
             BuiltSource {
                 lossless: speed.is_none(),
+                force_unit: Some("N".into()),
                 source: Box::new(FnSource::new(next, speed)),
                 rate_hz: rate,
                 channels: Some(wristemg_sim::CHANNELS),
@@ -328,6 +353,7 @@ fn build_source(
             let rate = live_rate()?;
             BuiltSource {
                 lossless: false,
+                force_unit: None,
                 source: stdin_source(StreamFormat::Csv { channels }),
                 rate_hz: rate,
                 channels: None,
@@ -338,6 +364,7 @@ fn build_source(
             let rate = live_rate()?;
             BuiltSource {
                 lossless: false,
+                force_unit: None,
                 source: stdin_source(StreamFormat::Binary),
                 rate_hz: rate,
                 channels: None,
@@ -354,12 +381,14 @@ fn build_source(
             }
             BuiltSource {
                 lossless: false,
+                force_unit: args.force.as_ref().map(|_| "N".to_string()),
                 what: format!("Myo Armband: {}", myo.describe()),
                 source: Box::new(myo),
                 rate_hz: wristemg_acquire::MYO_EMG_RATE_HZ,
                 channels: Some(wristemg_acquire::MYO_CHANNELS),
             }
         }
+        SourceSpec::Lsl(stream) => lsl_source(stream, args.lsl_timeout)?,
         SourceSpec::Udp(addr) => {
             let rate = live_rate()?;
             let udp = UdpSource::bind(addr, None)?.allow(args.allow_from.iter().copied());
@@ -378,6 +407,7 @@ fn build_source(
             };
             BuiltSource {
                 lossless: false,
+                force_unit: None,
                 source: Box::new(udp),
                 rate_hz: rate,
                 channels: None,
@@ -385,6 +415,66 @@ fn build_source(
             }
         }
     })
+}
+
+#[cfg(feature = "lsl")]
+fn lsl_source(stream: &wristemg_stream::spec::LslStream, timeout_s: f64) -> Result<BuiltSource> {
+    if !(timeout_s.is_finite() && (0.1..=3600.0).contains(&timeout_s)) {
+        bail!("--lsl-timeout {timeout_s}: expected 0.1..=3600 s");
+    }
+    let (source, rate_hz, channels, what) = super::lsl::source(stream, timeout_s)?;
+    Ok(BuiltSource {
+        source,
+        rate_hz,
+        channels: Some(channels),
+        what,
+        lossless: false,
+        force_unit: None,
+    })
+}
+
+#[cfg(not(feature = "lsl"))]
+fn lsl_source(_: &wristemg_stream::spec::LslStream, _: f64) -> Result<BuiltSource> {
+    bail!("--source lsl:...: {}", super::lsl::NO_LSL)
+}
+
+/// `--lsl-out`: the source, tapped by the outlets (feature `lsl`), and what prints their
+/// counts at the end.
+#[cfg(feature = "lsl")]
+fn with_outlets(
+    args: &Args,
+    spec: BuiltSource,
+    model_channels: usize,
+    unit: Option<wristemg_core::EmgUnit>,
+) -> Result<(Box<dyn Source>, Option<super::lsl::OutletCounts>)> {
+    let Some(name) = &args.lsl_out else {
+        return Ok((spec.source, None));
+    };
+    let unit = match unit {
+        Some(wristemg_core::EmgUnit::MyoCounts) => "counts".to_string(),
+        Some(u) => u.to_string(),
+        None => "unknown".to_string(),
+    };
+    let (tap, counts) = super::lsl::RunOutlets::open(
+        name,
+        spec.channels.unwrap_or(model_channels),
+        spec.rate_hz,
+        &unit,
+        spec.force_unit.as_deref(),
+        &spec.what,
+    )?;
+    eprintln!(
+        "wristemg run: LSL outlet '{name}' (type EMG){}",
+        if spec.force_unit.is_some() {
+            format!(" and '{name}-force' (type Force)")
+        } else {
+            String::new()
+        }
+    );
+    Ok((
+        Box::new(TappedSource::new(spec.source, Box::new(tap))),
+        Some(counts),
+    ))
 }
 
 fn build_sinks(specs: &[SinkSpec]) -> Result<Vec<Box<dyn RecordSink>>> {
@@ -430,6 +520,15 @@ fn controller_config(args: &Args, rate_hz: f64) -> Result<ControllerConfig> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
+    #[cfg(not(feature = "lsl"))]
+    {
+        if matches!(args.source, SourceSpec::Lsl(_)) {
+            bail!("--source {}: {}", args.source, super::lsl::NO_LSL);
+        }
+        if args.lsl_out.is_some() {
+            bail!("--lsl-out: {}", super::lsl::NO_LSL);
+        }
+    }
     if args.gr_model.is_none() && args.fe_model.is_none() {
         bail!("give --gr-model, --fe-model or both");
     }
@@ -524,6 +623,11 @@ pub fn run(args: Args) -> Result<()> {
     };
     let sinks = build_sinks(&args.sink)?;
     eprintln!("wristemg run: {}", spec.what);
+    #[cfg(feature = "lsl")]
+    let (source, outlets) = with_outlets(&args, spec, model_channels, unit)?;
+    #[cfg(not(feature = "lsl"))]
+    let source = spec.source; // --lsl-out was refused at the start
+
     let stop = Arc::new(AtomicBool::new(false));
     let queue = usize::try_from(args.queue).unwrap_or(MAX_QUEUE);
     let opts = RunOptions {
@@ -531,11 +635,15 @@ pub fn run(args: Args) -> Result<()> {
         output_capacity: queue,
         enable: false,
     };
-    let (report, _engine) = run_threads(engine, spec.source, sinks, opts, stop)?;
+    let (report, _engine) = run_threads(engine, source, sinks, opts, stop)?;
     if let Some(v) = view {
         v.finish();
     }
     print_report(&report);
+    #[cfg(feature = "lsl")]
+    if let Some(c) = outlets {
+        c.report("wristemg run");
+    }
     let failure = outcome(&report, &args.sink);
     match failure {
         None => Ok(()),
