@@ -212,7 +212,7 @@ fn run_relays_a_real_recording_over_lsl_and_a_lost_outlet_ends_in_a_stalled_faul
             // Every sample b received went out again: none dropped, at least those read.
             let line = b_log
                 .lines()
-                .find(|l| l.contains("LSL outlet 'relay-b'"))
+                .find(|l| l.contains("LSL outlet 'relay-b': "))
                 .unwrap_or_else(|| panic!("no outlet counts:\n{b_log}"));
             assert!(line.contains(", 0 dropped"), "{line}");
             let sent: u64 = line

@@ -13,6 +13,7 @@
 pub use live::*;
 
 /// What `--source lsl:...`, `--lsl-out` and `--lsl` say in a build without the feature.
+#[cfg_attr(feature = "lsl", allow(dead_code))]
 pub const NO_LSL: &str = "this wristemg was built without Lab Streaming Layer support; rebuild \
                           it with `cargo build --release --features lsl` (liblsl is built from \
                           source: it needs cmake and a C++ compiler, see the README, \"Lab \
