@@ -223,8 +223,10 @@ fn a_disconnect_leaves_a_marked_gap_not_filled_samples() {
 
 #[test]
 fn notifications_lost_without_a_disconnect_leave_a_marked_gap() {
+    // In real time: the lateness limit is in real seconds (0.5 s), so that a machine's
+    // hiccup in a faster simulated session does not read as loss.
     let (written, _, log, _) = run(
-        5.0,
+        1.0,
         EmgFaults {
             silence: Some((1.5, 1.0)),
             ..EmgFaults::default()
