@@ -34,17 +34,28 @@ measure() {
 }
 
 ids() { seq -f 'S%02g' 1 "$1" | paste -sd, -; }
+# A folder holding (as links) only the first $1 subjects' recordings: `train` and `study`
+# read the whole folder they are given before selecting subjects, so one folder of all
+# subjects would charge every row with reading the largest set.
+subset() {
+    local dir=$TMP/sub$1
+    if [ ! -d "$dir" ]; then
+        mkdir -p "$dir"
+        for id in $(seq -f 'S%02g' 1 "$1"); do ln -s "$TMP/sim/$id"_* "$dir/"; done
+    fi
+    echo "$dir"
+}
 channel_list() { seq 1 "$1" | paste -sd, -; }
 
 echo "| subjects | stride | channels | GR instances | train s | train peak MB | study s | study peak MB |"
 echo "|---|---|---|---|---|---|---|---|"
 run() { # subjects stride channels
     local s=$1 st=$2 ch=$3
-    read -r ts tm inst < <(measure "$W" train --task gr "$TMP/sim" --subjects "$(ids "$s")" \
+    read -r ts tm inst < <(measure "$W" train --task gr "$(subset "$s")" --subjects "$(ids "$s")" \
         --instance-stride "$st" --channels "$(channel_list "$ch")" --cv none --out "$TMP/m.json")
     local ss="-" sm="-"
     if [ "$inst" != "-" ] && [ "$inst" -le "$STUDY_MAX" ]; then
-        read -r ss sm _ < <(measure "$W" study --task gr "$TMP/sim" --subjects "$(ids "$s")" \
+        read -r ss sm _ < <(measure "$W" study --task gr "$(subset "$s")" --subjects "$(ids "$s")" \
             --instance-stride "$st" --cv shuffled5)
     fi
     echo "| $s | $st | $ch | $inst | $ts | $tm | $ss | $sm |"

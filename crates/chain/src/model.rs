@@ -410,9 +410,10 @@ pub struct TrainingSummary {
 
 /// A whole trained pipeline.
 ///
-/// `Serialize` writes the `checksum` held (set by training, [`Model::load`] and
-/// [`Model::save`]); [`Model::save`] recomputes it, so write files with `save`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// `Serialize` writes the `checksum` held ([`Model::checksum`]: read and verified by
+/// [`Model::load`], else computed once when first asked for or by [`Model::save`]);
+/// [`Model::save`] recomputes it, so write files with `save`.
+#[derive(Debug, Clone, Deserialize)]
 pub struct Model {
     /// Format tag, [`MODEL_FORMAT`].
     pub format: String,
@@ -441,9 +442,13 @@ pub struct Model {
     /// files and their checksums are unchanged).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<crate::calibration::Applied>,
-    /// SHA-256 (hex) of the canonical serialisation of every other field (module docs).
-    #[serde(default)]
-    checksum: String,
+    /// SHA-256 (hex) of the canonical serialisation of every other field (module docs),
+    /// once known. Computed lazily: the serialisation it hashes is the whole training set
+    /// of a KNN (tens of MB of JSON at 100k instances), and training followed by `save`
+    /// would otherwise write it three times (measured: two thirds of the time of writing
+    /// a model went to the two extra passes).
+    #[serde(default, deserialize_with = "held_checksum")]
+    checksum: std::sync::OnceLock<String>,
     /// The file this model was loaded from (not stored).
     #[serde(skip)]
     source: Option<PathBuf>,
@@ -467,6 +472,18 @@ struct Stored<'a> {
     calibration: &'a Option<crate::calibration::Applied>,
     #[serde(skip_serializing_if = "Option::is_none")]
     checksum: Option<&'a str>,
+}
+
+fn held_checksum<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<std::sync::OnceLock<String>, D::Error> {
+    Ok(std::sync::OnceLock::from(String::deserialize(d)?))
+}
+
+impl Serialize for Model {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.stored(Some(self.checksum())).serialize(s)
+    }
 }
 
 fn no_calibration(c: &&Option<crate::calibration::Applied>) -> bool {
@@ -525,6 +542,33 @@ fn verify_checksum(path: &Path) -> Result<(), String> {
 /// `io::Write` into a SHA-256 hasher (streamed hashing of the serialisation).
 struct HashWriter(Sha256);
 
+/// `io::Write` that hashes every byte and passes all but the last one written on to `out`:
+/// [`Model::save`] serialises the content once, hashing it as it goes, and replaces the
+/// closing `}` it holds back with the checksum trailer.
+struct HashTee<W> {
+    hash: Sha256,
+    out: W,
+    held: Option<u8>,
+}
+
+impl<W: std::io::Write> std::io::Write for HashTee<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let Some((&last, head)) = buf.split_last() else {
+            return Ok(0);
+        };
+        self.hash.update(buf);
+        if let Some(b) = self.held {
+            self.out.write_all(&[b])?;
+        }
+        self.out.write_all(head)?;
+        self.held = Some(last);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
 impl std::io::Write for HashWriter {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         self.0.update(buf);
@@ -548,7 +592,7 @@ impl Model {
         training: TrainingSummary,
         cv: Option<serde_json::Value>,
     ) -> Self {
-        let mut m = Self {
+        Self {
             format: MODEL_FORMAT.into(),
             version: MODEL_VERSION,
             task,
@@ -560,11 +604,9 @@ impl Model {
             training,
             cv,
             calibration: None,
-            checksum: String::new(),
+            checksum: std::sync::OnceLock::new(),
             source: None,
-        };
-        m.checksum = m.content_checksum();
-        m
+        }
     }
 
     fn stored<'a>(&'a self, checksum: Option<&'a str>) -> Stored<'a> {
@@ -598,12 +640,13 @@ impl Model {
 
     /// Recomputes the checksum held after the content changed (e.g. a calibration applied).
     pub(crate) fn refresh_checksum(&mut self) {
-        self.checksum = self.content_checksum();
+        self.checksum = std::sync::OnceLock::from(self.content_checksum());
     }
 
-    /// The checksum held: as computed at training or saving, or as read and verified.
+    /// The checksum held: as read and verified by [`Model::load`], or else computed from the
+    /// content the first time it is asked for (or by [`Model::save`]) and kept.
     pub fn checksum(&self) -> &str {
-        &self.checksum
+        self.checksum.get_or_init(|| self.content_checksum())
     }
 
     /// The file the model was loaded from, if it was.
@@ -664,12 +707,34 @@ impl Model {
             field: None,
             reason,
         };
-        let sum = self.content_checksum();
-        let f = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
-        let mut w = std::io::BufWriter::new(f);
-        serde_json::to_writer(&mut w, &self.stored(Some(&sum))).map_err(|e| err(e.to_string()))?;
         use std::io::Write;
-        w.flush().map_err(|e| err(e.to_string()))
+        let f = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+        // One pass: the canonical serialisation (without `checksum`) is hashed as it is
+        // written; its closing `}` is held back and the trailer written in its place.
+        let mut w = HashTee {
+            hash: Sha256::new(),
+            out: std::io::BufWriter::new(f),
+            held: None,
+        };
+        serde_json::to_writer(&mut w, &self.stored(None)).map_err(|e| err(e.to_string()))?;
+        if w.held != Some(b'}') {
+            return Err(err("the serialisation does not end with '}'".into()));
+        }
+        let sum: String = w
+            .hash
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        let mut out = w.out;
+        out.write_all(TRAILER_HEAD)
+            .and_then(|()| out.write_all(sum.as_bytes()))
+            .and_then(|()| out.write_all(b"\"}"))
+            .and_then(|()| out.flush())
+            .map_err(|e| err(e.to_string()))?;
+        // A model not yet asked for its checksum now holds the one just written.
+        let _ = self.checksum.set(sum);
+        Ok(())
     }
 
     /// Reads a model, checking its format tag and version (see [`MODEL_VERSION`]).

@@ -84,6 +84,7 @@ pub use error::IoError;
 pub use generic::ColumnMap;
 
 use limits::{QuirkLog, check_rate, clip};
+use rayon::prelude::*;
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
@@ -665,6 +666,7 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
     let mut formats = BTreeSet::new();
     let mut ignored = Vec::new();
     let mut seen: HashMap<(usize, u64), PathBuf> = HashMap::new();
+    let mut picked: Vec<(&PathBuf, Format)> = Vec::new();
     for f in &files {
         let name = f
             .file_name()
@@ -698,13 +700,27 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Dataset, IoError> {
             }
             continue;
         };
-        let bytes = csv_input::read_bytes(f)?;
-        let mut rec = parse_as(format, f, &bytes, opts)?;
-        let key = (bytes.len(), hash_bytes(&bytes));
+        picked.push((f, format));
+    }
+    // The recordings are read and parsed in parallel (rayon), then taken in the walk's
+    // order: the same dataset, and the same first error, as one after the other.
+    let parsed: Vec<Result<(Recording, usize, u64), IoError>> = picked
+        .par_iter()
+        .map(|&(f, format)| {
+            let bytes = csv_input::read_bytes(f)?;
+            let rec = parse_as(format, f, &bytes, opts)?;
+            Ok((rec, bytes.len(), hash_bytes(&bytes)))
+        })
+        .collect();
+    for (&(f, format), r) in picked.iter().zip(parsed) {
+        let (mut rec, len, hash) = r?;
+        let key = (len, hash);
         if let Some(first) = seen.get(&key) {
-            let same = csv_input::read_bytes(first)
-                .map(|b| b == bytes)
-                .unwrap_or(false);
+            // Compared byte for byte (the hash only finds candidates).
+            let same = match (csv_input::read_bytes(first), csv_input::read_bytes(f)) {
+                (Ok(a), Ok(b)) => a == b,
+                _ => false,
+            };
             if same {
                 let q = Quirk {
                     kind: "duplicate_file".into(),

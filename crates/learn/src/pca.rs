@@ -305,6 +305,19 @@ impl Pca {
         assert_eq!(x.cols, self.dims(), "pca: column count differs from fit");
         let k = self.n_components();
         let mut out = Matrix::zeros(x.rows, k);
+        // Row by row with `transform_row_into` (the per-sample chain's own projection), so
+        // a batch row equals the streamed one bit for bit; with the `parallel` feature the
+        // rows are shared out over rayon's threads (same numbers whatever the thread count).
+        #[cfg(feature = "parallel")]
+        {
+            use rayon::prelude::*;
+            out.data
+                .par_chunks_exact_mut(k.max(1))
+                .zip(x.data.par_chunks_exact(x.cols.max(1)))
+                .with_min_len(1024)
+                .for_each(|(o, r)| self.transform_row_into(r, o));
+        }
+        #[cfg(not(feature = "parallel"))]
         for (r, o) in x.iter_rows().zip(out.data.chunks_exact_mut(k.max(1))) {
             self.transform_row_into(r, o);
         }
@@ -315,26 +328,51 @@ impl Pca {
 /// The scatter of rows about their centres, divided by `divisor`: the sum over the rows of
 /// `(r - m)(r - m)ᵀ` for each pair (row `r`, centre `m`), as a symmetric `d x d` matrix in
 /// row-major order. PCA passes one mean for every row (the sample covariance); LDA passes
-/// each row's class mean (the pooled within-class covariance). The upper triangle is
-/// accumulated row by row and mirrored, so both sum in the same order.
+/// each row's class mean (the pooled within-class covariance).
+///
+/// Every element of the upper triangle is the sum, in row order starting from 0, of the
+/// products `(r_i - m_i) * (r_j - m_j)` (a multiplication then an addition, no fused
+/// multiply-add), then mirrored: the same numbers whatever the blocking and the thread
+/// count. The rows are centred into blocks of [`SCATTER_BLOCK`]; each block updates the
+/// triangle in 4 x 8 register tiles, one row of tiles per task (rayon with the `parallel`
+/// feature). Written here rather than through a BLAS-like kernel (faer, nalgebra's gemm)
+/// because those reorder the sum and fuse the multiply-add, which changes the last bits of
+/// the covariance, hence of the PCA, hence possibly a KNN tie; measured on 113 428 x 92
+/// (8 channels): 0.35 s before (one rank-one update of the triangle per row) and about a
+/// quarter of that on one core with the tiles (see docs/PERFORMANCE.md).
 pub(crate) fn centred_scatter<'a>(
     d: usize,
     rows: impl Iterator<Item = (&'a [f64], &'a [f64])>,
     divisor: f64,
 ) -> Vec<f64> {
     let mut cov = vec![0.0; d * d];
-    let mut c = vec![0.0; d];
-    for (r, mean) in rows {
-        for ((ci, v), m) in c.iter_mut().zip(r).zip(mean) {
-            *ci = v - m;
-        }
-        for i in 0..d {
-            let ci = c[i];
-            let row = &mut cov[i * d..(i + 1) * d];
-            for j in i..d {
-                row[j] += ci * c[j];
+    if d == 0 {
+        return cov;
+    }
+    // Row stride of a block: `d` padded with zeros to whole tiles (8 columns).
+    let dp = d.div_ceil(TILE_J) * TILE_J;
+    let mut block = vec![0.0; SCATTER_BLOCK * dp];
+    let mut rows = rows.peekable();
+    while rows.peek().is_some() {
+        let mut n = 0;
+        for (dst, (r, mean)) in block.chunks_exact_mut(dp).zip(rows.by_ref()) {
+            for ((ci, v), m) in dst.iter_mut().zip(r).zip(mean) {
+                *ci = v - m;
             }
+            n += 1;
         }
+        let block = &block[..n * dp];
+        #[cfg(feature = "parallel")]
+        {
+            use rayon::prelude::*;
+            cov.par_chunks_mut(TILE_I * d)
+                .enumerate()
+                .for_each(|(t, out)| scatter_tile_row(d, dp, block, t * TILE_I, out));
+        }
+        #[cfg(not(feature = "parallel"))]
+        cov.chunks_mut(TILE_I * d)
+            .enumerate()
+            .for_each(|(t, out)| scatter_tile_row(d, dp, block, t * TILE_I, out));
     }
     for i in 0..d {
         for j in i..d {
@@ -344,4 +382,103 @@ pub(crate) fn centred_scatter<'a>(
         }
     }
     cov
+}
+
+/// Rows per block of [`centred_scatter`].
+const SCATTER_BLOCK: usize = 512;
+/// Rows (`i`) and columns (`j`) of a register tile of [`centred_scatter`].
+const TILE_I: usize = 4;
+const TILE_J: usize = 8;
+
+/// Adds one block's products to the rows `i0..` of the upper triangle held in `out` (up to
+/// [`TILE_I`] rows of `d`), columns `j >= i`, in the block's row order.
+fn scatter_tile_row(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f64]) {
+    let ni = out.len() / d;
+    let mut j0 = i0 / TILE_J * TILE_J;
+    while j0 < d {
+        let mut acc = [[0.0f64; TILE_J]; TILE_I];
+        for (a, acc_a) in acc.iter_mut().enumerate().take(ni) {
+            for (b, v) in acc_a.iter_mut().enumerate() {
+                let j = j0 + b;
+                if j < d {
+                    *v = out[a * d + j];
+                }
+            }
+        }
+        // `i0 + TILE_I <= dp` and `j0 + TILE_J <= dp`: `i0` is a multiple of 4 below `d`,
+        // `j0` one of 8, and `dp` a multiple of 8 at least `d`.
+        for row in block.chunks_exact(dp) {
+            let ci = &row[i0..i0 + TILE_I];
+            let cj = &row[j0..j0 + TILE_J];
+            for (acc_a, &c) in acc.iter_mut().zip(ci) {
+                for (v, x) in acc_a.iter_mut().zip(cj) {
+                    *v += c * x;
+                }
+            }
+        }
+        for (a, acc_a) in acc.iter().enumerate().take(ni) {
+            for (b, v) in acc_a.iter().enumerate() {
+                let j = j0 + b;
+                if j < d && j >= i0 + a {
+                    out[a * d + j] = *v;
+                }
+            }
+        }
+        j0 += TILE_J;
+    }
+}
+
+#[cfg(test)]
+mod scatter_tests {
+    use super::centred_scatter;
+
+    /// The scatter as it was computed before the tiles: one rank-one update of the upper
+    /// triangle per row, in row order, then mirrored.
+    fn by_rows(d: usize, x: &[f64], mean: &[f64], divisor: f64) -> Vec<f64> {
+        let mut cov = vec![0.0; d * d];
+        for r in x.chunks_exact(d) {
+            let c: Vec<f64> = r.iter().zip(mean).map(|(v, m)| v - m).collect();
+            for i in 0..d {
+                for j in i..d {
+                    cov[i * d + j] += c[i] * c[j];
+                }
+            }
+        }
+        for i in 0..d {
+            for j in i..d {
+                let v = cov[i * d + j] / divisor;
+                cov[i * d + j] = v;
+                cov[j * d + i] = v;
+            }
+        }
+        cov
+    }
+
+    #[test]
+    fn tiled_scatter_equals_the_row_by_row_sum_bit_for_bit() {
+        // A cheap deterministic generator with values of mixed magnitude, so that a
+        // different summation order would show in the last bits.
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 10f64.powi((s % 7) as i32 - 3)
+        };
+        for (d, n) in [(1, 3), (3, 700), (8, 513), (9, 1025), (37, 1500), (92, 600)] {
+            let x: Vec<f64> = (0..d * n).map(|_| next()).collect();
+            let mean: Vec<f64> = (0..d).map(|_| next()).collect();
+            let rows = x.chunks_exact(d).map(|r| (r, &mean[..]));
+            let got = centred_scatter(d, rows, (n - 1) as f64);
+            let want = by_rows(d, &x, &mean, (n - 1) as f64);
+            assert_eq!(got.len(), want.len());
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    g.to_bits(),
+                    w.to_bits(),
+                    "d {d} n {n} element {k}: {g} vs {w}"
+                );
+            }
+        }
+    }
 }

@@ -11,6 +11,7 @@ use crate::config::ChainConfig;
 use crate::dataset::StudyData;
 use crate::error::{PipelineError, try_reserve};
 use crate::model::Task;
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 use wristemg_dsp::Normaliser;
 use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr};
@@ -129,6 +130,9 @@ pub fn rank(
 /// Features of the given instances (sorted by recording, then position) on `channels`,
 /// each recording's envelope divided by its subject's scales. Runs the shared
 /// [`FeatureStage`] over each involved recording's whole stream.
+///
+/// The recordings run in parallel (rayon), each into its own rows of the matrix; every row
+/// is computed exactly as on one thread, so the matrix does not depend on the thread count.
 pub fn features(
     cfg: &ChainConfig,
     data: &StudyData,
@@ -136,52 +140,97 @@ pub fn features(
     channels: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<Matrix, PipelineError> {
-    let k = channels.len();
     let norms = normalisers(scales, Some(channels))?;
     let mut rows: Vec<f64> = Vec::new();
-    let width = crate::chain::feature_spec(&cfg.features).len(k);
+    let width = crate::chain::feature_spec(&cfg.features).len(channels.len());
     try_reserve(&mut rows, idx.len().saturating_mul(width), || {
         format!(
             "the feature matrix ({} instances x {width} features)",
             idx.len()
         )
     })?;
-    let mut cols = 0;
-    let mut frame = vec![0.0; k];
-    let mut j = 0;
-    while j < idx.len() {
-        let prep_i = data.instances[idx[j]].prep;
-        let p = &data.preps[prep_i];
-        let sel = lookup(&norms, &p.subject)?;
-        let mut stage = FeatureStage::new(&cfg.features, sel.scales().to_vec())?;
-        cols = stage.len();
-        let mut next = j;
-        for pos in 0..p.len() {
-            if next >= idx.len() || data.instances[idx[next]].prep != prep_i {
-                break;
-            }
-            let row = p.envelope.row(pos);
-            for (f, &c) in frame.iter_mut().zip(channels) {
-                *f = row[c];
-            }
-            let full = stage.push(&frame);
-            while next < idx.len()
-                && data.instances[idx[next]].prep == prep_i
-                && data.instances[idx[next]].pos == pos
-            {
-                if !full {
-                    return Err(PipelineError::Data(format!(
-                        "instance at sample {pos} precedes a full window"
-                    )));
-                }
-                rows.extend_from_slice(stage.features());
-                next += 1;
-            }
-        }
-        if next == j {
-            return Err(PipelineError::Data("instances out of order".into()));
-        }
-        j = next;
+    if idx.is_empty() {
+        return Matrix::new(0, 0, rows).map_err(|e| PipelineError::learn("features", e));
     }
-    Matrix::new(idx.len(), cols, rows).map_err(|e| PipelineError::learn("features", e))
+    rows.resize(idx.len() * width, 0.0);
+    // Runs of instances of one recording at non-decreasing positions: one stream each.
+    let mut runs: Vec<&[usize]> = Vec::new();
+    let mut rest = idx;
+    while !rest.is_empty() {
+        let first = &data.instances[rest[0]];
+        let len = 1 + rest
+            .windows(2)
+            .take_while(|w| {
+                let (a, b) = (&data.instances[w[0]], &data.instances[w[1]]);
+                b.prep == first.prep && b.pos >= a.pos
+            })
+            .count();
+        let (run, tail) = rest.split_at(len);
+        runs.push(run);
+        rest = tail;
+    }
+    let mut outs: Vec<(&[usize], &mut [f64])> = Vec::with_capacity(runs.len());
+    let mut free = &mut rows[..];
+    for run in runs {
+        let (head, tail) = free.split_at_mut(run.len() * width);
+        outs.push((run, head));
+        free = tail;
+    }
+    let done: Vec<Result<(), PipelineError>> = outs
+        .into_par_iter()
+        .map(|(run, out)| stream_features(cfg, data, run, channels, &norms, width, out))
+        .collect();
+    done.into_iter().collect::<Result<(), _>>()?;
+    Matrix::new(idx.len(), width, rows).map_err(|e| PipelineError::learn("features", e))
+}
+
+/// The features of one run of [`features`]: instances of one recording at non-decreasing
+/// positions, written row by row into `out` (`run.len() x width`).
+fn stream_features(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    run: &[usize],
+    channels: &[usize],
+    norms: &BTreeMap<&str, Normaliser>,
+    width: usize,
+    out: &mut [f64],
+) -> Result<(), PipelineError> {
+    let prep_i = data.instances[run[0]].prep;
+    let p = &data.preps[prep_i];
+    let sel = lookup(norms, &p.subject)?;
+    let mut stage = FeatureStage::new(&cfg.features, sel.scales().to_vec())?;
+    if stage.len() != width {
+        return Err(PipelineError::Data(format!(
+            "{} features per instance, the specification has {width}",
+            stage.len()
+        )));
+    }
+    let mut frame = vec![0.0; channels.len()];
+    let mut rows = out.chunks_exact_mut(width.max(1));
+    let mut next = 0;
+    for pos in 0..p.len() {
+        if next >= run.len() {
+            break;
+        }
+        let row = p.envelope.row(pos);
+        for (f, &c) in frame.iter_mut().zip(channels) {
+            *f = row[c];
+        }
+        let full = stage.push(&frame);
+        while next < run.len() && data.instances[run[next]].pos == pos {
+            if !full {
+                return Err(PipelineError::Data(format!(
+                    "instance at sample {pos} precedes a full window"
+                )));
+            }
+            if let Some(r) = rows.next() {
+                r.copy_from_slice(stage.features());
+            }
+            next += 1;
+        }
+    }
+    if next < run.len() {
+        return Err(PipelineError::Data("instances out of order".into()));
+    }
+    Ok(())
 }
