@@ -31,12 +31,6 @@
 //!   (reverse triangle inequality); its `f32` rounding is absorbed by shrinking `| |x_tail| -
 //!   |q_tail| |` by the same kind of bound before squaring.
 //!
-//! - a partial sum of the squares (the head, then each [`CHECK_DIMS`] more dimensions) is
-//!   at most the whole `f32` sum: adding a non-negative term never lowers a rounded sum
-//!   (rounding is monotone), so a block whose partial sums all exceed `T` holds no point
-//!   within `L`; the dimensions come in the PCA's order, largest variance first, so the
-//!   partial sums grow fastest at the start.
-//!
 //! `T = (sqrt(L (1 + 1e-9)) + E)^2 (1 + 4 (d + 8) u)` covers all of these with room to spare
 //! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
 //! training sets with coordinates beyond [`F32_SAFE`] (where squares could overflow `f32`)
@@ -55,10 +49,6 @@ pub(crate) const LANES: usize = 8;
 /// 9.0-11.7 us per query in 14 dimensions and 14.4 / - / 13.0-15.1 / 15.2 / 14.8-16.1 us in 34
 /// (the spread is run-to-run variation on a shared virtual machine).
 pub(crate) const HEAD_DIMS: usize = 4;
-
-/// Dimensions past the head added between two partial-sum tests: a block is dropped as
-/// soon as all eight partial sums exceed the threshold.
-pub(crate) const CHECK_DIMS: usize = 8;
 
 /// Largest coordinate magnitude the screen accepts: squares of differences of up to twice
 /// this stay far inside `f32` range even when summed over thousands of dimensions.
@@ -192,21 +182,7 @@ impl Screen {
                 if (acc + g * g).simd_gt(t).all() {
                     continue;
                 }
-                // The rest in chunks of CHECK_DIMS dimensions, the block skipped as soon as
-                // all eight partial sums exceed the threshold (exact: module docs).
-                let tail = &self.tail[b * tail_dims..(b + 1) * tail_dims];
-                let mut chunks = tail.chunks(CHECK_DIMS).zip(qtail.chunks(CHECK_DIMS));
-                let mut skip = false;
-                for (x, y) in &mut chunks {
-                    acc = lanes(acc, x, y);
-                    if acc.simd_gt(t).all() {
-                        skip = true;
-                        break;
-                    }
-                }
-                if skip {
-                    continue;
-                }
+                acc = lanes(acc, &self.tail[b * tail_dims..(b + 1) * tail_dims], qtail);
             }
             let mut mask = acc.simd_le(t).to_bitmask();
             while mask != 0 {
