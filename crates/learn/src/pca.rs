@@ -337,9 +337,10 @@ impl Pca {
 /// triangle in 4 x 8 register tiles, one row of tiles per task (rayon with the `parallel`
 /// feature). Written here rather than through a BLAS-like kernel (faer, nalgebra's gemm)
 /// because those reorder the sum and fuse the multiply-add, which changes the last bits of
-/// the covariance, hence of the PCA, hence possibly a KNN tie; measured on 113 428 x 92
-/// (8 channels): 0.35 s before (one rank-one update of the triangle per row) and about a
-/// quarter of that on one core with the tiles (see docs/PERFORMANCE.md).
+/// the covariance, hence of the PCA, hence possibly a KNN tie. Measured (perf, `wristemg
+/// train` on 113 428 x 92, 8 channels, one run each under load): 0.35 s of CPU before (one
+/// rank-one update of the triangle per row), 0.17 s in the tiles, shared by both cores
+/// (docs/PERFORMANCE.md).
 pub(crate) fn centred_scatter<'a>(
     d: usize,
     rows: impl Iterator<Item = (&'a [f64], &'a [f64])>,
