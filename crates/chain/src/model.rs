@@ -580,7 +580,8 @@ impl std::io::Write for HashWriter {
 }
 
 impl Model {
-    /// A model from its parts (the checksum is computed here).
+    /// A model from its parts (the checksum is computed when first asked for, or by
+    /// [`Model::save`]).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         task: Task,
