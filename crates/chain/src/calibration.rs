@@ -519,7 +519,8 @@ mod tests {
     #[test]
     fn every_corrupted_adaptation_field_is_refused_by_name() {
         let c = with_adaptation();
-        let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+        type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+        let cases: Vec<(&str, Edit)> = vec![
             (
                 "adaptation.model_checksum",
                 Box::new(|v| v["adaptation"]["model_checksum"] = "xyz".into()),

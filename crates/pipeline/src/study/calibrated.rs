@@ -126,7 +126,7 @@ impl UserCalibration {
     }
 }
 
-pub(crate) fn subject_of<'a>(data: &'a StudyData, i: usize) -> &'a str {
+pub(crate) fn subject_of(data: &StudyData, i: usize) -> &str {
     &data.preps[data.instances[i].prep].subject
 }
 
@@ -549,6 +549,7 @@ fn adapted(
 
 /// One calibrated fold on one channel set: the classes predicted for `fc.test`, the PCA
 /// components kept and the adaptation weight used.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn fit_predict(
     cfg: &ChainConfig,
     data: &StudyData,
