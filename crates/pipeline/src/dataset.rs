@@ -411,7 +411,7 @@ impl StudyData {
     ///
     /// With a rest level (`preprocess.rest_percentile` above 0) the vector holds 2 values
     /// per channel: first each channel's scale, the distance from its rest level to its
-    /// `norm_percentile`, then each channel's rest level ([`calibrate_columns`]).
+    /// `norm_percentile`, then each channel's rest level (`calibrate_columns`).
     pub fn scales(
         &self,
         cfg: &ChainConfig,

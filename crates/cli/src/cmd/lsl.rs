@@ -6,7 +6,7 @@
 //! [`NO_LSL`], which names the rebuild command.
 //!
 //! The outlets never hold up the engine or the recorder: each is a
-//! [`wristemg_lsl::OutletWorker`] (a thread of its own behind a bounded queue; a full queue
+//! `wristemg_lsl::OutletWorker` (a thread of its own behind a bounded queue; a full queue
 //! drops the sample and counts it). Their counts are printed on stderr at the end.
 
 #[cfg(feature = "lsl")]

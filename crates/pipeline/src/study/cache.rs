@@ -19,7 +19,7 @@ use wristemg_learn::Matrix;
 /// so multiplying the cached values by the inverse scale (or its square) gives the features
 /// of the normalised envelope up to rounding (checked against [`features`] in the tests).
 /// The spatial features mix channels and are recomputed from the envelope at the instance,
-/// normalised by [`Normaliser`], with the features crate's own code. Training a model
+/// normalised by [`wristemg_dsp::Normaliser`], with the features crate's own code. Training a model
 /// ([`crate::train()`]) always uses [`features`], the shared streaming path.
 #[derive(Debug, Clone)]
 pub struct FeatureCache {
