@@ -154,15 +154,7 @@ impl Lda {
             field: field.into(),
             reason,
         };
-        if self.dims == 0 {
-            return Err(bad("dims", "0 dimensions".into()));
-        }
-        if self.classes.is_empty() || self.classes.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(bad(
-                "classes",
-                "expected a non-empty list of distinct class codes in increasing order".into(),
-            ));
-        }
+        check_dims_and_classes(self.dims, &self.classes)?;
         let nc = self.classes.len();
         if self.weights.len() != nc.saturating_mul(self.dims) {
             return Err(bad(
@@ -266,15 +258,7 @@ impl LdaStats {
             field: field.into(),
             reason,
         };
-        if self.dims == 0 {
-            return Err(bad("dims", "0 dimensions".into()));
-        }
-        if self.classes.is_empty() || self.classes.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(bad(
-                "classes",
-                "expected a non-empty list of distinct class codes in increasing order".into(),
-            ));
-        }
+        check_dims_and_classes(self.dims, &self.classes)?;
         let nc = self.classes.len();
         if self.counts.len() != nc {
             return Err(bad(
@@ -385,6 +369,25 @@ impl LdaStats {
         let sigma = DMatrix::from_row_slice(p, p, &self.covariance);
         self.discriminant(sigma, &means)
     }
+}
+
+/// The checks a stored LDA and its statistics share: at least one dimension, and a
+/// non-empty list of distinct class codes in increasing order.
+fn check_dims_and_classes(dims: usize, classes: &[u8]) -> Result<(), LearnError> {
+    let bad = |field: &str, reason: &str| LearnError::Invalid {
+        field: field.into(),
+        reason: reason.into(),
+    };
+    if dims == 0 {
+        return Err(bad("dims", "0 dimensions"));
+    }
+    if classes.is_empty() || classes.windows(2).any(|w| w[0] >= w[1]) {
+        return Err(bad(
+            "classes",
+            "expected a non-empty list of distinct class codes in increasing order",
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

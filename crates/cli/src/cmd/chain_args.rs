@@ -536,3 +536,26 @@ mod tests {
         }
     }
 }
+
+/// A short per-user calibration (`study --cv loso` and `train`; docs/PIPELINES.md, "New
+/// users").
+#[derive(Debug, Clone, clap::Args)]
+pub struct UserCalibrationArgs {
+    /// With a short per-user calibration: the first SECONDS of each recording of the user's
+    /// first cycle (one per gesture) calibrate the model. In `study --cv loso` the held-out
+    /// subject is calibrated so and tested on its other recordings; in `train` the model is
+    /// made for `wristemg calibrate` to adapt (GR with an LDA pipeline only).
+    #[arg(long, value_name = "SECONDS")]
+    pub calibration_s: Option<f64>,
+    /// What the calibration does, comma separated: `rotate` (armband rotation correction),
+    /// `align` (also align the training subjects' channels), `norm` (per-subject
+    /// re-normalisation of the features), `adapt` (LDA class means moved towards the user's,
+    /// weight chosen on the training subjects) or `adapt=W`; `none` keeps only the split.
+    #[arg(
+        long,
+        value_name = "STEPS",
+        default_value = "rotate,norm,adapt",
+        requires = "calibration_s"
+    )]
+    pub calibration_steps: String,
+}

@@ -34,22 +34,8 @@ pub struct Args {
     /// Also evaluate every channel subset (slow: 2^K - 1 subsets per fold).
     #[arg(long)]
     pub exhaustive: bool,
-    /// `loso` with a short per-user calibration: the first SECONDS of each recording of the
-    /// held-out subject's first cycle (one per gesture) calibrate the model, the test is its
-    /// other recordings (docs/PIPELINES.md, "New users"). Without it, plain `loso`.
-    #[arg(long, value_name = "SECONDS")]
-    pub calibration_s: Option<f64>,
-    /// What the calibration does, comma separated: `rotate` (armband rotation correction),
-    /// `align` (also align the training subjects' channels), `norm` (per-subject
-    /// re-normalisation of the features), `adapt` (LDA class means moved towards the user's,
-    /// weight chosen on the training subjects) or `adapt=W`; `none` keeps only the split.
-    #[arg(
-        long,
-        value_name = "STEPS",
-        default_value = "rotate,norm,adapt",
-        requires = "calibration_s"
-    )]
-    pub calibration_steps: String,
+    #[command(flatten)]
+    pub calibration: super::chain_args::UserCalibrationArgs,
     /// Seed of the shuffled folds.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -99,12 +85,12 @@ pub fn run(args: Args) -> Result<()> {
     let bar = super::progress::Bar::new(args.quiet);
     for name in &args.cv {
         let mut scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
-        if let Some(secs) = args.calibration_s {
+        if let Some(secs) = args.calibration.calibration_s {
             if scheme.name != SchemeName::Loso {
                 anyhow::bail!("--calibration-s is for --cv loso, not {name}");
             }
             scheme.calibration = Some(
-                UserCalibration::parse(secs, &args.calibration_steps)
+                UserCalibration::parse(secs, &args.calibration.calibration_steps)
                     .context("--calibration-s / --calibration-steps")?,
             );
         }

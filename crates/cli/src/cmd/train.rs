@@ -24,19 +24,8 @@ pub struct Args {
     /// Cross-validation scheme whose metrics are stored in the model (`none` to skip).
     #[arg(long, default_value = "blocked5")]
     pub cv: String,
-    /// Train a model that a short per-user calibration adapts (`wristemg calibrate`):
-    /// the first SECONDS of each calibration recording, as `study --calibration-s`
-    /// (docs/PIPELINES.md, "New users"). GR with an LDA pipeline only.
-    #[arg(long, value_name = "SECONDS")]
-    pub calibration_s: Option<f64>,
-    /// What the calibration adapts, as `study --calibration-steps`.
-    #[arg(
-        long,
-        value_name = "STEPS",
-        default_value = "rotate,norm,adapt",
-        requires = "calibration_s"
-    )]
-    pub calibration_steps: String,
+    #[command(flatten)]
+    pub calibration: super::chain_args::UserCalibrationArgs,
     #[command(flatten)]
     pub quiet: super::progress::QuietArg,
     #[command(flatten)]
@@ -72,10 +61,13 @@ pub fn run(args: Args) -> Result<()> {
         data_path: args.data.display().to_string(),
     };
     let bar = super::progress::Bar::new(args.quiet);
-    let model = match args.calibration_s {
+    let model = match args.calibration.calibration_s {
         Some(secs) => {
-            let uc = wristemg_pipeline::UserCalibration::parse(secs, &args.calibration_steps)
-                .context("--calibration-s / --calibration-steps")?;
+            let uc = wristemg_pipeline::UserCalibration::parse(
+                secs,
+                &args.calibration.calibration_steps,
+            )
+            .context("--calibration-s / --calibration-steps")?;
             wristemg_pipeline::adapt::train_adaptable(&cfg, &ds, &sel, &opts, &uc, &bar)
         }
         None => wristemg_pipeline::train_with_progress(&cfg, &ds, &sel, &opts, &bar),
