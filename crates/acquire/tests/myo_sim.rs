@@ -211,8 +211,10 @@ fn dropped_notifications_are_missing_samples_and_counted() {
     // Every drop shows as a gap in the characteristic rotation: the driver has seen up to
     // notification 138, after 19 drops (the 20th, 139, is not yet noticed).
     assert_eq!(d.stats().suspected_lost, 19);
+    // The simulator dropped the same 19 before notification 138. (Whether it has already
+    // come to the 20th, 139, when it is stopped depends on the scheduler: not asserted.)
     let s = sim.stop();
-    assert_eq!(s.dropped.iter().take_while(|&&i| i < 140).count(), 20);
+    assert_eq!(s.dropped.iter().take_while(|&&i| i < 138).count(), 19);
 }
 
 #[test]
