@@ -294,8 +294,6 @@ pub enum NormSource {
     Mvc,
     /// The training part of each fold only.
     Train,
-    /// Each recording by itself (as the reference does for the grip-force set).
-    Recording,
     /// No normalisation (scale 1).
     None,
 }
