@@ -262,6 +262,8 @@ pub trait FrameSink {
 
 /// How often the outlet thread looks for new frames when its queue is empty.
 const IDLE: Duration = Duration::from_millis(2);
+/// How long closing an outlet waits for its thread to send what is queued.
+const CLOSE_WAIT: Duration = Duration::from_secs(2);
 
 /// An outlet on a thread of its own, fed through a bounded queue (see the crate docs).
 #[derive(Debug)]
@@ -392,15 +394,30 @@ impl OutletWorker {
 
     fn finish(&mut self) -> Result<(), LslError> {
         self.stop.store(true, Ordering::Relaxed);
-        match self.thread.take() {
-            Some(h) => h.join().unwrap_or_else(|_| {
-                Err(LslError::Outlet {
-                    stream: self.name.clone(),
-                    message: "its thread panicked".into(),
-                })
-            }),
-            None => Ok(()),
+        let Some(h) = self.thread.take() else {
+            return Ok(());
+        };
+        // Bounded: an outlet stuck inside liblsl must not hold up the end of a run (the
+        // source thread closes its outlets before it reports the end to the engine). A
+        // thread still busy at the deadline is left behind and reported.
+        let deadline = std::time::Instant::now() + CLOSE_WAIT;
+        while !h.is_finished() && std::time::Instant::now() < deadline {
+            std::thread::sleep(IDLE);
         }
+        if !h.is_finished() {
+            return Err(LslError::Outlet {
+                stream: self.name.clone(),
+                message: format!(
+                    "its thread did not finish sending within {CLOSE_WAIT:?}; left behind"
+                ),
+            });
+        }
+        h.join().unwrap_or_else(|_| {
+            Err(LslError::Outlet {
+                stream: self.name.clone(),
+                message: "its thread panicked".into(),
+            })
+        })
     }
 }
 
@@ -460,6 +477,31 @@ mod tests {
         assert!(t.elapsed() < Duration::from_millis(40), "push waited");
         assert!(accepted <= 6, "{accepted}");
         assert_eq!(w.dropped(), 100 - accepted as u64);
+    }
+
+    /// A sink that blocks in `send` until its sender is dropped.
+    struct Stuck(std::sync::mpsc::Receiver<()>);
+    impl FrameSink for Stuck {
+        fn send(&mut self, _: &Frame) -> Result<(), LslError> {
+            let _ = self.0.recv();
+            Err(LslError::Invalid("released".into()))
+        }
+    }
+
+    #[test]
+    fn closing_a_stuck_outlet_returns_within_its_bound_with_an_error() {
+        let (release, rx) = std::sync::mpsc::channel::<()>();
+        let mut w = OutletWorker::spawn("stuck", 8, move || Ok(Stuck(rx))).unwrap();
+        w.push(0.0, &[1.0]);
+        let t = std::time::Instant::now();
+        let (sent, _, r) = w.close_counted();
+        let waited = t.elapsed();
+        assert!(waited >= CLOSE_WAIT, "{waited:?}");
+        assert!(waited < CLOSE_WAIT + Duration::from_secs(3), "{waited:?}");
+        assert_eq!(sent, 0);
+        let e = r.unwrap_err().to_string();
+        assert!(e.contains("stuck") && e.contains("left behind"), "{e}");
+        drop(release);
     }
 
     struct Failing;
