@@ -299,6 +299,18 @@ impl Default for MyoConfig {
     }
 }
 
+impl MyoConfig {
+    /// The defaults for an armband worn on `hand`, stamped with a session's `clock` (what the
+    /// command line's `record --myo` and `run --source myo:` both open).
+    pub fn worn(hand: Hand, clock: AcqClock) -> Self {
+        MyoConfig {
+            hand,
+            clock,
+            ..MyoConfig::default()
+        }
+    }
+}
+
 /// What the driver counted.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MyoStats {

@@ -46,8 +46,12 @@ struct Got {
     samples: Vec<[i8; 8]>,
     arrivals: Vec<f64>,
     events: Vec<DeviceEvent>,
+    /// When each of `events` was read.
+    events_at: Vec<Instant>,
     imu: Vec<Imu>,
     error: Option<AcquireError>,
+    /// When the error was read.
+    error_at: Option<Instant>,
 }
 
 /// Reads events until `want` samples arrived, an error, or `limit` passed.
@@ -62,10 +66,14 @@ fn collect(d: &mut MyoDriver, want: usize, limit: Duration) -> Got {
                 g.samples.extend(b.samples);
             }
             Ok(Some(DeviceEvent::Imu(i))) => g.imu.push(i),
-            Ok(Some(e)) => g.events.push(e),
+            Ok(Some(e)) => {
+                g.events.push(e);
+                g.events_at.push(Instant::now());
+            }
             Ok(None) => {}
             Err(e) => {
                 g.error = Some(e);
+                g.error_at = Some(Instant::now());
                 break;
             }
         }
@@ -374,10 +382,22 @@ fn an_unplugged_dongle_is_a_disconnect_then_a_bounded_failure() {
     };
     let sim = SimBled112::start(fast(emg.clone(), faults)).unwrap();
     let mut d = MyoDriver::open(sim.path(), quick_cfg()).unwrap();
-    let t0 = Instant::now();
     let g = collect(&mut d, 1000, Duration::from_secs(15));
-    assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
     assert!(g.samples == emg[..60]);
+    // Bounded: with the port gone each attempt fails at the reopen, so the two attempts cost
+    // one 50 ms pause. Timed from the disconnect (not from the open, which also streams the
+    // first 60 samples and waits on a loaded machine's scheduler), with a wide margin.
+    let (Some(lost_at), Some(failed_at)) = (g.events_at.last(), g.error_at) else {
+        panic!(
+            "a disconnect and then an error: {:?} {:?}",
+            g.events, g.error
+        );
+    };
+    let took = failed_at.duration_since(*lost_at);
+    assert!(
+        took < Duration::from_secs(3),
+        "{took:?} from the disconnect to the failure"
+    );
     assert!(
         matches!(g.events.last(), Some(DeviceEvent::Disconnected { reason, .. }) if reason.contains("port closed")),
         "{:?}",

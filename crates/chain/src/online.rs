@@ -188,6 +188,24 @@ pub struct Estimate {
 }
 
 impl Estimate {
+    /// The force head's raw output `y` through the output low-pass (when the model has one);
+    /// a non-finite value in or out is an output fault.
+    fn with_force(mut self, y: f64, filter: &mut Option<SosFilter>) -> Self {
+        if !y.is_finite() {
+            return self.faulted(ChainFault::Output);
+        }
+        let out = match filter {
+            Some(f) => f.process(y),
+            None => y,
+        };
+        if !out.is_finite() {
+            return self.faulted(ChainFault::Output);
+        }
+        self.force_raw = Some(y);
+        self.force = Some(out);
+        self
+    }
+
     fn faulted(mut self, fault: ChainFault) -> Self {
         self.fault = Some(fault);
         self.class = None;
@@ -437,24 +455,11 @@ impl OnlineChain {
                 }
                 _ => return est.faulted(ChainFault::Output),
             },
-            (head @ (ModelHead::Fe { .. } | ModelHead::Ridge { .. }), HeadState::Fe { filter }) => {
-                let y = match head {
-                    ModelHead::Fe { tree } => tree.predict_one(&self.p),
-                    ModelHead::Ridge { ridge } => ridge.predict_one(&self.p),
-                    _ => f64::NAN,
-                };
-                if !y.is_finite() {
-                    return est.faulted(ChainFault::Output);
-                }
-                let out = match filter {
-                    Some(f) => f.process(y),
-                    None => y,
-                };
-                if !out.is_finite() {
-                    return est.faulted(ChainFault::Output);
-                }
-                est.force_raw = Some(y);
-                est.force = Some(out);
+            (ModelHead::Fe { tree }, HeadState::Fe { filter }) => {
+                return est.with_force(tree.predict_one(&self.p), filter);
+            }
+            (ModelHead::Ridge { ridge }, HeadState::Fe { filter }) => {
+                return est.with_force(ridge.predict_one(&self.p), filter);
             }
             // The head state is built from the model's head, so this cannot happen; if it
             // did, it is a fault, not a panic.

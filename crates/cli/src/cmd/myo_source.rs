@@ -50,12 +50,7 @@ impl MyoSource {
         let mut drivers = Vec::with_capacity(ports.len());
         let mut names = Vec::with_capacity(ports.len());
         for p in ports {
-            let cfg = MyoConfig {
-                hand: p.hand,
-                clock,
-                ..MyoConfig::default()
-            };
-            let d = MyoDriver::open(&p.port, cfg)
+            let d = MyoDriver::open(&p.port, MyoConfig::worn(p.hand, clock))
                 .map_err(|e| anyhow::anyhow!("myo armband on {}: {e}", p.port))?;
             names.push(d.id().to_string());
             drivers.push(d);

@@ -101,12 +101,7 @@ pub struct Args {
 /// samples with the session's `clock`: scan for the first armband advertising the Myo
 /// service, raw 200 Hz EMG, never sleep, reconnect on a lost link (the gap is marked).
 pub fn open_myo(port: &str, hand: Hand, clock: AcqClock) -> Result<Box<dyn Device>> {
-    let cfg = MyoConfig {
-        hand,
-        clock,
-        ..MyoConfig::default()
-    };
-    let d = MyoDriver::open(port, cfg)
+    let d = MyoDriver::open(port, MyoConfig::worn(hand, clock))
         .with_context(|| format!("--myo {port}: connecting to the Myo Armband ({hand} forearm)"))?;
     Ok(Box::new(d))
 }
