@@ -179,6 +179,12 @@ pub trait Device: Send {
     /// The next event, waiting at most `timeout`; `Ok(None)` if nothing arrived in time.
     fn next_event(&mut self, timeout: Duration) -> Result<Option<DeviceEvent>, AcquireError>;
 
+    /// True when the device sends [`DeviceEvent::Imu`] events (a recording then gets IMU
+    /// columns); false by default.
+    fn streams_imu(&self) -> bool {
+        false
+    }
+
     /// A short vibration as a cue to the wearer (no-op for devices without a motor).
     fn vibrate(&mut self, _kind: Vibration) -> Result<(), AcquireError> {
         Ok(())

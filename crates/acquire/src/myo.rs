@@ -172,6 +172,22 @@ pub struct Imu {
 }
 
 impl Imu {
+    /// Column names of [`Imu::values`] in a recording (the names the pilot logger's reader
+    /// gives its IMU columns too).
+    pub const COLUMNS: [&'static str; 10] = [
+        "quat_w", "quat_x", "quat_y", "quat_z", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y",
+        "gyro_z",
+    ];
+
+    /// Quaternion w, x, y, z, acceleration x, y, z (g), angular rate x, y, z (deg/s), in the
+    /// order of [`Imu::COLUMNS`].
+    pub fn values(&self) -> [f64; 10] {
+        let [qw, qx, qy, qz] = self.quat;
+        let [ax, ay, az] = self.accel_g;
+        let [gx, gy, gz] = self.gyro_dps;
+        [qw, qx, qy, qz, ax, ay, az, gx, gy, gz]
+    }
+
     /// From the 20-byte value; `None` for another length.
     pub fn decode(v: &[u8], arrival_s: f64) -> Option<Self> {
         if v.len() != gatt::IMU_VALUE_LEN {
@@ -991,6 +1007,10 @@ impl MyoDriver {
 impl Device for MyoDriver {
     fn id(&self) -> &DeviceId {
         &self.id
+    }
+
+    fn streams_imu(&self) -> bool {
+        self.cfg.imu
     }
 
     /// The next event. While the link is lost, each call makes one reconnection attempt,

@@ -303,4 +303,29 @@ fn record_through_the_simulated_dongle_keeps_the_armbands_samples() {
         assert_eq!(row(i), emg[(start + i) % emg.len()].to_vec(), "row {i}");
     }
     assert_eq!(r.meta.hand, Hand::Right);
+    // The IMU, which the driver turns on: the simulator's fixed reading (quaternion 1,0,0,0,
+    // acceleration 0,0,1 g, rate 1,-2,3 deg/s, devices.md §1.5 scales) on every row after the
+    // first reading, zeros (and a quirk counting them) only before it.
+    let imu = r
+        .imu
+        .as_ref()
+        .expect("IMU columns from a Myo streaming its IMU");
+    assert_eq!(imu.names[0], "quat_w");
+    assert_eq!(imu.names[9], "gyro_z");
+    let want = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, -2.0, 3.0];
+    let zeros = (0..r.len())
+        .take_while(|&i| imu.signals.row(i).iter().all(|&v| v == 0.0))
+        .count();
+    for i in zeros..r.len() {
+        assert_eq!(imu.signals.row(i), &want[..], "IMU of row {i}");
+    }
+    let missing = r.quirks.iter().find(|q| q.kind == "imu_missing");
+    match missing {
+        None => assert_eq!(zeros, 0),
+        Some(q) => assert!(
+            q.detail.starts_with(&format!("{zeros} samples")),
+            "{}",
+            q.detail
+        ),
+    }
 }

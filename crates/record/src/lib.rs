@@ -17,4 +17,4 @@ pub mod session;
 pub mod writer;
 
 pub use protocol::{Protocol, Step, Task};
-pub use session::{RowTap, Session, SessionConfig, SessionError, Written};
+pub use session::{IMU_STALE_S, RowTap, Session, SessionConfig, SessionError, Written};

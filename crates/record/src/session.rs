@@ -3,8 +3,9 @@
 //! [`Session::run`] fixes the protocol's schedule on the session clock, reads every device on
 //! its own thread (each `next_event` waits at most 100 ms), puts the EMG of each armband on
 //! its timeline ([`EmgTimeline`]), adds the force resampled at each EMG sample time
-//! ([`ForceTrack`]), labels each sample with the protocol step its time falls in, and writes it
-//! to the file of its task and forearm ([`IncrementalWriter`], synced every second). The
+//! ([`ForceTrack`]) and, for an armband that streams its IMU, the latest IMU reading at or
+//! before the sample's time, labels each sample with the protocol step its time falls in, and
+//! writes it to the file of its task and forearm ([`IncrementalWriter`], synced every second). The
 //! [`Guide`] shows the participant what to do; with `vibrate` each step's cue buzzes the
 //! armbands. The devices are plain `Box<dyn Device>`: simulators and drivers are alike here.
 
@@ -17,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
+use wristemg_acquire::myo::Imu;
 use wristemg_acquire::sim::emg::{Cue, Participant};
 use wristemg_acquire::{
     AcqClock, AcquireError, Device, DeviceEvent, MYO_CHANNELS, MYO_EMG_RATE_HZ, Vibration,
@@ -136,11 +138,50 @@ struct Open {
     start: f64,
     w: IncrementalWriter,
     held: usize,
+    /// Rows written before the armband's first IMU reading (IMU columns zero).
+    imu_missing: usize,
+    /// Rows whose IMU reading was older than [`IMU_STALE_S`].
+    imu_stale: usize,
 }
+
+/// An IMU reading older than this at a row's time (s, session clock) makes the row count as
+/// stale: 5 periods of the Myo's 50 Hz IMU stream (devices.md §1.5).
+pub const IMU_STALE_S: f64 = 0.1;
+
+/// Most IMU readings kept waiting for their rows; older ones are taken as passed.
+const IMU_QUEUE: usize = 4096;
+
+/// The IMU readings of an armband that streams them, and the one its rows hold.
+#[derive(Default)]
+struct ImuTrack {
+    pending: VecDeque<(f64, [f64; IMU_COLUMNS])>,
+    now: Option<(f64, [f64; IMU_COLUMNS])>,
+}
+
+impl ImuTrack {
+    fn push(&mut self, t_s: f64, v: [f64; IMU_COLUMNS]) {
+        if self.pending.len() >= IMU_QUEUE {
+            self.now = self.pending.pop_front();
+        }
+        self.pending.push_back((t_s, v));
+    }
+
+    /// The latest reading at or before `t_s` (and how old it is then).
+    fn at(&mut self, t_s: f64) -> Option<(f64, [f64; IMU_COLUMNS])> {
+        while self.pending.front().is_some_and(|&(t, _)| t <= t_s) {
+            self.now = self.pending.pop_front();
+        }
+        self.now.map(|(t, v)| (t_s - t, v))
+    }
+}
+
+/// IMU columns of a recording.
+const IMU_COLUMNS: usize = Imu::COLUMNS.len();
 
 struct Arm {
     hand: Hand,
     device: usize,
+    imu: Option<ImuTrack>,
     timeline: EmgTimeline,
     queue: VecDeque<TimedEmg>,
     open: Option<Open>,
@@ -261,7 +302,7 @@ impl Session {
         self
     }
 
-    fn header(&self, hand: Hand, task: &str, device_names: &str) -> wemg::Header {
+    fn header(&self, hand: Hand, task: &str, device_names: &str, imu: bool) -> wemg::Header {
         let meta = Meta {
             subject: self.cfg.subject.clone(),
             hand,
@@ -302,6 +343,23 @@ impl Session {
                 unit: "N".into(),
                 values: Vec::new(),
             }];
+        }
+        if imu {
+            rec.imu = Some(wristemg_core::Imu {
+                names: Imu::COLUMNS.iter().map(|c| c.to_string()).collect(),
+                signals: Signals::new(IMU_COLUMNS, vec![])
+                    .unwrap_or_else(|_| unreachable!("10 columns, no rows")),
+            });
+            rec.meta.extra.insert(
+                "imu".to_string(),
+                format!(
+                    "each row holds the armband's latest IMU reading (50 Hz) at or before its \
+                     time; quaternion (unit), acceleration (g), angular rate (deg/s); zeros \
+                     before the first reading (quirk imu_missing), readings older than {} s \
+                     counted (quirk imu_stale)",
+                    IMU_STALE_S
+                ),
+            );
         }
         rec.labels.gesture = Some(Vec::new());
         rec.labels.phase = Some(Vec::new());
@@ -345,6 +403,7 @@ impl Session {
             .map(|(i, d)| Arm {
                 hand: d.id().hand,
                 device: i,
+                imu: d.streams_imu().then(ImuTrack::default),
                 // Lateness in real time: a simulated session's clock runs `speed` times
                 // faster, and a hiccup of the machine must not read as lost notifications.
                 timeline: EmgTimeline::default()
@@ -363,7 +422,7 @@ impl Session {
                     .protocol
                     .tasks
                     .iter()
-                    .map(|t| self.header(a.hand, &t.name, &device_names))
+                    .map(|t| self.header(a.hand, &t.name, &device_names, a.imu.is_some()))
                     .collect()
             })
             .collect();
@@ -452,8 +511,15 @@ impl Session {
                                 force.push(&b);
                                 last_force = b.newtons.last().map(|&v| v as f64);
                             }
-                            // Not recorded (the .wemg files hold EMG and force).
-                            DeviceEvent::Imu(_) => {}
+                            DeviceEvent::Imu(i) => {
+                                if let Some(t) = arms
+                                    .iter_mut()
+                                    .find(|a| a.device == d)
+                                    .and_then(|a| a.imu.as_mut())
+                                {
+                                    t.push(i.arrival_s, i.values());
+                                }
+                            }
                             DeviceEvent::Battery(p) => {
                                 guide.note(&format!("{}: battery {p} %", names[d]));
                             }
@@ -581,23 +647,35 @@ impl Session {
                             start: schedule.task_start(slot.task),
                             w,
                             held: 0,
+                            imu_missing: 0,
+                            imu_stale: 0,
                         });
                     }
                     let Some(o) = a.open.as_mut() else {
                         continue;
                     };
-                    let mut row = [0.0f64; 2 + MYO_CHANNELS];
+                    let mut row = [0.0f64; 2 + MYO_CHANNELS + IMU_COLUMNS];
                     row[0] = s.t_s - o.start;
                     for c in 0..MYO_CHANNELS {
                         row[1 + c] = s.emg[c] as f64;
                     }
-                    let n = if let Some((v, held)) = f {
+                    let mut n = if let Some((v, held)) = f {
                         row[1 + MYO_CHANNELS] = v;
                         o.held += held as usize;
                         2 + MYO_CHANNELS
                     } else {
                         1 + MYO_CHANNELS
                     };
+                    if let Some(track) = a.imu.as_mut() {
+                        match track.at(s.t_s) {
+                            Some((age, v)) => {
+                                o.imu_stale += (age > IMU_STALE_S) as usize;
+                                row[n..n + IMU_COLUMNS].copy_from_slice(&v);
+                            }
+                            None => o.imu_missing += 1,
+                        }
+                        n += IMU_COLUMNS;
+                    }
                     for q in a.timeline.take_gaps() {
                         o.w.add_quirk(q);
                     }
@@ -690,6 +768,25 @@ fn close(
                 "{} samples without a force measurement around them: the last force value \
                  was held (0 N before the first)",
                 o.held
+            ),
+        });
+    }
+    if o.imu_missing > 0 {
+        o.w.add_quirk(Quirk {
+            kind: "imu_missing".into(),
+            detail: format!(
+                "{} samples before the armband's first IMU reading: their IMU columns are zero",
+                o.imu_missing
+            ),
+        });
+    }
+    if o.imu_stale > 0 {
+        o.w.add_quirk(Quirk {
+            kind: "imu_stale".into(),
+            detail: format!(
+                "{} samples hold an IMU reading older than {IMU_STALE_S} s (IMU notifications \
+                 lost or late)",
+                o.imu_stale
             ),
         });
     }

@@ -4,6 +4,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use wristemg_acquire::godirect::{GoDirect, GoDirectOptions};
+use wristemg_acquire::myo::Imu;
 use wristemg_acquire::sim::emg::{EmgFaults, Participant, SimEmg};
 use wristemg_acquire::sim::godirect::SimGoDirect;
 use wristemg_acquire::{AcqClock, AcquireError, Device, DeviceEvent, DeviceId, MYO_CHANNELS};
@@ -125,6 +126,10 @@ fn the_files_hold_the_streamed_samples_with_the_protocol_labels_and_the_force() 
     for (w, r) in written.iter().zip(&recs) {
         assert_eq!(r.len(), w.rows);
         assert!(r.quirks.is_empty(), "{:?}", r.quirks);
+        assert!(
+            r.imu.is_none(),
+            "an armband without an IMU stream gets no IMU columns"
+        );
         assert_eq!(r.meta.subject, "S9");
         assert_eq!(r.meta.hand, Hand::Right);
         for i in 0..r.len() {
@@ -258,4 +263,141 @@ fn notifications_lost_without_a_disconnect_leave_a_marked_gap() {
         .collect();
     assert_eq!(jumps.len(), 1, "{jumps:?}");
     assert!((jumps[0] - 1.0).abs() < 0.1, "{jumps:?}");
+}
+
+/// An armband that also streams its IMU: readings every 20 ms of the session clock from
+/// `from_s` on, none during `pause`, each numbered (acceleration x = number / 4).
+struct WithImu {
+    inner: Box<dyn Device>,
+    clock: AcqClock,
+    next_s: f64,
+    pause: (f64, f64),
+    number: u32,
+    queued: Option<DeviceEvent>,
+    sent: Arc<Mutex<Vec<SentImu>>>,
+}
+
+/// An IMU reading as sent: its time on the session clock and its values.
+type SentImu = (f64, [f64; 10]);
+
+impl Device for WithImu {
+    fn id(&self) -> &DeviceId {
+        self.inner.id()
+    }
+    fn streams_imu(&self) -> bool {
+        true
+    }
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<DeviceEvent>, AcquireError> {
+        if let Some(e) = self.queued.take() {
+            return Ok(Some(e));
+        }
+        let e = self.inner.next_event(timeout)?;
+        let now = self.clock.now_s();
+        if now < self.next_s {
+            return Ok(e);
+        }
+        self.next_s += 0.02;
+        if now >= self.pause.0 && now < self.pause.1 {
+            return Ok(e);
+        }
+        self.number += 1;
+        let k = self.number as f64;
+        let imu = Imu {
+            quat: [0.5, 0.5, -0.5, 0.5],
+            accel_g: [k / 4.0, 0.0, -1.0],
+            gyro_dps: [0.0, 1.5, k],
+            arrival_s: now,
+        };
+        self.sent.lock().unwrap().push((now, imu.values()));
+        self.queued = e;
+        Ok(Some(DeviceEvent::Imu(imu)))
+    }
+    fn stop(&mut self) -> Result<(), AcquireError> {
+        self.inner.stop()
+    }
+}
+
+#[test]
+fn an_armband_streaming_its_imu_gets_imu_columns_holding_the_latest_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = AcqClock::scaled(5.0);
+    let who = Participant::new();
+    let t = clock.now_s();
+    let sent = Arc::new(Mutex::new(Vec::new()));
+    let emg = WithImu {
+        inner: Box::new(SimEmg::new(clock, Hand::Left, who.clone(), 3)),
+        clock,
+        // The first reading 0.4 s into the first task (lead-in 0.5 s), then a 0.4 s pause.
+        next_s: t + 0.9,
+        pause: (t + 1.6, t + 2.0),
+        number: 0,
+        queued: None,
+        sent: sent.clone(),
+    };
+    let mut cfg = SessionConfig::new("S8", Protocol::from_toml(PROTOCOL).unwrap(), dir.path());
+    cfg.lead_in_s = 0.5;
+    let tapped = Arc::new(Mutex::new(Vec::new()));
+    let s = Session::new(cfg, clock, vec![Box::new(emg)], None)
+        .unwrap()
+        .with_participant(who)
+        .with_tap(Box::new(RowCopy(tapped.clone())));
+    let mut log = Vec::new();
+    let written = s.run(&mut LineGuide::new(&mut log)).unwrap();
+    let sent = sent.lock().unwrap().clone();
+    let tapped = tapped.lock().unwrap().clone();
+    assert_eq!(written.len(), 2);
+    let recs: Vec<_> = written
+        .iter()
+        .map(|w| wristemg_io::read_recording(&w.path, &Default::default()).unwrap())
+        .collect();
+    let (mut zeros, mut stale) = (vec![0usize; 2], vec![0usize; 2]);
+    let mut k = 0;
+    for (f, r) in recs.iter().enumerate() {
+        let imu = r.imu.as_ref().expect("IMU columns");
+        assert_eq!(imu.names, Imu::COLUMNS.map(String::from).to_vec());
+        assert_eq!(imu.signals.len(), r.len());
+        assert!(r.meta.extra["imu"].contains("latest IMU reading"));
+        for i in 0..r.len() {
+            let t_s = tapped[k].1;
+            k += 1;
+            let row = imu.signals.row(i);
+            if row.iter().all(|&v| v == 0.0) {
+                // Only before the first reading.
+                assert!(sent.is_empty() || t_s < sent[0].0 + 0.02, "zeros at {t_s}");
+                zeros[f] += 1;
+                continue;
+            }
+            // A reading that was sent, exactly, from at or before the row's time, and the
+            // latest one but possibly the one that arrived in the same 20 ms.
+            let n = (row[4] * 4.0) as usize;
+            assert!(n >= 1 && n <= sent.len(), "reading {n}");
+            let (at, values) = sent[n - 1];
+            assert_eq!(row, &values[..], "row {i} of file {f}");
+            assert!(at <= t_s, "a reading from {at} held at {t_s}");
+            let newer = sent[n..].iter().take_while(|s| s.0 <= t_s - 0.01).count();
+            assert_eq!(
+                newer, 0,
+                "row at {t_s} holds reading {n} but a newer one arrived"
+            );
+            stale[f] += (t_s - at > wristemg_record::IMU_STALE_S) as usize;
+        }
+    }
+    assert_eq!(k, tapped.len(), "every tapped row is in a file");
+    // About 0.4 s of rows before the first reading, about 0.3 s of stale rows in the pause.
+    assert!((60..=100).contains(&zeros[0]) && zeros[1] == 0, "{zeros:?}");
+    assert!((40..=80).contains(&stale[0]) && stale[1] == 0, "{stale:?}");
+    let quirk = |r: &wristemg_core::Recording, kind: &str| {
+        r.quirks
+            .iter()
+            .find(|q| q.kind == kind)
+            .map(|q| q.detail.clone())
+    };
+    let missing = quirk(&recs[0], "imu_missing").expect("imu_missing quirk");
+    assert!(
+        missing.starts_with(&format!("{} samples", zeros[0])),
+        "{missing}"
+    );
+    let old = quirk(&recs[0], "imu_stale").expect("imu_stale quirk");
+    assert!(old.starts_with(&format!("{} samples", stale[0])), "{old}");
+    assert!(recs[1].quirks.is_empty(), "{:?}", recs[1].quirks);
 }
