@@ -9,6 +9,14 @@
 //! constants with those of the channels it uses and records which calibration it carries in
 //! [`crate::Model::calibration`].
 //!
+//! The force pipelines (`preprocess.rest_percentile` above 0) also subtract a rest level per
+//! channel before the division. Their calibration files carry the wearer's rest levels
+//! ([`RestLevels`], the `rest_percentile` of each channel's envelope) beside the scales,
+//! which then hold each channel's distance from that rest level to its `norm_percentile`,
+//! exactly as [`crate::Fitted::offsets`] and [`crate::Fitted::scales`] do for the training
+//! subjects. Such a calibration names the checksum of the model it was computed for and
+//! applies to no other.
+//!
 //! File: JSON, `{"format":"wristemg-calibration","version":1, ...}` (fields of
 //! [`Calibration`]).
 
@@ -53,6 +61,70 @@ pub struct Calibration {
     /// written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptation: Option<UserAdaptation>,
+    /// For a model that subtracts a rest level (`preprocess.rest_percentile` above 0): the
+    /// wearer's rest level of every channel; `scales` then hold the distances from it to
+    /// the `norm_percentile`. Present exactly when `preprocess.rest_percentile` is above 0;
+    /// absent in every file written before, and then not written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest: Option<RestLevels>,
+}
+
+/// A wearer's rest levels for one trained force model (`wristemg calibrate --model` of a
+/// model with `preprocess.rest_percentile`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestLevels {
+    /// The checksum of the trained model they were computed for (they apply to no other).
+    pub model_checksum: String,
+    /// Seconds taken from the start of each calibration recording; absent: the whole
+    /// recordings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seconds: Option<f64>,
+    /// The `preprocess.rest_percentile` of each channel's envelope (envelope units),
+    /// channel 1 first, as many as `scales`.
+    pub levels: Vec<f64>,
+}
+
+/// Whether `s` is 64 lower-case hex digits (a SHA-256 as the model files write it).
+fn is_checksum(s: &str) -> bool {
+    s.len() == 64
+        && s.bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
+impl RestLevels {
+    /// Checks every field against the calibration's `scales` count; `Err((field, reason))`
+    /// with the field below `rest`.
+    pub fn check(&self, channels: usize) -> Result<(), (String, String)> {
+        let f = |name: &str| format!("rest.{name}");
+        if !is_checksum(&self.model_checksum) {
+            return Err((
+                f("model_checksum"),
+                "expected 64 lower-case hex digits".into(),
+            ));
+        }
+        if let Some(s) = self.seconds
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err((f("seconds"), format!("{s} is not a positive number")));
+        }
+        if self.levels.len() != channels {
+            return Err((
+                f("levels"),
+                format!(
+                    "{} values, expected one per channel ({channels}, as scales)",
+                    self.levels.len()
+                ),
+            ));
+        }
+        if let Some(i) = self.levels.iter().position(|v| !v.is_finite()) {
+            return Err((
+                f(&format!("levels[{i}]")),
+                format!("{} is not a finite number", self.levels[i]),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A wearer's adaptation of one trained model (`wristemg calibrate --model` of a model
@@ -111,12 +183,7 @@ impl UserAdaptation {
     /// Checks every field; `Err((field, reason))` with the field below `adaptation`.
     pub fn check(&self, input_channels: usize) -> Result<(), (String, String)> {
         let f = |name: &str| format!("adaptation.{name}");
-        if self.model_checksum.len() != 64
-            || !self
-                .model_checksum
-                .bytes()
-                .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
-        {
+        if !is_checksum(&self.model_checksum) {
             return Err((
                 f("model_checksum"),
                 "expected 64 lower-case hex digits".into(),
@@ -210,7 +277,7 @@ impl UserAdaptation {
     ) -> Result<AppliedAdaptation, String> {
         let Some(a) = model.fitted.adaptation.clone() else {
             return Err(format!(
-                "calibration {file} adapts a model trained with a calibration (wristemg train                  --calibration-s), {} carries none",
+                "calibration {file} adapts a model trained with a calibration (wristemg train --calibration-s), {} carries none",
                 model.name()
             ));
         };
@@ -226,7 +293,7 @@ impl UserAdaptation {
         }
         if self.model_checksum != model.checksum() {
             return Err(format!(
-                "calibration {file} was computed for the model with checksum {}, {} has {}:                  compute it with `wristemg calibrate --model` of this model",
+                "calibration {file} was computed for the model with checksum {}, {} has {}: compute it with `wristemg calibrate --model` of this model",
                 self.model_checksum,
                 model.name(),
                 model.checksum()
@@ -256,7 +323,7 @@ impl UserAdaptation {
                 })?;
                 model.fitted.standardiser = Standardiser::composed(&user, inner).map_err(|e| {
                     format!(
-                        "calibration {file}: field 'adaptation.feature_mean': {} features, the                          model has {} ({e})",
+                        "calibration {file}: field 'adaptation.feature_mean': {} features, the model has {} ({e})",
                         m.len(),
                         inner.dims()
                     )
@@ -266,12 +333,12 @@ impl UserAdaptation {
             (None, None, _) => false,
             (Some(_), _, _) => {
                 return Err(format!(
-                    "calibration {file} holds no feature statistics, the model needs them                      (it was trained on per-subject standardised features)"
+                    "calibration {file} holds no feature statistics, the model needs them (it was trained on per-subject standardised features)"
                 ));
             }
             (None, Some(_), _) => {
                 return Err(format!(
-                    "calibration {file} holds feature statistics, the model was trained                      without per-subject standardisation"
+                    "calibration {file} holds feature statistics, the model was trained without per-subject standardisation"
                 ));
             }
         };
@@ -304,6 +371,47 @@ impl UserAdaptation {
     }
 }
 
+impl RestLevels {
+    /// Replaces the scales and rest levels of the channels `model` uses with the wearer's
+    /// (`scales`: the calibration's distances, per input channel); returns the model's
+    /// rest levels before.
+    fn apply_to(&self, model: &mut Model, scales: &[f64], file: &str) -> Result<Vec<f64>, String> {
+        if model.config.preprocess.rest_percentile <= 0.0 {
+            return Err(format!(
+                "calibration {file} holds rest levels (field 'rest'), {} subtracts none",
+                model.name()
+            ));
+        }
+        if model.calibration.is_some() {
+            return Err(format!(
+                "{} carries a calibration already: apply calibration {file} to the trained model",
+                model.name()
+            ));
+        }
+        if self.model_checksum != model.checksum() {
+            return Err(format!(
+                "calibration {file}: field 'rest.model_checksum': computed for the model with \
+                 checksum {}, {} has {}: compute it with `wristemg calibrate --model` of this \
+                 model",
+                self.model_checksum,
+                model.name(),
+                model.checksum()
+            ));
+        }
+        let mut new_scales = Vec::with_capacity(model.fitted.channels.len());
+        let mut new_offsets = Vec::with_capacity(model.fitted.channels.len());
+        for &c in &model.fitted.channels {
+            let (Some(&s), Some(&o)) = (scales.get(c), self.levels.get(c)) else {
+                return Err(format!("calibration {file} has no channel {}", c + 1));
+            };
+            new_scales.push(s);
+            new_offsets.push(o);
+        }
+        model.fitted.scales = new_scales;
+        Ok(std::mem::replace(&mut model.fitted.offsets, new_offsets))
+    }
+}
+
 /// What a model records about the calibration applied to it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Applied {
@@ -315,6 +423,10 @@ pub struct Applied {
     pub subject: String,
     /// The model's constants before, per used channel.
     pub trained_scales: Vec<f64>,
+    /// The model's rest levels before, per used channel (models with a
+    /// `preprocess.rest_percentile` only; empty and not written otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trained_offsets: Vec<f64>,
     /// The per-user adaptation applied (channel shift, feature statistics, class means),
     /// if the calibration held one; absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -386,6 +498,53 @@ impl Calibration {
             a.check(c.scales.len())
                 .map_err(|(field, reason)| err(path, &field, reason))?;
         }
+        let rest_p = c.preprocess.rest_percentile;
+        if !(rest_p.is_finite() && rest_p >= 0.0 && rest_p < c.preprocess.norm_percentile) {
+            return Err(err(
+                path,
+                "preprocess.rest_percentile",
+                format!(
+                    "{rest_p}, expected 0 (no rest level) or a percentile below \
+                     preprocess.norm_percentile ({})",
+                    c.preprocess.norm_percentile
+                ),
+            ));
+        }
+        match (&c.rest, rest_p > 0.0) {
+            (Some(r), true) => {
+                r.check(c.scales.len())
+                    .map_err(|(field, reason)| err(path, &field, reason))?;
+                if c.adaptation.is_some() {
+                    return Err(err(
+                        path,
+                        "adaptation",
+                        "given beside rest levels: a calibration carries either an LDA \
+                         adaptation (gesture models) or rest levels (force models)"
+                            .into(),
+                    ));
+                }
+            }
+            (None, true) => {
+                return Err(err(
+                    path,
+                    "rest",
+                    format!(
+                        "missing: preprocess.rest_percentile is {rest_p}, so the file must \
+                         carry the wearer's rest levels"
+                    ),
+                ));
+            }
+            (Some(_), false) => {
+                return Err(err(
+                    path,
+                    "rest",
+                    "given, but preprocess.rest_percentile is 0 (the settings subtract no \
+                     rest level)"
+                        .into(),
+                ));
+            }
+            (None, false) => {}
+        }
         let sha: String = Sha256::digest(&bytes)
             .iter()
             .map(|b| format!("{b:02x}"))
@@ -416,25 +575,34 @@ impl Calibration {
                  (compute it with `wristemg calibrate --model` of this model)"
             ));
         }
-        if model.config.preprocess.rest_percentile > 0.0 {
-            // A calibration file holds the high percentile only; these models also need the
-            // wearer's rest level, which the file does not carry yet.
-            return Err(format!(
-                "calibration {file}: the model subtracts a rest level per channel \
-                 (preprocess.rest_percentile {}), which calibration files do not carry yet: \
-                 train on the wearer's own recordings instead",
-                model.config.preprocess.rest_percentile
-            ));
-        }
         // A model calibrated before keeps the constants it was trained with, not the
         // previous wearer's.
         let trained = match &model.calibration {
             Some(prev) => prev.trained_scales.clone(),
             None => model.fitted.scales.clone(),
         };
-        let adaptation = match &self.adaptation {
-            Some(a) => Some(a.apply_to(model, &self.scales, file)?),
-            None => {
+        let mut trained_offsets = Vec::new();
+        let adaptation = match (&self.adaptation, &self.rest) {
+            (Some(_), Some(_)) => {
+                return Err(format!(
+                    "calibration {file} holds both an adaptation and rest levels (field \
+                     'adaptation'): a calibration carries one or the other"
+                ));
+            }
+            (Some(a), None) => Some(a.apply_to(model, &self.scales, file)?),
+            (None, Some(r)) => {
+                trained_offsets = r.apply_to(model, &self.scales, file)?;
+                None
+            }
+            (None, None) if model.config.preprocess.rest_percentile > 0.0 => {
+                return Err(format!(
+                    "calibration {file}: field 'rest' missing: the model subtracts a rest \
+                     level per channel (preprocess.rest_percentile {}); compute the file \
+                     with `wristemg calibrate --model` of this model",
+                    model.config.preprocess.rest_percentile
+                ));
+            }
+            (None, None) => {
                 let mut new = Vec::with_capacity(trained.len());
                 for &c in &model.fitted.channels {
                     let Some(&s) = self.scales.get(c) else {
@@ -451,6 +619,7 @@ impl Calibration {
             sha256: sha256.to_string(),
             subject: self.subject.clone(),
             trained_scales: trained,
+            trained_offsets,
             adaptation,
         });
         model
@@ -492,6 +661,31 @@ mod tests {
                 ],
                 weight: 0.4,
             }),
+            rest: None,
+        }
+    }
+
+    /// A force model's calibration: rest levels beside the distances.
+    fn with_rest() -> Calibration {
+        let mut preprocess = PreprocessConfig {
+            rest_percentile: 5.0,
+            ..PreprocessConfig::default()
+        };
+        preprocess.norm_source = crate::NormSource::Train;
+        Calibration {
+            format: CALIBRATION_FORMAT.into(),
+            version: CALIBRATION_VERSION,
+            subject: "U".into(),
+            emg_unit: EmgUnit::default(),
+            preprocess,
+            scales: vec![3.0; 8],
+            sources: vec!["a.mat".into()],
+            adaptation: None,
+            rest: Some(RestLevels {
+                model_checksum: "0123456789abcdef".repeat(4),
+                seconds: Some(20.0),
+                levels: vec![0.5; 8],
+            }),
         }
     }
 
@@ -524,6 +718,96 @@ mod tests {
         let json = serde_json::to_string(&old).unwrap();
         assert!(!json.contains("adaptation"));
         assert_eq!(load_edited("old", &old, |_| {}).unwrap(), old);
+        assert!(!json.contains("\"rest"), "{json}");
+        // Rest levels round-trip, and without `seconds` none is written.
+        let mut r = with_rest();
+        assert_eq!(load_edited("rest", &r, |_| {}).unwrap(), r);
+        r.rest.as_mut().unwrap().seconds = None;
+        let json = serde_json::to_string(&r).unwrap();
+        assert!(!json.contains("seconds"), "{json}");
+        assert_eq!(load_edited("rest-whole", &r, |_| {}).unwrap(), r);
+    }
+
+    #[test]
+    fn every_corrupted_missing_or_inconsistent_rest_field_is_refused_by_name() {
+        let c = with_rest();
+        type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+        let cases: Vec<(&str, Edit)> = vec![
+            (
+                "rest.model_checksum",
+                Box::new(|v| v["rest"]["model_checksum"] = "ABC".into()),
+            ),
+            (
+                "rest.model_checksum",
+                Box::new(|v| {
+                    v["rest"].as_object_mut().unwrap().remove("model_checksum");
+                }),
+            ),
+            (
+                "rest.seconds",
+                Box::new(|v| v["rest"]["seconds"] = 0.0.into()),
+            ),
+            (
+                "rest.seconds",
+                Box::new(|v| v["rest"]["seconds"] = "long".into()),
+            ),
+            (
+                "rest.levels",
+                Box::new(|v| v["rest"]["levels"] = serde_json::json!([0.5, 0.5])),
+            ),
+            (
+                "rest.levels",
+                Box::new(|v| {
+                    v["rest"].as_object_mut().unwrap().remove("levels");
+                }),
+            ),
+            (
+                "rest.levels[2]",
+                Box::new(|v| v["rest"]["levels"][2] = "low".into()),
+            ),
+            ("rest", Box::new(|v| v["rest"]["extra"] = 1.into())),
+            // Inconsistent with the settings: levels missing for a rest percentile, or given
+            // without one.
+            (
+                "rest",
+                Box::new(|v| {
+                    v.as_object_mut().unwrap().remove("rest");
+                }),
+            ),
+            (
+                "rest",
+                Box::new(|v| {
+                    v["preprocess"]
+                        .as_object_mut()
+                        .unwrap()
+                        .remove("rest_percentile");
+                }),
+            ),
+            (
+                "preprocess.rest_percentile",
+                Box::new(|v| v["preprocess"]["rest_percentile"] = 99.0.into()),
+            ),
+            (
+                "preprocess.rest_percentile",
+                Box::new(|v| v["preprocess"]["rest_percentile"] = (-5.0).into()),
+            ),
+            ("scales[7]", Box::new(|v| v["scales"][7] = 0.0.into())),
+            (
+                "adaptation",
+                Box::new(|v| {
+                    v["adaptation"] =
+                        serde_json::to_value(with_adaptation().adaptation.unwrap()).unwrap()
+                }),
+            ),
+        ];
+        for (i, (field, edit)) in cases.iter().enumerate() {
+            let e = load_edited(&format!("badrest{i}"), &c, edit).unwrap_err();
+            assert!(
+                e.contains(&format!("field '{field}'")),
+                "case {i}: expected field '{field}', got: {e}"
+            );
+            assert!(e.contains("wristemg-calibration-"), "names the file: {e}");
+        }
     }
 
     #[test]

@@ -14,8 +14,13 @@
 //!   it into the calibration file, and [`wristemg_chain::calibration::Calibration::apply`]
 //!   rewrites the model's channels, standardiser and LDA with it, so the per-sample chain
 //!   runs unchanged.
+//! - [`wearer_constants`] computes a wearer's normalisation constants from calibration
+//!   recordings as training computes a subject's ([`crate::StudyData::scales`]): for the
+//!   force pipelines (`preprocess.rest_percentile` above 0) the rest level of each channel
+//!   and its distance to the high percentile. `wristemg calibrate` writes them;
+//!   [`predict_with_constants`] is the offline force estimate with them, the study's way.
 
-use crate::config::{Classifier, NormSource};
+use crate::config::{ChainConfig, Classifier, NormSource, PreprocessConfig};
 use crate::dataset::{Selection, StudyData};
 use crate::error::PipelineError;
 use crate::model::{Adaptation, Fitted, Model, ModelHead, Target, Task};
@@ -27,7 +32,7 @@ use crate::study::{self, FeatureCache};
 use crate::train::TrainOptions;
 use std::collections::BTreeMap;
 use wristemg_chain::calibration::{ClassMean, UserAdaptation};
-use wristemg_core::{Dataset, Gesture};
+use wristemg_core::{Dataset, Gesture, Recording};
 use wristemg_learn::Standardiser;
 
 fn ones(data: &StudyData) -> BTreeMap<String, Vec<f64>> {
@@ -385,4 +390,153 @@ pub fn predict_adapted(
             Ok((data.preps[inst.prep].index, inst.pos, c))
         })
         .collect()
+}
+
+/// A wearer's normalisation constants ([`wearer_constants`]), one per input channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WearerConstants {
+    /// What each channel is divided by: its `norm_percentile`, or with a rest level the
+    /// distance from the rest level to it; all 1 for settings without normalisation.
+    pub scales: Vec<f64>,
+    /// With a `rest_percentile` above 0: each channel's rest level (that percentile);
+    /// `None` otherwise.
+    pub rest: Option<Vec<f64>>,
+}
+
+/// The normalisation constants of a new wearer under the pre-processing `pre`, from the
+/// envelopes of `recs` (the chain's down-sampling and envelope, [`crate::prepare::prepare`]):
+/// the samples of the first `seconds` of each recording (all of it with `None`), pooled,
+/// and their percentiles taken as training takes a subject's (the same
+/// `calibrate_columns`). The recordings should span rest and the strongest effort the
+/// wearer will make, e.g. a grip recording's squeezes up to the maximum with the rest
+/// between them, or rest and MVC recordings.
+pub fn wearer_constants(
+    pre: &PreprocessConfig,
+    recs: &[Recording],
+    seconds: Option<f64>,
+) -> Result<WearerConstants, PipelineError> {
+    if let Some(s) = seconds
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(PipelineError::Setting {
+            name: "calibration seconds",
+            value: s.to_string(),
+            expected: "a positive number of seconds".into(),
+        });
+    }
+    let Some(first) = recs.first() else {
+        return Err(PipelineError::Data("no calibration recording".into()));
+    };
+    let k = first.channels();
+    let rest = pre.rest_percentile > 0.0;
+    if pre.norm_source == NormSource::None {
+        return Ok(WearerConstants {
+            scales: vec![1.0; k],
+            rest: rest.then(|| vec![0.0; k]),
+        });
+    }
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); k];
+    for (i, rec) in recs.iter().enumerate() {
+        if rec.channels() != k {
+            return Err(PipelineError::Data(format!(
+                "{} has {} channels, {} has {k}",
+                rec.meta.source.display(),
+                rec.channels(),
+                first.meta.source.display()
+            )));
+        }
+        let prep = crate::prepare::prepare(i, rec, pre)?;
+        let n = match seconds {
+            Some(s) => ((s * prep.rate_hz).floor() as usize).min(prep.len()),
+            None => prep.len(),
+        };
+        for row in prep.envelope.rows().take(n) {
+            for (col, &v) in cols.iter_mut().zip(row) {
+                col.push(v);
+            }
+        }
+    }
+    if cols[0].is_empty() {
+        return Err(PipelineError::Data(
+            "the calibration recordings hold no envelope sample".into(),
+        ));
+    }
+    let cfg = ChainConfig {
+        preprocess: pre.clone(),
+        ..ChainConfig::default()
+    };
+    let mut scales = crate::dataset::calibrate_columns(cols, &cfg, "the calibration recordings")?;
+    let levels = rest.then(|| scales.split_off(k));
+    Ok(WearerConstants {
+        scales,
+        rest: levels,
+    })
+}
+
+/// Offline force estimates of the force `model` (a rest-level pipeline with a ridge head,
+/// as trained) with a wearer's constants `wc` ([`wearer_constants`]), computed as the
+/// study computes a fold's predictions: the recordings of `ds` prepared, each channel's
+/// envelope mapped by the wearer's rest level and distance, the window features of every
+/// sample with a full window ([`steps::features`]), the model's standardiser, PCA and
+/// ridge. One `(recording index in ds, sample at the chain's rate, estimate before the
+/// output low-pass)` per sample. The real-time chain of the model with the calibration
+/// applied ([`wristemg_chain::calibration::Calibration::apply`]) gives the same estimates
+/// (tests/calibrated_force.rs).
+pub fn predict_with_constants(
+    model: &Model,
+    wc: &WearerConstants,
+    ds: &Dataset,
+) -> Result<Vec<(usize, usize, f64)>, PipelineError> {
+    let cfg = &model.config;
+    let Some(rest) = &wc.rest else {
+        return Err(PipelineError::Data(
+            "the wearer's constants hold no rest levels".into(),
+        ));
+    };
+    if !crate::steps::has_rest(cfg) {
+        return Err(PipelineError::Data(format!(
+            "{} subtracts no rest level (preprocess.rest_percentile 0)",
+            model.name()
+        )));
+    }
+    let ModelHead::Ridge { ridge } = &model.fitted.head else {
+        return Err(PipelineError::Data(format!(
+            "{} has no ridge head",
+            model.name()
+        )));
+    };
+    if wc.scales.len() != model.input_channels || rest.len() != model.input_channels {
+        return Err(PipelineError::Data(format!(
+            "{} scales and {} rest levels, {} takes {} channels",
+            wc.scales.len(),
+            rest.len(),
+            model.name(),
+            model.input_channels
+        )));
+    }
+    let data = StudyData::build(
+        ds,
+        cfg,
+        &Selection {
+            task: Some(Task::Fe),
+            instance_stride: Some(1),
+            ..Selection::default()
+        },
+    )?;
+    let both: Vec<f64> = wc.scales.iter().chain(rest).copied().collect();
+    let map: BTreeMap<String, Vec<f64>> = data
+        .subjects()
+        .into_iter()
+        .map(|s| (s, both.clone()))
+        .collect();
+    let all: Vec<usize> = (0..data.instances.len()).collect();
+    let mut x = crate::steps::features(cfg, &data, &all, &model.fitted.channels, &map)?;
+    model.fitted.standardiser.transform(&mut x);
+    let p = model.fitted.pca.transform(&x);
+    Ok(ridge
+        .predict(&p)
+        .into_iter()
+        .zip(&data.instances)
+        .map(|(f, inst)| (data.preps[inst.prep].index, inst.pos, f))
+        .collect())
 }

@@ -4,13 +4,18 @@
 //!
 //! The constants are computed as training computes them (`wristemg_pipeline` prepare: the
 //! chain's down-sampling and envelope, then the configured percentile of each channel's
-//! envelope over all the given recordings), with the pre-processing of `--model` (or the
-//! reference defaults).
+//! envelope over all the given recordings, or their first `--calibration-s` seconds), with
+//! the pre-processing of `--model` (or the reference defaults). For a force model that
+//! subtracts a rest level (`rest_mvc_ridge`, `rest_mvc_linear`) the file also carries each
+//! channel's rest level (its `rest_percentile`) and the model's checksum, and the scales
+//! are the distances from the rest levels to the high percentile.
 
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use wristemg_chain::ChainConfig;
-use wristemg_chain::calibration::{CALIBRATION_FORMAT, CALIBRATION_VERSION, Calibration};
+use wristemg_chain::calibration::{
+    CALIBRATION_FORMAT, CALIBRATION_VERSION, Calibration, RestLevels,
+};
 
 /// Arguments of `wristemg calibrate`.
 #[derive(clap::Args, Debug)]
@@ -34,9 +39,12 @@ pub struct Args {
     /// SHA-256 and the trained constants it replaced, so the file says what it carries.
     #[arg(long, value_name = "FILE", requires = "model")]
     pub model_out: Option<PathBuf>,
-    /// For a model trained with `--calibration-s`: the seconds taken from the start of each
-    /// recording (default: the model's). The recordings must hold labelled gestures (e.g.
-    /// the Myo data set's `classe_<i>.dat` files of one cycle, one per gesture).
+    /// Use only the first SECONDS of each recording (default: all of it; for a model trained
+    /// with `--calibration-s`, the model's seconds for its adaptation). For such a model the
+    /// recordings must hold labelled gestures (e.g. the Myo data set's `classe_<i>.dat`
+    /// files of one cycle, one per gesture); for a force model (`--pipeline best` of
+    /// `--task fe`) they must span rest and the wearer's strongest effort (e.g. the start of
+    /// a grip recording with its squeezes up to the maximum).
     #[arg(long, value_name = "SECONDS", requires = "model")]
     pub calibration_s: Option<f64>,
 }
@@ -68,7 +76,7 @@ pub fn run(args: Args) -> Result<()> {
         Some(m) => m.config.preprocess.clone(),
         None => ChainConfig::default().preprocess,
     };
-    let mut cols: Vec<Vec<f64>> = Vec::new();
+    let mut channels = None;
     let mut unit = None;
     let mut subject = args.subject.clone();
     let mut sources = Vec::new();
@@ -76,15 +84,14 @@ pub fn run(args: Args) -> Result<()> {
     for p in &args.recordings {
         let rec = wristemg_io::read_recording(p, &Default::default())
             .with_context(|| format!("reading {}", p.display()))?;
-        if cols.is_empty() {
-            cols = vec![Vec::new(); rec.channels()];
-        } else if cols.len() != rec.channels() {
-            bail!(
-                "{} has {} channels, the first recording {}",
+        match channels {
+            None => channels = Some(rec.channels()),
+            Some(c) if c != rec.channels() => bail!(
+                "{} has {} channels, the first recording {c}",
                 p.display(),
                 rec.channels(),
-                cols.len()
-            );
+            ),
+            _ => {}
         }
         match unit {
             None => unit = Some(rec.meta.emg_unit),
@@ -98,34 +105,32 @@ pub fn run(args: Args) -> Result<()> {
             _ => {}
         }
         subject.get_or_insert_with(|| rec.meta.subject.clone());
-        let prep = wristemg_pipeline::prepare::prepare(0, &rec, &pre)
-            .with_context(|| format!("preparing {}", p.display()))?;
-        for (c, col) in cols.iter_mut().enumerate() {
-            col.extend(prep.envelope.channel(c));
-        }
         sources.push(p.display().to_string());
         recordings.push(rec);
     }
-    let mut scales = Vec::with_capacity(cols.len());
-    // A model without normalisation (the raw-signal pipelines) keeps constants of one.
-    let normalises = pre.norm_source != wristemg_chain::NormSource::None;
-    for (c, mut col) in cols.into_iter().enumerate() {
-        if !normalises {
-            scales.push(1.0);
-            continue;
+    // The constants as training computes a subject's (a model without normalisation, the
+    // raw-signal pipelines, keeps constants of one); with a rest percentile (the force
+    // pipelines) also each channel's rest level.
+    let wc = wristemg_pipeline::adapt::wearer_constants(&pre, &recordings, args.calibration_s)
+        .with_context(|| format!("computing the constants from {}", sources.join(", ")))?;
+    let rest = match (&model, wc.rest) {
+        (Some(m), Some(levels)) => {
+            if m.calibration.is_some() {
+                bail!(
+                    "{} carries a calibration already: calibrate the trained model",
+                    m.name()
+                );
+            }
+            Some(RestLevels {
+                model_checksum: m.checksum().to_string(),
+                seconds: args.calibration_s,
+                levels,
+            })
         }
-        let s = wristemg_dsp::percentile_in_place(&mut col, pre.norm_percentile)
-            .with_context(|| format!("channel {}", c + 1))?;
-        if !(s.is_finite() && s > 0.0) {
-            bail!(
-                "channel {}: the {}th percentile of its envelope is {s}: the channel is flat or \
-                 disconnected; check the armband and record again",
-                c + 1,
-                pre.norm_percentile
-            );
-        }
-        scales.push(s);
-    }
+        (None, Some(_)) => bail!("a rest level needs --model (the calibration names its model)"),
+        (_, None) => None,
+    };
+    let scales = wc.scales;
     let adaptation = match &model {
         Some(m) if m.fitted.adaptation.is_some() => {
             let ds = wristemg_core::Dataset {
@@ -137,12 +142,7 @@ pub fn run(args: Args) -> Result<()> {
                     .context("adapting the model to the wearer")?,
             )
         }
-        _ => {
-            if args.calibration_s.is_some() {
-                bail!("--calibration-s: the model was trained without a calibration");
-            }
-            None
-        }
+        _ => None,
     };
     let cal = Calibration {
         format: CALIBRATION_FORMAT.into(),
@@ -153,6 +153,7 @@ pub fn run(args: Args) -> Result<()> {
         scales,
         sources,
         adaptation,
+        rest,
     };
     cal.save(&args.out).map_err(anyhow::Error::msg)?;
     outln!(
@@ -165,6 +166,20 @@ pub fn run(args: Args) -> Result<()> {
             .collect::<Vec<_>>()
             .join(" ")
     );
+    if let Some(r) = &cal.rest {
+        outln!(
+            "rest levels ({}th percentile{}): {}",
+            cal.preprocess.rest_percentile,
+            r.seconds.map_or(String::new(), |s| format!(
+                ", first {s} s of each recording"
+            )),
+            r.levels
+                .iter()
+                .map(|s| format!("{s:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
     if let Some(a) = &cal.adaptation {
         outln!(
             "adaptation: channel shift {}, {}, {} class means (weight {})",

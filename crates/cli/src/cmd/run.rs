@@ -36,7 +36,9 @@ pub struct Args {
     #[arg(long, value_name = "MODEL")]
     pub fe_model: Option<PathBuf>,
     /// A calibration file (from `wristemg calibrate`): its normalisation constants replace
-    /// the models' for a new wearer, without retraining.
+    /// the models' for a new wearer, without retraining (with the rest levels of a force
+    /// model, or the adaptation of a model trained with `--calibration-s`, when the file
+    /// was computed for that model).
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
     /// Where samples come from: `replay:FILE` (any recording wristemg reads), `stdin` (CSV
@@ -558,6 +560,18 @@ pub fn run(args: Args) -> Result<()> {
                 m.fitted.scales,
                 m.calibration.as_ref().map(|c| &c.trained_scales)
             );
+            if let Some(c) = m
+                .calibration
+                .as_ref()
+                .filter(|c| !c.trained_offsets.is_empty())
+            {
+                eprintln!(
+                    "wristemg run: the {} model's rest levels {:?} (trained {:?})",
+                    m.task.name(),
+                    m.fitted.offsets,
+                    c.trained_offsets
+                );
+            }
         }
     }
     let model_channels = gr.as_ref().or(fe.as_ref()).map_or(0, |m| m.input_channels);
