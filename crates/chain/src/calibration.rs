@@ -734,48 +734,51 @@ mod tests {
         type Edit = Box<dyn Fn(&mut serde_json::Value)>;
         let cases: Vec<(&str, Edit)> = vec![
             (
-                "rest.model_checksum",
+                "field 'rest.model_checksum'",
                 Box::new(|v| v["rest"]["model_checksum"] = "ABC".into()),
             ),
             (
-                "rest.model_checksum",
+                "field 'rest': missing field `model_checksum`",
                 Box::new(|v| {
                     v["rest"].as_object_mut().unwrap().remove("model_checksum");
                 }),
             ),
             (
-                "rest.seconds",
+                "field 'rest.seconds'",
                 Box::new(|v| v["rest"]["seconds"] = 0.0.into()),
             ),
             (
-                "rest.seconds",
+                "field 'rest.seconds'",
                 Box::new(|v| v["rest"]["seconds"] = "long".into()),
             ),
             (
-                "rest.levels",
+                "field 'rest.levels'",
                 Box::new(|v| v["rest"]["levels"] = serde_json::json!([0.5, 0.5])),
             ),
             (
-                "rest.levels",
+                "field 'rest': missing field `levels`",
                 Box::new(|v| {
                     v["rest"].as_object_mut().unwrap().remove("levels");
                 }),
             ),
             (
-                "rest.levels[2]",
+                "field 'rest.levels[2]'",
                 Box::new(|v| v["rest"]["levels"][2] = "low".into()),
             ),
-            ("rest", Box::new(|v| v["rest"]["extra"] = 1.into())),
+            (
+                "field 'rest': unknown field `extra`",
+                Box::new(|v| v["rest"]["extra"] = 1.into()),
+            ),
             // Inconsistent with the settings: levels missing for a rest percentile, or given
             // without one.
             (
-                "rest",
+                "field 'rest'",
                 Box::new(|v| {
                     v.as_object_mut().unwrap().remove("rest");
                 }),
             ),
             (
-                "rest",
+                "field 'rest'",
                 Box::new(|v| {
                     v["preprocess"]
                         .as_object_mut()
@@ -784,16 +787,19 @@ mod tests {
                 }),
             ),
             (
-                "preprocess.rest_percentile",
+                "field 'preprocess.rest_percentile'",
                 Box::new(|v| v["preprocess"]["rest_percentile"] = 99.0.into()),
             ),
             (
-                "preprocess.rest_percentile",
+                "field 'preprocess.rest_percentile'",
                 Box::new(|v| v["preprocess"]["rest_percentile"] = (-5.0).into()),
             ),
-            ("scales[7]", Box::new(|v| v["scales"][7] = 0.0.into())),
             (
-                "adaptation",
+                "field 'scales[7]'",
+                Box::new(|v| v["scales"][7] = 0.0.into()),
+            ),
+            (
+                "field 'adaptation'",
                 Box::new(|v| {
                     v["adaptation"] =
                         serde_json::to_value(with_adaptation().adaptation.unwrap()).unwrap()
@@ -802,10 +808,7 @@ mod tests {
         ];
         for (i, (field, edit)) in cases.iter().enumerate() {
             let e = load_edited(&format!("badrest{i}"), &c, edit).unwrap_err();
-            assert!(
-                e.contains(&format!("field '{field}'")),
-                "case {i}: expected field '{field}', got: {e}"
-            );
+            assert!(e.contains(field), "case {i}: expected {field}, got: {e}");
             assert!(e.contains("wristemg-calibration-"), "names the file: {e}");
         }
     }
