@@ -766,7 +766,7 @@ mod tests {
                 Box::new(|v| v["rest"]["levels"][2] = "low".into()),
             ),
             (
-                "field 'rest': unknown field `extra`",
+                "field 'rest.extra': unknown field `extra`",
                 Box::new(|v| v["rest"]["extra"] = 1.into()),
             ),
             // Inconsistent with the settings: levels missing for a rest percentile, or given
