@@ -326,3 +326,95 @@ fn exhaustive_best_subsets_are_in_the_csv_and_explained_once() {
     }
     assert_eq!(best[7].channels, "1 2 3 4 5 6 7 8");
 }
+
+/// The calibration file's documented fields (FORMATS.md), nothing else.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct CalibrationFile {
+    format: String,
+    version: u32,
+    subject: String,
+    emg_unit: String,
+    preprocess: serde_json::Value,
+    scales: Vec<f64>,
+    sources: Vec<String>,
+    adaptation: Option<serde_json::Value>,
+    rest: Option<RestLevelsFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct RestLevelsFile {
+    model_checksum: String,
+    seconds: Option<f64>,
+    levels: Vec<f64>,
+}
+
+#[test]
+fn calibration_files_read_back_typed_with_and_without_rest_levels() {
+    let dir = tempfile::tempdir().unwrap();
+    let grip = data_path("grip-force");
+    let fe = dir.path().join("fe.json");
+    ok(&[
+        "train",
+        "--task",
+        "fe",
+        s(&grip),
+        "--subjects",
+        "v2",
+        "--pipeline",
+        "best",
+        "--channels",
+        "1..8",
+        "--cv",
+        "none",
+        "--out",
+        s(&fe),
+    ]);
+    let m: ModelFile = serde_json::from_slice(&std::fs::read(&fe).unwrap()).unwrap();
+    let cal = dir.path().join("cal.json");
+    ok(&[
+        "calibrate",
+        "--model",
+        s(&fe),
+        "--calibration-s",
+        "20",
+        "--out",
+        s(&cal),
+        s(&grip.join("recording_force_v6.mat")),
+    ]);
+    let c: CalibrationFile = serde_json::from_slice(&std::fs::read(&cal).unwrap()).unwrap();
+    assert_eq!((c.format.as_str(), c.version), ("wristemg-calibration", 1));
+    assert_eq!(
+        (c.subject.as_str(), c.emg_unit.as_str()),
+        ("v6", "myo_counts")
+    );
+    assert_eq!(c.preprocess["rest_percentile"], 5.0);
+    assert!(c.adaptation.is_none());
+    let r = c
+        .rest
+        .expect("a force model's calibration carries rest levels");
+    assert_eq!(r.model_checksum, m.checksum);
+    assert_eq!(r.seconds, Some(20.0));
+    assert_eq!((r.levels.len(), c.scales.len()), (8, 8));
+    assert!(c.scales.iter().all(|&x| x > 0.0));
+    assert!(r.levels.iter().all(|&x| x.is_finite() && x >= 0.0));
+
+    // Without a model: the reference pre-processing, neither optional field written.
+    let plain = dir.path().join("plain.json");
+    ok(&[
+        "calibrate",
+        "--out",
+        s(&plain),
+        s(&grip.join("recording_force_v6.mat")),
+    ]);
+    let text = std::fs::read_to_string(&plain).unwrap();
+    assert!(
+        !text.contains("\"rest") && !text.contains("adaptation"),
+        "{text}"
+    );
+    let c: CalibrationFile = serde_json::from_str(&text).unwrap();
+    assert!(c.rest.is_none() && c.adaptation.is_none());
+}
