@@ -96,6 +96,7 @@ fn calibration(model: &Model, cal: &Dataset, dir: &std::path::Path) -> (Model, C
         scales: vec![1.0; model.input_channels],
         sources: vec![],
         adaptation: Some(ua),
+        rest: None,
     };
     let path = dir.join(format!(
         "cal{}.json",
