@@ -238,8 +238,15 @@ pub struct StudyData {
     pub channels: usize,
     /// Nominal rate of the recordings, Hz.
     pub rate_hz: f64,
-    /// The instance stride used.
+    /// The instance stride used (of the first recording, when they differ: see `strides`).
     pub stride: usize,
+    /// The instance stride of each prepared recording: the selection's, or by default 2
+    /// for the Myo data set's 200 Hz files and 1 for the others (which differ only when a
+    /// study merges two data sets, as the transfer scheme does).
+    pub strides: Vec<usize>,
+    /// The feature window, samples at the chain's rate (an instance at `pos` reads the
+    /// samples `pos + 1 - window ..= pos`).
+    pub window: usize,
 }
 
 fn is_mvc(task: &str) -> bool {
@@ -328,13 +335,18 @@ impl StudyData {
             mvc.entry(p.subject.to_string()).or_default().push(p);
         }
         let rate_hz = ds.recordings[use_idx[0]].rate_hz;
-        let stride = sel.instance_stride.unwrap_or_else(|| {
-            if ds.recordings[use_idx[0]].meta.format == "myo-dat" {
+        let default_stride = |p: &Prepared| {
+            if ds.recordings[p.index].meta.format == "myo-dat" {
                 2
             } else {
                 1
             }
-        });
+        };
+        let strides: Vec<usize> = preps
+            .iter()
+            .map(|p| sel.instance_stride.unwrap_or_else(|| default_stride(p)))
+            .collect();
+        let stride = strides[0];
         if stride == 0 {
             return Err(PipelineError::Setting {
                 name: "instance_stride",
@@ -353,7 +365,7 @@ impl StudyData {
                 )?),
                 _ => None,
             };
-            for pos in (first..p.len()).step_by(stride) {
+            for pos in (first..p.len()).step_by(strides[pi]) {
                 let class = match task {
                     Task::Gr => match p.gesture[pos] {
                         Some(c) if sel.all_gestures || c <= Gesture::HandClose.code() => c,
@@ -391,6 +403,8 @@ impl StudyData {
             channels,
             rate_hz,
             stride,
+            strides,
+            window: cfg.features.window,
         })
     }
 

@@ -197,9 +197,15 @@ pub struct ChainArgs {
     pub norm: Option<NormArg>,
     /// Feature window, samples at the chain's rate: 2 to 10000 (and above the AR order, 4).
     /// Default: the pipeline's (20 at 100 Hz for paper, 80 at 200 Hz for the raw-signal
-    /// pipelines).
+    /// pipelines; with --target-rate-hz, the same duration at that rate).
     #[arg(long, value_name = "SAMPLES")]
     pub window: Option<usize>,
+    /// The chain's rate, Hz: recordings at 1.5 times this rate or more are decimated to it
+    /// by an integer factor (keeping every n-th sample). Default: the pipeline's (100 Hz for
+    /// the envelope pipelines, 200 Hz for the raw-signal ones). Without --window the
+    /// pipeline's window keeps its duration (80 samples at 200 Hz become 40 at 100 Hz).
+    #[arg(long, value_name = "HZ")]
+    pub target_rate_hz: Option<f64>,
     /// The per-channel feature set (default: the pipeline's).
     #[arg(long, value_enum)]
     pub feature_set: Option<FeatureSetArg>,
@@ -250,6 +256,25 @@ impl ChainArgs {
         if let Some(n) = self.norm {
             c.preprocess.norm_source = n.into();
         }
+        if let Some(r) = self.target_rate_hz {
+            if !(r.is_finite() && r >= 1.0 && r <= 100_000.0) {
+                bail!("--target-rate-hz {r}: expected a rate of 1 to 100000 Hz");
+            }
+            let old = c.preprocess.target_rate_hz;
+            if self.window.is_none() && r != old {
+                let w = (c.features.window as f64 * r / old).round() as usize;
+                if w <= c.features.ar_order {
+                    bail!(
+                        "--target-rate-hz {r}: the pipeline's {}-sample window at {old} Hz \
+                         would be {w} samples, not more than the AR order ({}); give --window",
+                        c.features.window,
+                        c.features.ar_order
+                    );
+                }
+                c.features.window = w;
+            }
+            c.preprocess.target_rate_hz = r;
+        }
         if let Some(w) = self.window {
             if w <= c.features.ar_order {
                 bail!(
@@ -290,6 +315,7 @@ impl ChainArgs {
             let flag = match name {
                 "preprocess.envelope_cutoff_hz" => "--cutoff-hz",
                 "features.window" => "--window",
+                "preprocess.target_rate_hz" => "--target-rate-hz",
                 "features.threshold" => "--threshold",
                 "model.lda_shrinkage" => "--lda-shrinkage",
                 "model.ridge_alpha" => "--ridge-alpha",

@@ -2,14 +2,22 @@
 
 use super::chain_args::{ChainArgs, SelectArgs, parse_counts};
 use super::read_args::ReadArgs;
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use std::io::Write;
 use std::path::PathBuf;
 use wristemg_pipeline::config::{Classifier, Pipeline, Signal};
 use wristemg_pipeline::{
     ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
-    StudyResult, Task, UserCalibration, run_study_with_progress,
+    StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer, run_study_with_progress,
 };
+
+/// The chain rate of one side of a transfer (its first recording's), Hz.
+fn side_rate(data: &StudyData, t: &TransferSpec, test: bool) -> String {
+    data.preps
+        .iter()
+        .find(|p| t.test_subjects.iter().any(|s| **s == *p.subject) == test)
+        .map_or("-".into(), |p| p.rate_hz.to_string())
+}
 
 /// Arguments of `wristemg study`.
 #[derive(clap::Args, Debug)]
@@ -21,10 +29,21 @@ pub struct Args {
     /// Cross-validation schemes, comma separated: shuffled5 (the paper's: samples shuffled
     /// into 5 folds, optimistic), blocked5 (5 contiguous blocks per recording, purge gap of
     /// window + 50 samples), loco (leave one cycle / recording out), sessions, loso (leave one
-    /// subject out), tasks (--train-tasks / --test-tasks). Default: shuffled5 and blocked5
-    /// side by side.
+    /// subject out), tasks (--train-tasks / --test-tasks), transfer (train on every subject
+    /// of DATA, test each subject of --test-data). Default: shuffled5 and blocked5 side by
+    /// side.
     #[arg(long, value_delimiter = ',', default_value = "shuffled5,blocked5")]
     pub cv: Vec<String>,
+    /// The test data set of `--cv transfer` (e.g. the pilot recordings when DATA is the Myo
+    /// data set): the gesture classes both hold, matched by name, are used; MVC recordings
+    /// are left out on both sides. The selection flags (--subjects, --exclude) apply to
+    /// both.
+    #[arg(long, value_name = "DIR")]
+    pub test_data: Option<PathBuf>,
+    /// `--cv transfer`: run even when the two data sets reach the chain at different rates
+    /// (refused by default: the feature windows would span different times).
+    #[arg(long, requires = "test_data")]
+    pub allow_rate_mismatch: bool,
     /// Channel counts (top-k of the mRMR ranking): a range like 1..8 or a list.
     #[arg(long, default_value = "1..8")]
     pub channels: String,
@@ -68,7 +87,47 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(p) = &args.plot {
         wristemg_report::ImageFormat::from_path(p)?;
     }
-    let ds = args.read.read(&args.data, &cfg.preprocess)?;
+    let transfer_asked = args
+        .cv
+        .iter()
+        .any(|n| n.trim().eq_ignore_ascii_case("transfer"));
+    if transfer_asked && args.cv.len() > 1 {
+        bail!(
+            "--cv {}: transfer runs alone (its data are two data sets merged), give it as \
+             the only scheme",
+            args.cv.join(",")
+        );
+    }
+    let mut ds = args
+        .read
+        .read(&args.data, &cfg.preprocess)
+        .with_context(|| format!("reading {}", args.data.display()))?;
+    let mut transfer = None;
+    match (&args.test_data, transfer_asked) {
+        (Some(t), true) => {
+            let test = args
+                .read
+                .read(t, &cfg.preprocess)
+                .with_context(|| format!("--test-data {}", t.display()))?;
+            let (merged, mut spec) = merge_for_transfer(
+                ds,
+                test,
+                &args.data.display().to_string(),
+                &t.display().to_string(),
+            )
+            .with_context(|| format!("--cv transfer --test-data {}", t.display()))?;
+            spec.allow_rate_mismatch = args.allow_rate_mismatch;
+            ds = merged;
+            transfer = Some(spec);
+        }
+        (None, true) => bail!("--cv transfer needs --test-data DIR (the data set to test on)"),
+        (Some(t), false) => bail!(
+            "--test-data {}: a test data set is for --cv transfer, not --cv {}",
+            t.display(),
+            args.cv.join(",")
+        ),
+        (None, false) => {}
+    }
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
     let counts = parse_counts(&args.channels)?;
@@ -85,9 +144,10 @@ pub fn run(args: Args) -> Result<()> {
     let bar = super::progress::Bar::new(args.quiet);
     for name in &args.cv {
         let mut scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
+        scheme.transfer = transfer.clone();
         if let Some(secs) = args.calibration.calibration_s {
-            if scheme.name != SchemeName::Loso {
-                anyhow::bail!("--calibration-s is for --cv loso, not {name}");
+            if !matches!(scheme.name, SchemeName::Loso | SchemeName::Transfer) {
+                anyhow::bail!("--calibration-s is for --cv loso or transfer, not {name}");
             }
             scheme.calibration = Some(
                 UserCalibration::parse(secs, &args.calibration.calibration_steps)
@@ -130,6 +190,14 @@ pub fn run(args: Args) -> Result<()> {
             cfg.features.set,
             cfg.features.window,
             cfg.preprocess.target_rate_hz
+        );
+    }
+    if let Some(t) = &transfer {
+        text = format!(
+            "{}\nrates at the features: training side {} Hz, test side {} Hz\n{text}",
+            t.describe(),
+            side_rate(&data, t, false),
+            side_rate(&data, t, true)
         );
     }
     write!(out, "{text}")?;

@@ -29,7 +29,7 @@ fn filter_force(
         while b < preds.len() && data.instances[preds[b].0].prep == prep {
             b += 1;
         }
-        let fs = data.preps[prep].rate_hz / data.stride as f64;
+        let fs = data.preps[prep].rate_hz / data.strides[prep] as f64;
         let sos = butterworth_lowpass(cfg.model.force_order, cfg.model.force_cutoff_hz, fs)
             .map_err(|e| PipelineError::dsp("force output filter", e))?;
         let y: Vec<f64> = preds[a..b].iter().map(|p| p.1).collect();
@@ -141,6 +141,15 @@ pub(crate) fn score_unit(
     let subject_of = |i: usize| &*data.preps[data.instances[i].prep].subject;
     let mut out = Vec::new();
     for s in &preds.subjects {
+        // A subject with no tested instance (a training subject of `transfer`) is skipped
+        // before its ranking is computed.
+        if !preds
+            .by_set
+            .values()
+            .any(|p| p.class.iter().map(|c| c.0).chain(p.value.iter().map(|v| v.0)).any(|i| subject_of(i) == s))
+        {
+            continue;
+        }
         let mine: Vec<usize> = unit
             .iter()
             .copied()

@@ -130,10 +130,18 @@ pub(crate) fn subject_of(data: &StudyData, i: usize) -> &str {
     &data.preps[data.instances[i].prep].subject
 }
 
-/// Splits one subject's instances `idx` into its calibration part (instances of the
-/// recordings of its lowest cycle whose window ends within the first `seconds`) and the
-/// rest (instances of its other recordings). The rest of the calibration recordings is
-/// used for neither.
+/// Splits one subject's instances `idx` into its calibration part and its test part.
+///
+/// Recordings with cycles (the Myo data set): the calibration part is the instances of the
+/// recordings of the subject's lowest cycle whose window ends within the first `seconds`
+/// (so the whole window lies in them); the rest is the instances of its other recordings.
+/// The rest of the calibration recordings is used for neither.
+///
+/// Recordings without cycles (the pilot logger's): the static holds, the recordings whose
+/// instances in `idx` all have one class, give the calibration part, the instances whose
+/// window ends within the first `seconds` of each; their instances whose window starts at
+/// or after `seconds` are test instances, those whose window straddles that time are used
+/// for neither. Recordings of more than one class (the `dynamic` task) are test only.
 pub fn calibration_split(
     data: &StudyData,
     idx: &[usize],
@@ -147,11 +155,7 @@ pub fn calibration_split(
         .map(|&i| data.preps[data.instances[i].prep].cycle)
         .collect();
     let Some(low) = cycles.iter().flatten().min().copied() else {
-        return Err(PipelineError::Data(format!(
-            "subject {}: the calibrated loso scheme takes its calibration from the recordings \
-             of the first cycle, and these recordings have no cycle",
-            subject_of(data, first)
-        )));
+        return static_hold_split(data, idx, seconds);
     };
     let mut cal = Vec::new();
     let mut rest = Vec::new();
@@ -171,6 +175,45 @@ pub fn calibration_split(
             "subject {}: {seconds} s of calibration holds no instance (the feature window is \
              longer): give more seconds",
             subject_of(data, first)
+        )));
+    }
+    Ok((cal, rest))
+}
+
+/// [`calibration_split`] of a subject whose recordings have no cycle.
+fn static_hold_split(
+    data: &StudyData,
+    idx: &[usize],
+    seconds: f64,
+) -> Result<(Vec<usize>, Vec<usize>), PipelineError> {
+    let mut classes: BTreeMap<usize, std::collections::BTreeSet<u8>> = BTreeMap::new();
+    for &i in idx {
+        let inst = &data.instances[i];
+        classes.entry(inst.prep).or_default().insert(inst.class);
+    }
+    let mut cal = Vec::new();
+    let mut rest = Vec::new();
+    let window = data.window.max(1);
+    for &i in idx {
+        let inst = &data.instances[i];
+        if classes[&inst.prep].len() > 1 {
+            rest.push(i);
+            continue;
+        }
+        let edge = seconds * data.preps[inst.prep].rate_hz;
+        if (inst.pos as f64) < edge {
+            cal.push(i);
+        } else if ((inst.pos + 1 - window.min(inst.pos + 1)) as f64) >= edge {
+            rest.push(i);
+        }
+    }
+    if cal.is_empty() {
+        let subject = idx.first().map_or("?", |&i| subject_of(data, i));
+        return Err(PipelineError::Data(format!(
+            "subject {subject}: its recordings have no cycle, so the calibration comes from \
+             the first {seconds} s of its static holds (recordings of one class), and it has \
+             none, or {seconds} s hold no whole feature window ({window} samples): give more \
+             seconds"
         )));
     }
     Ok((cal, rest))

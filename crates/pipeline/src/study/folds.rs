@@ -157,6 +157,9 @@ pub(crate) fn unit_folds(
     data: &StudyData,
     unit: &[usize],
 ) -> Result<Vec<Fold>, PipelineError> {
+    if let Some(t) = &opts.scheme.transfer {
+        return super::transfer::transfer_folds(t, data, unit);
+    }
     let info: Vec<_> = unit.iter().map(|&i| data.info[i].clone()).collect();
     let local = opts
         .scheme

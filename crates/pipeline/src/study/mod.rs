@@ -18,6 +18,7 @@ pub mod calibrated;
 mod folds;
 pub mod results;
 pub mod scheme;
+pub mod transfer;
 
 pub use cache::FeatureCache;
 pub use calibrated::{AdaptWeight, UserCalibration};
@@ -26,6 +27,7 @@ pub use results::{
     RankingOut, StudyResult, SubjectResult,
 };
 pub use scheme::{SchemeName, SchemeSpec};
+pub use transfer::{TransferSpec, merge_for_transfer};
 
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
@@ -104,12 +106,44 @@ pub fn run_study_with_progress(
     progress: &dyn Progress,
 ) -> Result<StudyResult, PipelineError> {
     cfg.validate()?;
-    if opts.scheme.calibration.is_some() && opts.scheme.name != SchemeName::Loso {
+    if opts.scheme.calibration.is_some()
+        && !matches!(opts.scheme.name, SchemeName::Loso | SchemeName::Transfer)
+    {
         return Err(PipelineError::Setting {
             name: "calibration",
             value: opts.scheme.name.to_string(),
-            expected: "the loso scheme (a per-user calibration needs a new user)".into(),
+            expected: "the loso or transfer scheme (a per-user calibration needs a new user)"
+                .into(),
         });
+    }
+    match (&opts.scheme.transfer, opts.scheme.name) {
+        (None, SchemeName::Transfer) => {
+            return Err(PipelineError::Setting {
+                name: "cross-validation scheme",
+                value: "transfer".into(),
+                expected: "a test data set beside the training one (merge_for_transfer)".into(),
+            });
+        }
+        (Some(_), n) if n != SchemeName::Transfer => {
+            return Err(PipelineError::Setting {
+                name: "cross-validation scheme",
+                value: n.to_string(),
+                expected: "transfer, the only scheme that takes a test data set".into(),
+            });
+        }
+        (Some(t), _) => {
+            if opts.task != Task::Gr {
+                return Err(PipelineError::Setting {
+                    name: "task",
+                    value: opts.task.name().into(),
+                    expected: "gesture recognition (the transfer scheme matches gesture \
+                               classes)"
+                        .into(),
+                });
+            }
+            transfer::check_rates(t, data)?;
+        }
+        (None, _) => {}
     }
     let units: Vec<Vec<usize>> = if opts.scheme.per_subject {
         data.subjects()
@@ -153,11 +187,22 @@ pub fn run_study_with_progress(
         ));
     }
     let (mean_by_k, fixed, pca) = aggregate::mean_over_subjects(&per_subject, &sets);
-    // Pooled ranking, each subject normalised by its own constants.
-    let all: Vec<usize> = (0..data.instances.len()).collect();
+    // Pooled ranking, each subject normalised by its own constants (for `transfer`, of
+    // the training side only, whose ranking the folds use).
+    let all: Vec<usize> = match &opts.scheme.transfer {
+        Some(t) => (0..data.instances.len())
+            .filter(|&i| !transfer::on_test_side(t, data, i))
+            .collect(),
+        None => (0..data.instances.len()).collect(),
+    };
     let mut scales = BTreeMap::new();
     let mut norm = "";
     for s in data.subjects() {
+        if let Some(t) = &opts.scheme.transfer
+            && t.test_subjects.contains(&s)
+        {
+            continue;
+        }
         let (sc, src) = data.scales(cfg, &s, &all)?;
         norm = src;
         scales.insert(s, sc);

@@ -7,7 +7,7 @@ use std::str::FromStr;
 use wristemg_learn::CvScheme;
 
 /// A cross-validation scheme's name: `shuffled<K>`, `blocked<K>` (K folds, 5 when omitted,
-/// at least 2), `loco`, `sessions`, `loso` or `tasks`. Parsed case-insensitively; shown in
+/// at least 2), `loco`, `sessions`, `loso`, `tasks` or `transfer`. Parsed case-insensitively; shown in
 /// lower case with its K (`shuffled5`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SchemeName {
@@ -23,6 +23,8 @@ pub enum SchemeName {
     Loso,
     /// Train on some tasks, test on others.
     Tasks,
+    /// Train on one data set, test each subject of another ([`super::transfer`]).
+    Transfer,
 }
 
 /// Folds of the `shuffled` and `blocked` schemes when the name gives no K.
@@ -34,8 +36,8 @@ impl FromStr for SchemeName {
         let bad = || PipelineError::Setting {
             name: "cross-validation scheme",
             value: s.into(),
-            expected: "shuffled<K> or blocked<K> (K folds, 2 or more), loco, sessions, loso or \
-                       tasks"
+            expected: "shuffled<K> or blocked<K> (K folds, 2 or more), loco, sessions, loso, \
+                       tasks or transfer"
                 .into(),
         };
         let l = s.trim().to_ascii_lowercase();
@@ -59,6 +61,7 @@ impl FromStr for SchemeName {
             "sessions" => Ok(SchemeName::Sessions),
             "loso" => Ok(SchemeName::Loso),
             "tasks" => Ok(SchemeName::Tasks),
+            "transfer" => Ok(SchemeName::Transfer),
             _ => Err(bad()),
         }
     }
@@ -73,6 +76,7 @@ impl fmt::Display for SchemeName {
             SchemeName::Sessions => "sessions".into(),
             SchemeName::Loso => "loso".into(),
             SchemeName::Tasks => "tasks".into(),
+            SchemeName::Transfer => "transfer".into(),
         };
         f.pad(&s)
     }
@@ -90,6 +94,9 @@ pub struct SchemeSpec {
     /// `loso` only: the short per-user calibration taken from each held-out subject before
     /// its test ([`super::calibrated`]); `None` for every other scheme.
     pub calibration: Option<super::calibrated::UserCalibration>,
+    /// `transfer` only: the two data sets' sides and shared classes
+    /// ([`super::transfer::merge_for_transfer`]); `None` for every other scheme.
+    pub transfer: Option<super::transfer::TransferSpec>,
 }
 
 impl SchemeSpec {
@@ -115,6 +122,9 @@ impl SchemeSpec {
             SchemeName::Loco => (CvScheme::LeaveOneCycleOut, true),
             SchemeName::Sessions => (CvScheme::Sessions, true),
             SchemeName::Loso => (CvScheme::LeaveOneSubjectOut, false),
+            // The folds come from the transfer's sides (`transfer::transfer_folds`); the
+            // learn crate's scheme is not used.
+            SchemeName::Transfer => (CvScheme::LeaveOneSubjectOut, false),
             SchemeName::Tasks => {
                 if train_tasks.is_empty() || test_tasks.is_empty() {
                     return Err(PipelineError::Setting {
@@ -141,6 +151,7 @@ impl SchemeSpec {
             scheme,
             per_subject,
             calibration: None,
+            transfer: None,
         })
     }
 
@@ -156,7 +167,7 @@ impl SchemeSpec {
     }
 
     /// The scheme's name as results show it: the name, and for a calibrated `loso` its
-    /// calibration (`loso+cal2s[rotate,norm,adapt]`).
+    /// calibration (`loso+cal2s[rotate,norm,adapt]`, `transfer+cal3s[norm]`).
     pub fn label(&self) -> String {
         match &self.calibration {
             Some(c) => format!("{}{}", self.name, c.describe()),
