@@ -569,8 +569,10 @@ mod tests {
 pub struct UserCalibrationArgs {
     /// With a short per-user calibration: the first SECONDS of each recording of the user's
     /// first cycle (one per gesture) calibrate the model. In `study --cv loso` the held-out
-    /// subject is calibrated so and tested on its other recordings; in `train` the model is
-    /// made for `wristemg calibrate` to adapt (GR with an LDA pipeline only).
+    /// subject is calibrated so and tested on its other recordings; in `study --cv
+    /// transfer` each test subject without cycles (the pilot's) is calibrated by the first
+    /// SECONDS of each static hold and tested on the rest; in `train` the model is made for
+    /// `wristemg calibrate` to adapt (GR with an LDA pipeline only).
     #[arg(long, value_name = "SECONDS")]
     pub calibration_s: Option<f64>,
     /// What the calibration does, comma separated: `rotate` (armband rotation correction),

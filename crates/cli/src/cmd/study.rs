@@ -11,12 +11,15 @@ use wristemg_pipeline::{
     StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer, run_study_with_progress,
 };
 
-/// The chain rate of one side of a transfer (its first recording's), Hz.
+/// The chain rate and instance stride of one side of a transfer (its first recording's).
 fn side_rate(data: &StudyData, t: &TransferSpec, test: bool) -> String {
     data.preps
         .iter()
-        .find(|p| t.test_subjects.iter().any(|s| **s == *p.subject) == test)
-        .map_or("-".into(), |p| p.rate_hz.to_string())
+        .enumerate()
+        .find(|(_, p)| t.test_subjects.iter().any(|s| **s == *p.subject) == test)
+        .map_or("-".into(), |(i, p)| {
+            format!("{} Hz, instance stride {}", p.rate_hz, data.strides[i])
+        })
 }
 
 /// Arguments of `wristemg study`.
@@ -130,6 +133,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
+    if let Some(t) = &transfer {
+        wristemg_pipeline::study::transfer::check_rates(t, &data).context(
+            "--cv transfer (--target-rate-hz HZ sets the chain's rate; --allow-rate-mismatch \
+             runs anyway, to measure the mismatch)",
+        )?;
+    }
     let counts = parse_counts(&args.channels)?;
     let mut fixed = Vec::new();
     for set in args.fixed.split(';').filter(|s| !s.trim().is_empty()) {
@@ -194,7 +203,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(t) = &transfer {
         text = format!(
-            "{}\nrates at the features: training side {} Hz, test side {} Hz\n{text}",
+            "{}\nat the features: training side {}, test side {}\n{text}",
             t.describe(),
             side_rate(&data, t, false),
             side_rate(&data, t, true)

@@ -1,8 +1,11 @@
-//! `loso` with a short per-user calibration: for each held-out subject, the first seconds
-//! of each of its calibration recordings (the recordings of its first cycle, one per
-//! gesture) calibrate the pooled model, and the test is every instance of its other
+//! `loso` (and `transfer`) with a short per-user calibration: for each held-out subject, the
+//! first seconds of each of its calibration recordings (the recordings of its first cycle,
+//! one per gesture) calibrate the pooled model, and the test is every instance of its other
 //! recordings. No test instance, and no sample of a test instance's window, lies in a
-//! calibration recording, so the scheme is leakage-free.
+//! calibration recording, so the scheme is leakage-free. A subject whose recordings have no
+//! cycle (the pilot's) is calibrated by the first seconds of each static hold and tested on
+//! the rest of them, past a gap of one window, and on its other recordings
+//! ([`calibration_split`]).
 //!
 //! What the calibration does, each step separately switchable ([`UserCalibration`]):
 //! - `rotate`: armband rotation correction. Each subject's activity profile (mean |x| per

@@ -193,7 +193,7 @@ pub fn merge_for_transfer(
 }
 
 /// Whether instance `i` belongs to the test side.
-pub(crate) fn on_test_side(spec: &TransferSpec, data: &StudyData, i: usize) -> bool {
+pub fn on_test_side(spec: &TransferSpec, data: &StudyData, i: usize) -> bool {
     let s = &*data.preps[data.instances[i].prep].subject;
     spec.test_subjects.binary_search_by(|t| t.as_str().cmp(s)).is_ok()
 }
@@ -242,7 +242,7 @@ pub(crate) fn transfer_folds(
 /// Refuses (unless allowed) a transfer whose two sides reach the features at different
 /// rates: the windows would span different times and the raw-signal features (zero
 /// crossings, slope changes) would count different things.
-pub(crate) fn check_rates(spec: &TransferSpec, data: &StudyData) -> Result<(), PipelineError> {
+pub fn check_rates(spec: &TransferSpec, data: &StudyData) -> Result<(), PipelineError> {
     let mut rates = [Vec::new(), Vec::new()];
     for (pi, p) in data.preps.iter().enumerate() {
         let test = spec
