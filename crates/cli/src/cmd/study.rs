@@ -202,8 +202,16 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     if let Some(t) = &transfer {
+        let test_norm = if cfg.preprocess.norm_source == wristemg_pipeline::NormSource::None {
+            "none"
+        } else if args.calibration.calibration_s.is_some() {
+            "its calibration part only"
+        } else {
+            "its own recordings (no labels; as loso normalises its left-out subject)"
+        };
         text = format!(
-            "{}\nat the features: training side {}, test side {}\n{text}",
+            "{}\nat the features: training side {}, test side {}; each test subject's \
+             normalisation: {test_norm}\n{text}",
             t.describe(),
             side_rate(&data, t, false),
             side_rate(&data, t, true)
