@@ -18,7 +18,10 @@ fn p1_tasks(dir: &std::path::Path, tasks: &[&str]) -> std::path::PathBuf {
     for e in std::fs::read_dir(&p1).unwrap() {
         let e = e.unwrap();
         let name = e.file_name().to_string_lossy().into_owned();
-        if tasks.iter().any(|t| name.ends_with(&format!("_{t}.dat.csv"))) {
+        if tasks
+            .iter()
+            .any(|t| name.ends_with(&format!("_{t}.dat.csv")))
+        {
             std::os::unix::fs::symlink(e.path(), out.join(&name)).unwrap();
         }
     }
@@ -26,7 +29,10 @@ fn p1_tasks(dir: &std::path::Path, tasks: &[&str]) -> std::path::PathBuf {
 }
 
 fn study(extra: &[&str]) -> Vec<String> {
-    let mut a: Vec<String> = ["study", "--task", "gr"].iter().map(|x| x.to_string()).collect();
+    let mut a: Vec<String> = ["study", "--task", "gr"]
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
     a.push(myo_subject());
     a.extend(["--channels", "3", "--fixed", "", "-q"].map(String::from));
     a.extend(extra.iter().map(|x| x.to_string()));
@@ -45,13 +51,29 @@ fn transfer_flags_and_data_sets_that_do_not_fit_are_refused() {
     let e = fails(&refs(&study(&["--cv", "transfer"])));
     assert!(e.contains("--cv transfer needs --test-data"), "{e}");
     let e = fails(&refs(&study(&["--cv", "loso", "--test-data", &p1])));
-    assert!(e.contains("--test-data") && e.contains("not --cv loso"), "{e}");
-    let e = fails(&refs(&study(&["--cv", "transfer,loso", "--test-data", &p1])));
+    assert!(
+        e.contains("--test-data") && e.contains("not --cv loso"),
+        "{e}"
+    );
+    let e = fails(&refs(&study(&[
+        "--cv",
+        "transfer,loso",
+        "--test-data",
+        &p1,
+    ])));
     assert!(e.contains("transfer runs alone"), "{e}");
     // A folder that does not exist.
     let missing = d.path().join("no-such-folder");
-    let e = fails(&refs(&study(&["--cv", "transfer", "--test-data", s(&missing)])));
-    assert!(e.contains("--test-data") && e.contains("no-such-folder"), "{e}");
+    let e = fails(&refs(&study(&[
+        "--cv",
+        "transfer",
+        "--test-data",
+        s(&missing),
+    ])));
+    assert!(
+        e.contains("--test-data") && e.contains("no-such-folder"),
+        "{e}"
+    );
     // The same data set on both sides.
     let e = fails(&refs(&study(&[
         "--cv",
@@ -62,7 +84,12 @@ fn transfer_flags_and_data_sets_that_do_not_fit_are_refused() {
     assert!(e.contains("subject 'Female1' is in both"), "{e}");
     // Only the neutral hold: one class shared.
     let neutral = p1_tasks(&d.path().join("n"), &["neutral"]);
-    let e = fails(&refs(&study(&["--cv", "transfer", "--test-data", s(&neutral)])));
+    let e = fails(&refs(&study(&[
+        "--cv",
+        "transfer",
+        "--test-data",
+        s(&neutral),
+    ])));
     assert!(
         e.contains("holds neutral:") && e.contains("at least two gesture classes"),
         "{e}"
@@ -84,6 +111,19 @@ fn transfer_flags_and_data_sets_that_do_not_fit_are_refused() {
         e.contains("200 Hz") && e.contains("100 Hz") && e.contains("--target-rate-hz"),
         "{e}"
     );
+    let model = d.path().join("m.json");
+    let e = fails(&[
+        "train",
+        "--task",
+        "gr",
+        &myo_subject(),
+        "--cv",
+        "transfer",
+        "--out",
+        s(&model),
+    ]);
+    assert!(e.contains("wristemg study --cv transfer"), "{e}");
+    assert!(!model.exists());
     let e = fails(&refs(&study(&["--cv", "blocked5", "--calibration-s", "2"])));
     assert!(e.contains("--cv loso or transfer"), "{e}");
     let e = fails(&refs(&study(&[
@@ -114,9 +154,15 @@ fn transfer_from_one_myo_subject_to_p1_names_its_classes() {
         out.contains("classes (matched by name): neutral, wrist_flexion, wrist_extension"),
         "{out}"
     );
-    assert!(out.contains("MVC recordings left out: 0 (training side), 2 (test side)"), "{out}");
+    assert!(
+        out.contains("MVC recordings left out: 0 (training side), 2 (test side)"),
+        "{out}"
+    );
     assert!(out.contains("transfer+cal2s[norm] accuracy %"), "{out}");
-    assert!(out.contains("training side 100 Hz") && out.contains("test side 100 Hz"), "{out}");
+    assert!(
+        out.contains("training side 100 Hz") && out.contains("test side 100 Hz"),
+        "{out}"
+    );
     assert!(out.contains("calibration transfer+cal2s[norm] P1"), "{out}");
     // P1 is the only subject scored: Female1 trains only.
     let per: Vec<&str> = out

@@ -198,8 +198,8 @@ fn instances_of(data: &StudyData, subject: &str) -> Vec<usize> {
 #[test]
 fn classes_are_matched_by_name_and_the_calibration_part_is_never_tested() {
     let cfg = ChainConfig::reference();
-    let (merged, spec) = merge_for_transfer(train_side(), test_side(100.0), "sim-myo", "sim-pilot")
-        .unwrap();
+    let (merged, spec) =
+        merge_for_transfer(train_side(), test_side(100.0), "sim-myo", "sim-pilot").unwrap();
     assert_eq!(
         spec.classes,
         vec![
@@ -213,7 +213,11 @@ fn classes_are_matched_by_name_and_the_calibration_part_is_never_tested() {
     assert_eq!(spec.mvc_left_out, (0, 2));
     assert_eq!(spec.test_subjects, vec!["P1".to_string(), "P2".to_string()]);
     let d = spec.describe();
-    for w in ["neutral, wrist_flexion, wrist_extension", "radial_deviation", "hand_open"] {
+    for w in [
+        "neutral, wrist_flexion, wrist_extension",
+        "radial_deviation",
+        "hand_open",
+    ] {
         assert!(d.contains(w), "{d}");
     }
     // 3 x 9 training recordings of shared classes, 2 x 4 test recordings (no MVC, no hand
@@ -226,11 +230,21 @@ fn classes_are_matched_by_name_and_the_calibration_part_is_never_tested() {
     let codes: BTreeSet<u8> = data.instances.iter().map(|i| i.class).collect();
     assert_eq!(
         codes,
-        spec.classes.iter().map(|g| g.code()).collect::<BTreeSet<u8>>()
+        spec.classes
+            .iter()
+            .map(|g| g.code())
+            .collect::<BTreeSet<u8>>()
     );
     // Stride 2 on the training side (Myo data-set files), 1 on the test side.
     for (p, &st) in data.preps.iter().zip(&data.strides) {
-        assert_eq!(st, if &*p.subject == "P1" || &*p.subject == "P2" { 1 } else { 2 });
+        assert_eq!(
+            st,
+            if &*p.subject == "P1" || &*p.subject == "P2" {
+                1
+            } else {
+                2
+            }
+        );
         assert_eq!(p.rate_hz, 100.0, "both sides at the chain's 100 Hz");
     }
 
@@ -244,7 +258,10 @@ fn classes_are_matched_by_name_and_the_calibration_part_is_never_tested() {
     for &i in &cal {
         let t = task_of(i);
         assert_ne!(t, "dynamic", "the calibration comes from static holds only");
-        assert!(data.instances[i].pos < edge, "calibration window inside the first 2 s");
+        assert!(
+            data.instances[i].pos < edge,
+            "calibration window inside the first 2 s"
+        );
     }
     let cal_set: BTreeSet<usize> = cal.iter().copied().collect();
     let mut dynamic_tested = 0;
@@ -286,8 +303,8 @@ fn classes_are_matched_by_name_and_the_calibration_part_is_never_tested() {
         let subjects: Vec<&str> = r.per_subject.iter().map(|s| s.subject.as_str()).collect();
         assert_eq!(subjects, ["P1", "P2"]);
         for s in &r.per_subject {
-            let (c, t) = calibration_split(&data, &instances_of(&data, &s.subject), seconds)
-                .unwrap();
+            let (c, t) =
+                calibration_split(&data, &instances_of(&data, &s.subject), seconds).unwrap();
             assert_eq!(s.instances, t.len(), "{steps} {}", s.subject);
             let info = s.calibration.as_ref().expect("calibration info");
             assert_eq!(info["calibration_instances"], c.len(), "{steps}");

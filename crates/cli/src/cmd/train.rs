@@ -46,6 +46,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let cv = if args.cv == "none" {
         None
+    } else if args.cv.trim().eq_ignore_ascii_case("transfer") {
+        anyhow::bail!(
+            "--cv transfer: train stores the metrics of a scheme within its own data set; \
+             the transfer to another data set is measured by `wristemg study --cv transfer \
+             --test-data DIR`"
+        );
     } else {
         Some(super::study::cv_scheme(&args.cv, &cfg, 0, &args.select)?)
     };

@@ -143,11 +143,13 @@ pub(crate) fn score_unit(
     for s in &preds.subjects {
         // A subject with no tested instance (a training subject of `transfer`) is skipped
         // before its ranking is computed.
-        if !preds
-            .by_set
-            .values()
-            .any(|p| p.class.iter().map(|c| c.0).chain(p.value.iter().map(|v| v.0)).any(|i| subject_of(i) == s))
-        {
+        if !preds.by_set.values().any(|p| {
+            p.class
+                .iter()
+                .map(|c| c.0)
+                .chain(p.value.iter().map(|v| v.0))
+                .any(|i| subject_of(i) == s)
+        }) {
             continue;
         }
         let mine: Vec<usize> = unit

@@ -160,7 +160,10 @@ pub fn merge_for_transfer(
         recordings: Vec::new(),
         quirks: train.quirks.into_iter().chain(test.quirks).collect(),
     };
-    for (ds, count) in [(train.recordings, &mut mvc.0), (test.recordings, &mut mvc.1)] {
+    for (ds, count) in [
+        (train.recordings, &mut mvc.0),
+        (test.recordings, &mut mvc.1),
+    ] {
         for mut r in ds {
             if is_mvc(&r.meta.task) {
                 *count += 1;
@@ -195,7 +198,9 @@ pub fn merge_for_transfer(
 /// Whether instance `i` belongs to the test side.
 pub fn on_test_side(spec: &TransferSpec, data: &StudyData, i: usize) -> bool {
     let s = &*data.preps[data.instances[i].prep].subject;
-    spec.test_subjects.binary_search_by(|t| t.as_str().cmp(s)).is_ok()
+    spec.test_subjects
+        .binary_search_by(|t| t.as_str().cmp(s))
+        .is_ok()
 }
 
 /// One fold per test subject present in `unit`: train on every training-side instance of
