@@ -140,7 +140,11 @@ fn transfer_flags_and_data_sets_that_do_not_fit_are_refused() {
 #[test]
 fn transfer_from_one_myo_subject_to_p1_names_its_classes() {
     let p1 = s(&data_path("wrist-effort-pilot/P1")).to_string();
+    let d = tempfile::tempdir().unwrap();
+    let json = d.path().join("t.json");
     let out = ok(&refs(&study(&[
+        "--json",
+        s(&json),
         "--cv",
         "transfer",
         "--test-data",
@@ -173,4 +177,13 @@ fn transfer_from_one_myo_subject_to_p1_names_its_classes() {
         .collect();
     assert_eq!(per.len(), 1, "{out}");
     assert!(per[0].trim_start().starts_with("P1"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["cv"], "transfer+cal2s[norm]");
+    assert_eq!(
+        v["transfer"]["classes"],
+        serde_json::json!(["neutral", "wrist_flexion", "wrist_extension"])
+    );
+    assert_eq!(v["transfer"]["test_subjects"], serde_json::json!(["P1"]));
+    assert_eq!(v["per_subject"].as_array().unwrap().len(), 1);
 }

@@ -257,7 +257,7 @@ impl ChainArgs {
             c.preprocess.norm_source = n.into();
         }
         if let Some(r) = self.target_rate_hz {
-            if !(r.is_finite() && r >= 1.0 && r <= 100_000.0) {
+            if !(1.0..=100_000.0).contains(&r) {
                 bail!("--target-rate-hz {r}: expected a rate of 1 to 100000 Hz");
             }
             let old = c.preprocess.target_rate_hz;

@@ -230,6 +230,20 @@ pub fn run(args: Args) -> Result<()> {
         doc["settings"] = serde_json::to_value(&cfg)?;
         // The pipeline's name, also for `paper` (which the settings leave out).
         doc["settings"]["pipeline"] = cfg.pipeline.name().into();
+        if let Some(t) = &transfer {
+            let names = |v: &[wristemg_core::Gesture]| -> Vec<&str> {
+                v.iter().map(|g| g.name()).collect()
+            };
+            doc["transfer"] = serde_json::json!({
+                "train_data": t.train_name,
+                "test_data": t.test_name,
+                "test_subjects": t.test_subjects,
+                "classes": names(&t.classes),
+                "train_only_classes": names(&t.train_only),
+                "test_only_classes": names(&t.test_only),
+                "mvc_recordings_left_out": [t.mvc_left_out.0, t.mvc_left_out.1],
+            });
+        }
         std::fs::write(p, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
