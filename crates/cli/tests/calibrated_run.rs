@@ -54,27 +54,48 @@ fn run(model_flag: &str, model: &Path, cal: Option<&Path>, rec: &Path) -> Vec<Va
 /// A run that must be refused before it starts: exit code 1, the message names `file` and
 /// `field`, and no record (so no torque) was written.
 fn refused(model_flag: &str, model: &Path, cal: &Path, rec: &Path, field: &str) {
+    refused_with(&[(model_flag, model)], &[cal], cal, rec, field);
+}
+
+/// [`refused`] with several models and calibration files; the message names `named`.
+fn refused_with(models: &[(&str, &Path)], cals: &[&Path], named: &Path, rec: &Path, field: &str) {
     let src = format!("replay:{}", s(rec));
-    let args = [
-        "run",
-        model_flag,
-        s(model),
-        "--calibration",
-        s(cal),
-        "--source",
-        &src,
-        "--speed",
-        "max",
-        "--enable",
-    ];
+    let mut args = vec!["run"];
+    for (flag, m) in models {
+        args.extend([*flag, s(m)]);
+    }
+    for c in cals {
+        args.extend(["--calibration", s(c)]);
+    }
+    args.extend(["--source", &src, "--speed", "max", "--enable"]);
     let e = fails(&args);
-    assert!(e.contains(s(cal)), "names the file: {e}");
+    assert!(e.contains(s(named)), "names the file: {e}");
     assert!(e.contains(field), "names {field}: {e}");
     let o = wristemg(&args);
+    assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(
         !String::from_utf8_lossy(&o.stdout).contains("torque_nm"),
         "no record written"
     );
+}
+
+/// The sample records and the log of `wristemg run --gr-model gr --fe-model fe` with the
+/// calibration files `cals` in that order, replaying `rec` as fast as possible.
+fn run_both(gr: &Path, fe: &Path, cals: &[&Path], rec: &Path) -> (Vec<Value>, String) {
+    let mut args = vec!["run", "--gr-model", s(gr), "--fe-model", s(fe)];
+    for c in cals {
+        args.extend(["--calibration", s(c)]);
+    }
+    let src = format!("replay:{}", s(rec));
+    args.extend(["--source", &src, "--speed", "max", "-q"]);
+    let o = wristemg(&args);
+    assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+    let records = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|r| r["event"] == "sample")
+        .collect();
+    (records, stderr(&o))
 }
 
 /// Writes the JSON of `src` edited by `edit` to `dir/name`.
@@ -327,4 +348,182 @@ fn fe_rest_mvc_model_then_calibrate_a_held_out_volunteer_then_run_with_it() {
         v["rest"]["levels"] = serde_json::json!([1.0, 1.0, 1.0])
     });
     refused("--fe-model", &model, &bad, &later, "rest.levels");
+}
+
+/// One run, two calibrated models: a GR model trained with `--calibration-s` on the Myo data
+/// set and a force model (`best`, rest levels) on the grip-force data set, both Myo
+/// armbands (8 channels, raw Myo counts, 200 Hz), so one replay feeds both. Each file goes to
+/// the model whose checksum it names, whatever the order: the gestures equal those of the
+/// run calibrated with the GR file alone, the force estimates those of the run with the
+/// force file alone. Then the refusals of several files.
+#[test]
+fn a_gr_and_an_fe_model_each_with_its_own_calibration_in_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (gr, fe) = (d.join("gr.json"), d.join("fe.json"));
+    ok(&[
+        "train",
+        "--task",
+        "gr",
+        s(&data_path("myo-armband-dataset")),
+        "--subjects",
+        "Female1,Male2",
+        "--pipeline",
+        "best",
+        "--channels",
+        "1..8",
+        "--instance-stride",
+        "8",
+        "--calibration-s",
+        "2",
+        "--calibration-steps",
+        "rotate,norm,adapt=0.5",
+        "--cv",
+        "none",
+        "--out",
+        s(&gr),
+    ]);
+    ok(&[
+        "train",
+        "--task",
+        "fe",
+        s(&data_path("grip-force")),
+        "--subjects",
+        "v1,v2,v4",
+        "--pipeline",
+        "best",
+        "--channels",
+        "1..8",
+        "--cv",
+        "none",
+        "--out",
+        s(&fe),
+    ]);
+    let (gr_cal, fe_cal) = (d.join("male0.json"), d.join("v3.json"));
+    let mut args = vec!["calibrate", "--model", s(&gr), "--out", s(&gr_cal)];
+    let cal_recs: Vec<PathBuf> = (0..6).map(|i| myo("Male0", i)).collect();
+    args.extend(cal_recs.iter().map(|p| s(p)));
+    ok(&args);
+    ok(&[
+        "calibrate",
+        "--model",
+        s(&fe),
+        "--calibration-s",
+        "30",
+        "--out",
+        s(&fe_cal),
+        s(&grip("v3")),
+    ]);
+
+    let rec = myo("Male0", 11);
+    let (none, _) = run_both(&gr, &fe, &[], &rec);
+    let (gr_only, log_g) = run_both(&gr, &fe, &[&gr_cal], &rec);
+    let (fe_only, log_f) = run_both(&gr, &fe, &[&fe_cal], &rec);
+    let (both, log) = run_both(&gr, &fe, &[&gr_cal, &fe_cal], &rec);
+    let (swapped, _) = run_both(&gr, &fe, &[&fe_cal, &gr_cal], &rec);
+    // The single-model runs with their own file.
+    let gr_alone = run("--gr-model", &gr, Some(&gr_cal), &rec);
+    let fe_alone = run("--fe-model", &fe, Some(&fe_cal), &rec);
+
+    let applied = |log: &str, cal: &Path, task: &str| {
+        log.lines().any(|l| {
+            l.contains(&format!("calibration {}", s(cal)))
+                && l.contains(&format!("applied to the {task} model"))
+        })
+    };
+    assert!(
+        applied(&log, &gr_cal, "gr") && applied(&log, &fe_cal, "fe"),
+        "{log}"
+    );
+    assert!(
+        !applied(&log, &gr_cal, "fe") && !applied(&log, &fe_cal, "gr"),
+        "{log}"
+    );
+    assert!(applied(&log_g, &gr_cal, "gr"), "{log_g}");
+    assert!(
+        log_g.contains("no calibration file is for the fe model"),
+        "{log_g}"
+    );
+    assert!(applied(&log_f, &fe_cal, "fe"), "{log_f}");
+    assert!(
+        log_f.contains("no calibration file is for the gr model"),
+        "{log_f}"
+    );
+
+    let n = none.len();
+    assert!(n > 500, "{n} records");
+    for rs in [&gr_only, &fe_only, &both, &swapped, &gr_alone, &fe_alone] {
+        assert_eq!(rs.len(), n);
+    }
+    let field = |rs: &[Value], k: &str| -> Vec<Value> { rs.iter().map(|r| r[k].clone()).collect() };
+    let differs = |a: &[Value], b: &[Value], k: &str| {
+        field(a, k)
+            .iter()
+            .zip(field(b, k))
+            .filter(|(x, y)| match (x.as_f64(), y.as_f64()) {
+                (Some(x), Some(y)) => (x - y).abs() > 1e-9,
+                _ => **x != *y,
+            })
+            .count()
+    };
+    // Each file changes its own model's output ...
+    let vote_changed = differs(&none, &gr_only, "vote_share");
+    let force_changed = differs(&none, &fe_only, "force_est");
+    assert!(vote_changed > 0, "the GR calibration changed no vote share");
+    assert!(
+        force_changed > n / 2,
+        "{force_changed} of {n} force estimates changed"
+    );
+    // ... and only its own.
+    assert_eq!(field(&fe_only, "gesture"), field(&none, "gesture"));
+    assert_eq!(field(&fe_only, "vote_share"), field(&none, "vote_share"));
+    assert_eq!(field(&gr_only, "force_est"), field(&none, "force_est"));
+    // With both files: the GR output of the GR-calibrated runs, the force of the
+    // FE-calibrated ones, in either order.
+    for rs in [&both, &swapped] {
+        for k in ["gesture", "vote_share"] {
+            assert_eq!(field(rs, k), field(&gr_only, k), "{k}");
+            assert_eq!(field(rs, k), field(&gr_alone, k), "{k}");
+        }
+        assert_eq!(field(rs, "force_est"), field(&fe_only, "force_est"));
+        assert_eq!(field(rs, "force_est"), field(&fe_alone, "force_est"));
+    }
+    println!(
+        "Male0 classe_11, {n} samples, GR (Myo, Female1+Male2) + FE (grip-force v1,v2,v4): \
+         the GR file changed {vote_changed} vote shares, the force file {force_changed} force \
+         estimates; both files: each model's output equals its single-file run"
+    );
+
+    // Refusals, each naming the file, exit 1, no record.
+    let (g, f) = (("--gr-model", gr.as_path()), ("--fe-model", fe.as_path()));
+    let other = edited(&gr_cal, d, "other-model.json", |v| {
+        v["adaptation"]["model_checksum"] = "ab".repeat(32).into()
+    });
+    refused_with(
+        &[g, f],
+        &[&other, &fe_cal],
+        &other,
+        &rec,
+        "fits no given model",
+    );
+    refused_with(&[f], &[&gr_cal], &gr_cal, &rec, "fits no given model");
+    let again = edited(&fe_cal, d, "v3-again.json", |v| v["subject"] = "v3b".into());
+    refused_with(
+        &[g, f],
+        &[&fe_cal, &again],
+        &again,
+        &rec,
+        "both for the fe model",
+    );
+    let plain = edited(&gr_cal, d, "plain.json", |v| {
+        v.as_object_mut().unwrap().remove("adaptation");
+    });
+    refused_with(&[g], &[&plain, &gr_cal], &plain, &rec, "ambiguous");
+    refused_with(
+        &[g, f],
+        &[&gr_cal, &fe_cal, &plain],
+        &plain,
+        &rec,
+        "at most one per model",
+    );
 }

@@ -38,9 +38,14 @@ pub struct Args {
     /// A calibration file (from `wristemg calibrate`): its normalisation constants replace
     /// the models' for a new wearer, without retraining (with the rest levels of a force
     /// model, or the adaptation of a model trained with `--calibration-s`, when the file
-    /// was computed for that model).
+    /// was computed for that model). Give it once per model, at most twice: a file that
+    /// names a model checksum (adaptation or rest levels) applies to the given model with
+    /// that checksum only; a file of constants only applies, as with a single file, to
+    /// every given model that no other file calibrates, and must fit each of them. Refused,
+    /// naming the file: a file that fits no given model, two files for one model, a file
+    /// of constants only when the other files calibrate every given model.
     #[arg(long, value_name = "FILE")]
-    pub calibration: Option<PathBuf>,
+    pub calibration: Vec<PathBuf>,
     /// Where samples come from: `replay:FILE` (any recording wristemg reads), `stdin` (CSV
     /// lines `t,emg1..emgK[,force]`, at most 4096 bytes each), `stdin:binary` (binary frames,
     /// see the stream crate's PROTOCOL.md), `udp:PORT` (bound on 127.0.0.1) or
@@ -520,6 +525,144 @@ fn controller_config(args: &Args, rate_hz: f64) -> Result<ControllerConfig> {
     }
 }
 
+/// Which model each `--calibration` file belongs to (see the flag's help), then applies each
+/// and says which file went to which model. Every file is loaded and every assignment
+/// decided before any model changes, so a refusal leaves nothing half applied.
+fn apply_calibrations(
+    paths: &[PathBuf],
+    gr: &mut Option<Model>,
+    fe: &mut Option<Model>,
+) -> Result<()> {
+    use wristemg_chain::calibration::Calibration;
+    if paths.is_empty() {
+        return Ok(());
+    }
+    if paths.len() > 2 {
+        let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        bail!(
+            "{} --calibration files ({}): at most one per model (2: one for --gr-model, one \
+             for --fe-model)",
+            paths.len(),
+            names.join(", ")
+        );
+    }
+    let mut files = Vec::with_capacity(paths.len());
+    for p in paths {
+        let (cal, sha) = Calibration::load(p).map_err(anyhow::Error::msg)?;
+        files.push((p.display().to_string(), cal, sha));
+    }
+    let mut models: Vec<&mut Model> = gr.iter_mut().chain(fe.iter_mut()).collect();
+    // The checksums of the models as given, before any calibration changes them.
+    let sums: Vec<String> = models.iter().map(|m| m.checksum().to_string()).collect();
+    let mut owner: Vec<Option<usize>> = vec![None; models.len()];
+    let named = |c: &Calibration| -> Option<(&'static str, String)> {
+        match (&c.adaptation, &c.rest) {
+            (Some(a), _) => Some(("adaptation.model_checksum", a.model_checksum.clone())),
+            (None, Some(r)) => Some(("rest.model_checksum", r.model_checksum.clone())),
+            (None, None) => None,
+        }
+    };
+    // Files that name a model: to that model.
+    for (i, (file, cal, sha)) in files.iter().enumerate() {
+        let Some((field, sum)) = named(cal) else {
+            continue;
+        };
+        let Some(j) = sums.iter().position(|s| *s == sum) else {
+            // Why each given model refuses it (the messages of a single file).
+            let why: Vec<String> = models
+                .iter()
+                .map(|m| {
+                    let mut m = (**m).clone();
+                    match cal.apply(&mut m, file, sha) {
+                        Ok(()) => format!("the {} model: checksum {}", m.task.name(), m.checksum()),
+                        Err(e) => format!("the {} model: {e}", m.task.name()),
+                    }
+                })
+                .collect();
+            bail!(
+                "calibration {file} fits no given model: field '{field}' names the model with \
+                 checksum {sum}; {}",
+                why.join("; ")
+            );
+        };
+        if let Some(k) = owner[j] {
+            bail!(
+                "calibrations {} and {file} are both for the {} model (checksum {sum}): give \
+                 one --calibration per model",
+                files[k].0,
+                models[j].task.name()
+            );
+        }
+        owner[j] = Some(i);
+    }
+    // A file of constants only: to every model no other file calibrates.
+    for (i, (file, cal, _)) in files.iter().enumerate() {
+        if named(cal).is_some() {
+            continue;
+        }
+        let free: Vec<usize> = (0..models.len()).filter(|&j| owner[j].is_none()).collect();
+        if free.is_empty() {
+            let taken: Vec<String> = owner
+                .iter()
+                .zip(&models)
+                .filter_map(|(o, m)| {
+                    o.map(|k| format!("{} calibrates the {} model", files[k].0, m.task.name()))
+                })
+                .collect();
+            bail!(
+                "calibration {file} holds normalisation constants only (no model checksum), so \
+                 it would apply to every given model, but {}: which model it is for is \
+                 ambiguous; give one --calibration per model",
+                taken.join(" and ")
+            );
+        }
+        for j in free {
+            owner[j] = Some(i);
+        }
+    }
+    for (j, m) in models.iter_mut().enumerate() {
+        let Some(i) = owner[j] else {
+            eprintln!(
+                "wristemg run: no calibration file is for the {} model (checksum {}): it runs \
+                 with its trained constants",
+                m.task.name(),
+                &sums[j][..12]
+            );
+            continue;
+        };
+        let (file, cal, sha) = &files[i];
+        cal.apply(m, file, sha).map_err(|e| {
+            if e.contains(file.as_str()) {
+                anyhow::Error::msg(e)
+            } else {
+                anyhow::anyhow!("calibration {file}: {e}")
+            }
+        })?;
+        eprintln!(
+            "wristemg run: calibration {file} (sha256 {}, subject {}) applied to the {} \
+             model: constants {:?} (trained {:?})",
+            &sha[..12],
+            cal.subject,
+            m.task.name(),
+            m.fitted.scales,
+            m.calibration.as_ref().map(|c| &c.trained_scales)
+        );
+        if let Some(c) = m
+            .calibration
+            .as_ref()
+            .filter(|c| !c.trained_offsets.is_empty())
+        {
+            eprintln!(
+                "wristemg run: the {} model's rest levels {:?} (trained {:?})",
+                m.task.name(),
+                m.fitted.offsets,
+                c.trained_offsets
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     #[cfg(not(feature = "lsl"))]
@@ -545,35 +688,7 @@ pub fn run(args: Args) -> Result<()> {
         .map(|p| load_model(p, Task::Fe))
         .transpose()?;
     let (mut gr, mut fe) = (gr, fe);
-    if let Some(path) = &args.calibration {
-        let (cal, sha) =
-            wristemg_chain::calibration::Calibration::load(path).map_err(anyhow::Error::msg)?;
-        let file = path.display().to_string();
-        for m in gr.iter_mut().chain(fe.iter_mut()) {
-            cal.apply(m, &file, &sha).map_err(anyhow::Error::msg)?;
-            eprintln!(
-                "wristemg run: calibration {file} (sha256 {}, subject {}) applied to the {} \
-                 model: constants {:?} (trained {:?})",
-                &sha[..12],
-                cal.subject,
-                m.task.name(),
-                m.fitted.scales,
-                m.calibration.as_ref().map(|c| &c.trained_scales)
-            );
-            if let Some(c) = m
-                .calibration
-                .as_ref()
-                .filter(|c| !c.trained_offsets.is_empty())
-            {
-                eprintln!(
-                    "wristemg run: the {} model's rest levels {:?} (trained {:?})",
-                    m.task.name(),
-                    m.fitted.offsets,
-                    c.trained_offsets
-                );
-            }
-        }
-    }
+    apply_calibrations(&args.calibration, &mut gr, &mut fe)?;
     let model_channels = gr.as_ref().or(fe.as_ref()).map_or(0, |m| m.input_channels);
     if let (Some(g), Some(f)) = (&gr, &fe)
         && g.input_channels != f.input_channels
