@@ -620,45 +620,47 @@ fn apply_calibrations(
             owner[j] = Some(i);
         }
     }
+    // The log is printed once every file applied, so a refusal says nothing was applied.
+    let mut log = Vec::new();
     for (j, m) in models.iter_mut().enumerate() {
+        let task = m.task.name();
         let Some(i) = owner[j] else {
-            eprintln!(
-                "wristemg run: no calibration file is for the {} model (checksum {}): it runs \
-                 with its trained constants",
-                m.task.name(),
+            log.push(format!(
+                "wristemg run: no calibration file is for the {task} model (checksum {}): it \
+                 runs with its trained constants",
                 &sums[j][..12]
-            );
+            ));
             continue;
         };
         let (file, cal, sha) = &files[i];
         cal.apply(m, file, sha).map_err(|e| {
             if e.contains(file.as_str()) {
-                anyhow::Error::msg(e)
+                anyhow::anyhow!("the {task} model: {e}")
             } else {
-                anyhow::anyhow!("calibration {file}: {e}")
+                anyhow::anyhow!("the {task} model: calibration {file}: {e}")
             }
         })?;
-        eprintln!(
-            "wristemg run: calibration {file} (sha256 {}, subject {}) applied to the {} \
+        log.push(format!(
+            "wristemg run: calibration {file} (sha256 {}, subject {}) applied to the {task} \
              model: constants {:?} (trained {:?})",
             &sha[..12],
             cal.subject,
-            m.task.name(),
             m.fitted.scales,
             m.calibration.as_ref().map(|c| &c.trained_scales)
-        );
+        ));
         if let Some(c) = m
             .calibration
             .as_ref()
             .filter(|c| !c.trained_offsets.is_empty())
         {
-            eprintln!(
-                "wristemg run: the {} model's rest levels {:?} (trained {:?})",
-                m.task.name(),
-                m.fitted.offsets,
-                c.trained_offsets
-            );
+            log.push(format!(
+                "wristemg run: the {task} model's rest levels {:?} (trained {:?})",
+                m.fitted.offsets, c.trained_offsets
+            ));
         }
+    }
+    for l in log {
+        eprintln!("{l}");
     }
     Ok(())
 }
