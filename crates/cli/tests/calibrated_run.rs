@@ -519,6 +519,17 @@ fn a_gr_and_an_fe_model_each_with_its_own_calibration_in_one_run() {
         v.as_object_mut().unwrap().remove("adaptation");
     });
     refused_with(&[g], &[&plain, &gr_cal], &plain, &rec, "ambiguous");
+    // A file of constants only beside the force model's goes to the model left, the GR one
+    // (its constants are the GR model's own, all 1: the raw-signal pipeline), whichever
+    // flag comes first.
+    let (mixed, log_m) = run_both(&gr, &fe, &[&plain, &fe_cal], &rec);
+    assert!(
+        applied(&log_m, &plain, "gr") && applied(&log_m, &fe_cal, "fe"),
+        "{log_m}"
+    );
+    assert!(!applied(&log_m, &plain, "fe"), "{log_m}");
+    assert_eq!(field(&mixed, "force_est"), field(&fe_only, "force_est"));
+    assert_eq!(field(&mixed, "vote_share"), field(&none, "vote_share"));
     refused_with(
         &[g, f],
         &[&gr_cal, &fe_cal, &plain],
