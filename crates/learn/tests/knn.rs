@@ -101,6 +101,88 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+
+    /// Streams of consecutive queries (a random walk through the training clusters, as the
+    /// per-sample chain and a study's time-ordered test rows give), with jumps (a large step
+    /// between two queries), optionally on a half-unit grid (exact duplicates and distance
+    /// ties), and one NaN query in the middle: every search, with one scratch for the whole
+    /// stream, equals the exhaustive search on every query; the NaN query finds nothing and
+    /// the next one is exact again.
+    #[test]
+    fn streams_of_consecutive_queries_equal_the_oracle(
+        d in 1usize..40,
+        n in 20usize..500,
+        k in 1usize..16,
+        step in prop_oneof![Just(1e-3), Just(0.05), Just(0.5)],
+        jump_every in prop_oneof![Just(0usize), Just(7), Just(40)],
+        grid in any::<bool>(),
+        nan_at in 1usize..60,
+        seed in any::<u64>(),
+    ) {
+        let mut r = rng(seed);
+        let (mut x, y) = clusters(&mut r, n, d, 5, 0.7);
+        let mut q = walk(&mut r, &x, 60, step, jump_every);
+        if grid {
+            for v in x.data.iter_mut().chain(q.data.iter_mut()) {
+                *v = (*v * 2.0).round() / 2.0;
+            }
+        }
+        for knn in all_searches(&x, &y, k.min(n)) {
+            let mut s = knn.scratch();
+            for (t, row) in q.iter_rows().enumerate() {
+                if t == nan_at {
+                    let mut bad = row.to_vec();
+                    bad[t % d] = f64::NAN;
+                    let none = knn.neighbours_into(&bad, &mut s).to_vec();
+                    prop_assert!(none.iter().all(|&(dd, i)| dd.is_infinite() && i == u32::MAX));
+                    prop_assert!(!knn.predict_into(&bad, &mut s).is_answer());
+                }
+                let fast = knn.neighbours_into(row, &mut s).to_vec();
+                prop_assert_eq!(&fast, &knn.neighbours_exhaustive(row), "query {} of the stream", t);
+                prop_assert_eq!(knn.predict_into(row, &mut s), knn.predict_exhaustive(row));
+            }
+        }
+        // The batch (rayon chunks, each worker's scratch carried across its chunks) agrees.
+        let knn = Knn::fit(&x, &y, KnnParams { k: k.min(n), ..KnnParams::default() }).unwrap();
+        let oracle: Vec<_> = q.iter_rows().map(|row| knn.predict_exhaustive(row)).collect();
+        prop_assert_eq!(knn.predict_batch(&q), oracle);
+    }
+}
+
+#[test]
+fn a_same_shaped_scratch_of_another_model_still_gives_exact_answers() {
+    // Two training sets of the same shape: a scratch made by one and carried through a
+    // stream of the other's queries (its warm-start neighbours then name the other set's
+    // points) must not change any answer.
+    let mut r = rng(41);
+    for d in [3usize, 14, 35] {
+        let (xa, ya) = clusters(&mut r, 600, d, 6, 0.7);
+        let (xb, yb) = clusters(&mut r, 600, d, 6, 0.7);
+        let qa = walk(&mut r, &xa, 50, 0.05, 20);
+        let qb = walk(&mut r, &xb, 50, 0.05, 20);
+        for (a, b) in all_searches(&xa, &ya, 10)
+            .into_iter()
+            .zip(all_searches(&xb, &yb, 10))
+        {
+            let mut s = b.scratch();
+            for (ra, rb) in qa.iter_rows().zip(qb.iter_rows()) {
+                assert_eq!(
+                    b.neighbours_into(rb, &mut s).to_vec(),
+                    b.neighbours_exhaustive(rb)
+                );
+                assert_eq!(
+                    a.neighbours_into(ra, &mut s).to_vec(),
+                    a.neighbours_exhaustive(ra),
+                    "{:?}, d = {d}",
+                    a.search_used()
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn distance_ties_take_the_smaller_index() {
     // Four training points at distance 1 from the query; k = 2 takes indices 0 and 1

@@ -34,3 +34,23 @@ pub fn clusters(
     }
     (Matrix::new(n, d, data).unwrap(), y)
 }
+
+/// A stream of `len` queries in `d` dims that moves like consecutive EMG windows: each
+/// query is the previous one plus Gaussian steps of `step` per coordinate, starting at a
+/// row of `x`, and every `jump_every` queries (0: never) it jumps to another row of `x`
+/// (a large step between two queries).
+pub fn walk(r: &mut ChaCha8Rng, x: &Matrix, len: usize, step: f64, jump_every: usize) -> Matrix {
+    let d = x.cols;
+    let mut q: Vec<f64> = x.row(r.random_range(0..x.rows)).to_vec();
+    let mut data = Vec::with_capacity(len * d);
+    for t in 0..len {
+        if jump_every > 0 && t > 0 && t % jump_every == 0 {
+            q.copy_from_slice(x.row(r.random_range(0..x.rows)));
+        }
+        for v in q.iter_mut() {
+            *v += step * normal(r);
+        }
+        data.extend_from_slice(&q);
+    }
+    Matrix::new(len, d, data).unwrap()
+}
