@@ -5,6 +5,10 @@
 //!
 //! - `knn_query/<algorithm>/n<points>_d<dims>`: one query (`predict_into` with a reused scratch), the
 //!   queries cycling through 1500 points drawn with a slightly wider spread than training;
+//! - `knn_stream/<algorithm>/n<points>_d<dims>_s<step>`: one query of a stream of consecutive
+//!   queries (a random walk through the training clusters with Gaussian steps of `step` per
+//!   coordinate and a jump to another training row every 200 queries, as consecutive EMG
+//!   windows give), with one scratch carried through the stream (the warm start);
 //! - `knn_fit/<algorithm>/n<points>_d<dims>`: building the index;
 //! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
 //!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).
@@ -12,7 +16,7 @@
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-use common::{clusters, rng};
+use common::{clusters, rng, walk};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, Pca, Standardiser};
@@ -54,6 +58,28 @@ fn bench_searches(c: &mut Criterion) {
         sets.push((id, x, y));
     }
     query.finish();
+    let mut stream = c.benchmark_group("knn_stream");
+    stream.throughput(Throughput::Elements(1));
+    for (n, d) in [(3000usize, 14usize), (28_000, 35)] {
+        let (x, y) = clusters(&mut r, n, d, 6, 1.0);
+        for step in [0.02f64, 0.2] {
+            let q = walk(&mut r, &x, 2000, step, 200);
+            for alg in [KnnAlgorithm::KdTree, KnnAlgorithm::Screen] {
+                let knn = Knn::fit(&x, &y, params(alg)).unwrap();
+                let mut s = knn.scratch();
+                let mut i = 0usize;
+                let id = format!("n{n}_d{d}_s{step}");
+                stream.bench_function(BenchmarkId::new(format!("{alg:?}"), id), |b| {
+                    b.iter(|| {
+                        let row = q.row(i % q.rows);
+                        i += 1;
+                        black_box(knn.predict_into(black_box(row), &mut s).class)
+                    })
+                });
+            }
+        }
+    }
+    stream.finish();
     let mut fit = c.benchmark_group("knn_fit");
     fit.sample_size(20);
     for (id, x, y) in &sets {
