@@ -35,6 +35,14 @@
 //! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
 //! training sets with coordinates beyond [`F32_SAFE`] (where squares could overflow `f32`)
 //! and non-finite queries do not use the screen.
+//!
+//! # Tried and rejected (`docs/PERFORMANCE.md`)
+//! A grouped screen (a centre and radius per 64 points), partial-sum checks every 8
+//! dimensions, a second stage bounded by the norm of the remaining dimensions, and
+//! triangle-inequality bounds per point carried from one query to the next were all exact
+//! and all slower on the pilot and simulated models: the k-th neighbour distance of these
+//! queries is large (and consecutive queries move by about half of it), so the cheap head
+//! sums already dismiss what the extra bounds could.
 
 use crate::neighbours::offer;
 use wide::f32x8;
