@@ -42,7 +42,8 @@
 //! triangle-inequality bounds per point carried from one query to the next were all exact
 //! and all slower on the pilot and simulated models: the k-th neighbour distance of these
 //! queries is large (and consecutive queries move by about half of it), so the cheap head
-//! sums already dismiss what the extra bounds could.
+//! sums already dismiss what the extra bounds could. Those head sums, the part every block
+//! pays, are unrolled for the usual four dimensions ([`head_sum`]).
 
 use crate::neighbours::offer;
 use wide::f32x8;
@@ -184,7 +185,13 @@ impl Screen {
         let g_slack = f32x8::splat((4.0 * U * (self.max_tail_norm + q_tail) + 1e-30) as f32);
         let (qh, qtail) = s.q.split_at(m);
         for (b, head) in self.head.chunks_exact(m).enumerate() {
-            let mut acc = lanes(f32x8::ZERO, head, qh);
+            let mut acc = match (
+                <&[f32x8; HEAD_DIMS]>::try_from(head),
+                <&[f32x8; HEAD_DIMS]>::try_from(qh),
+            ) {
+                (Ok(h), Ok(q4)) => head_sum(h, q4),
+                _ => lanes(f32x8::ZERO, head, qh),
+            };
             if tail_dims > 0 {
                 let g = ((self.tail_norm[b] - qt).abs() - g_slack).max(f32x8::ZERO);
                 if (acc + g * g).simd_gt(t).all() {
@@ -227,6 +234,22 @@ fn lanes(acc: f32x8, block: &[f32x8], q: &[f32x8]) -> f32x8 {
         let j = q.len() - 1;
         let s = block[j] - q[j];
         a += s * s;
+    }
+    a + b
+}
+
+/// [`lanes`] for the usual head of [`HEAD_DIMS`] dimensions, unrolled (the same sums, in
+/// pairs).
+#[inline(always)]
+fn head_sum(block: &[f32x8; HEAD_DIMS], q: &[f32x8; HEAD_DIMS]) -> f32x8 {
+    let (mut a, mut b) = (f32x8::ZERO, f32x8::ZERO);
+    for j in (0..HEAD_DIMS).step_by(2) {
+        let s = block[j] - q[j];
+        a += s * s;
+        if j + 1 < HEAD_DIMS {
+            let t = block[j + 1] - q[j + 1];
+            b += t * t;
+        }
     }
     a + b
 }
