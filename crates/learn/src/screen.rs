@@ -43,7 +43,7 @@
 //! and all slower on the pilot and simulated models: the k-th neighbour distance of these
 //! queries is large (and consecutive queries move by about half of it), so the cheap head
 //! sums already dismiss what the extra bounds could. Those head sums, the part every block
-//! pays, are unrolled for the usual four dimensions ([`head_sum`]).
+//! pays, are unrolled for the usual four dimensions (`head_sum`).
 
 use crate::neighbours::offer;
 use wide::f32x8;
