@@ -1,6 +1,6 @@
 //! Fitted models and the model file.
 //!
-//! A model file is JSON: `{"format": "wristemg-model", "version": 4, ...}` holding the whole
+//! A model file is JSON: `{"format": "wristemg-model", "version": 5, ...}` holding the whole
 //! pipeline: the settings, the input's channel count, rate and EMG unit, the channels used
 //! (0-based), the normalisation constants, the standardiser, the PCA, and the KNN's training
 //! set or the tree, a summary of the training data and its cross-validated metrics, and last
@@ -34,7 +34,10 @@
 //! JSON tree), and hashed 8 KB at a time.
 //!
 //! # Versions
-//! Only version 4 loads. Versions 2 and 3 (written before the model kept its EMG unit and a
+//! Versions 4 and 5 load; they differ only in how a KNN's training set is written (decimal
+//! numbers in 4, base64 rows in 5: [`MODEL_VERSION`]), and each must use its own form. A
+//! model keeps its file's version and form, so a version 4 file read and saved again is the
+//! same bytes with the same checksum; new models are version 5. Versions 2 and 3 (written before the model kept its EMG unit and a
 //! checksum) are refused with a message asking to retrain: their unit cannot be known, and
 //! a model applied to data of another unit predicts nonsense without a warning.
 
@@ -46,7 +49,7 @@ use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
 use wristemg_learn::{
     Knn, KnnParams, Lda, LdaParams, LdaStats, Matrix, Pca, RegressionTree, Ridge, RidgeParams,
-    Standardiser, TreeParams,
+    Standardiser, TrainForm, TreeParams,
 };
 
 /// The model file's format tag.
@@ -59,10 +62,24 @@ pub const MODEL_FORMAT: &str = "wristemg-model";
 ///   rebuilt on loading.
 /// - Version 4: adds `emg_unit` (the unit of the training EMG, hence the device's range) and
 ///   `checksum` (SHA-256 of the content). Older versions are refused: retrain them.
-pub const MODEL_VERSION: u32 = 4;
+/// - Version 5: a KNN's training set (`fitted.head.gr.knn.train.data`) is one base64 string
+///   per row, of the row's little-endian `f64` bytes ([`wristemg_learn::packed`]), instead
+///   of one decimal number per value: the same values bit for bit, in a file about half the
+///   size, written and read several times faster. Nothing else changed: version 4 files
+///   still load, and are written back (by a calibration) in version 4.
+pub const MODEL_VERSION: u32 = 5;
 
-/// The oldest version [`Model::load`] reads (only the current one: see the module docs).
+/// The oldest version [`Model::load`] reads (see the module docs).
 pub const MODEL_VERSION_OLDEST: u32 = 4;
+
+/// The form of a KNN's training set in a file of `version`.
+fn train_form_of(version: u32) -> TrainForm {
+    if version >= 5 {
+        TrainForm::Packed
+    } else {
+        TrainForm::Decimal
+    }
+}
 
 /// Largest input channel count a model may declare.
 pub const MAX_INPUT_CHANNELS: usize = 256;
@@ -766,6 +783,68 @@ fn verify_checksum(path: &Path) -> Result<(), String> {
     Ok(())
 }
 
+/// The `format` and `version` of a model file.
+#[derive(Default)]
+struct Header {
+    format: String,
+    version: u64,
+}
+
+/// Reads a model file's `format` and `version` (either absent: empty, 0), stopping as soon as
+/// both are known: [`Model::save`] writes them first, so the rest of the file (the training
+/// set, tens of MB) is not scanned twice (measured: a fifth of the time of loading a version
+/// 5 KNN model went to reading past them). A file that is not a JSON object, or not one up
+/// to where both are known, is an error.
+fn read_header<R: std::io::Read>(r: R) -> Result<Header, serde_json::Error> {
+    use serde::de::{DeserializeSeed, Error, IgnoredAny, MapAccess, Visitor};
+    /// Fills the header; ends the parse with an error once both fields are read (serde_json
+    /// would otherwise insist on reading the object to its end).
+    struct Seed<'a>(&'a mut Header, &'a mut bool);
+    impl<'de> DeserializeSeed<'de> for Seed<'_> {
+        type Value = ();
+        fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_map(self)
+        }
+    }
+    impl<'de> Visitor<'de> for Seed<'_> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+            let (mut format, mut version) = (false, false);
+            while let Some(key) = map.next_key::<std::borrow::Cow<'de, str>>()? {
+                match &*key {
+                    "format" => {
+                        self.0.format = map.next_value()?;
+                        format = true;
+                    }
+                    "version" => {
+                        self.0.version = map.next_value()?;
+                        version = true;
+                    }
+                    _ => {
+                        map.next_value::<IgnoredAny>()?;
+                    }
+                }
+                if format && version {
+                    *self.1 = true;
+                    return Err(A::Error::custom("(header read)"));
+                }
+            }
+            Ok(())
+        }
+    }
+    let mut h = Header::default();
+    let mut done = false;
+    let mut de = serde_json::Deserializer::from_reader(r);
+    match Seed(&mut h, &mut done).deserialize(&mut de) {
+        Ok(()) => Ok(h),
+        Err(_) if done => Ok(h),
+        Err(e) => Err(e),
+    }
+}
+
 /// `io::Write` into a SHA-256 hasher (streamed hashing of the serialisation).
 struct HashWriter(Sha256);
 
@@ -924,6 +1003,24 @@ impl Model {
                 format!("{value}: expected {expected}"),
             ));
         }
+        if let ModelHead::Gr { knn, .. } = &self.fitted.head {
+            let want = train_form_of(self.version);
+            if knn.train_form() != want {
+                let name = |f: TrainForm| match f {
+                    TrainForm::Decimal => "decimal numbers",
+                    TrainForm::Packed => "base64 rows",
+                };
+                return Err((
+                    "fitted.head.gr.knn.train.data".into(),
+                    format!(
+                        "{}, but a version {} file stores the training set as {}",
+                        name(knn.train_form()),
+                        self.version,
+                        name(want)
+                    ),
+                ));
+            }
+        }
         self.fitted
             .check(&self.config, self.task, self.input_channels)
     }
@@ -981,15 +1078,7 @@ impl Model {
                 .map(std::io::BufReader::new)
                 .map_err(|e| err(e.to_string()))
         };
-        #[derive(Deserialize)]
-        struct Header {
-            #[serde(default)]
-            format: String,
-            #[serde(default)]
-            version: u64,
-        }
-        let h: Header =
-            serde_json::from_reader(open()?).map_err(|e| err(format!("not JSON: {e}")))?;
+        let h = read_header(open()?).map_err(|e| err(format!("not JSON: {e}")))?;
         if h.format != MODEL_FORMAT {
             return Err(err(format!(
                 "format is '{}', expected '{MODEL_FORMAT}'",
@@ -999,13 +1088,15 @@ impl Model {
         if (2..MODEL_VERSION_OLDEST as u64).contains(&h.version) {
             return Err(err(format!(
                 "version {}, written before model files kept their EMG unit and a checksum; \
-                 this wristemg reads version {MODEL_VERSION}: retrain the model (wristemg train)",
+                 this wristemg reads versions {MODEL_VERSION_OLDEST} to {MODEL_VERSION}: \
+                 retrain the model (wristemg train)",
                 h.version
             )));
         }
         if !(u64::from(MODEL_VERSION_OLDEST)..=u64::from(MODEL_VERSION)).contains(&h.version) {
             return Err(err(format!(
-                "version {}, this wristemg reads version {MODEL_VERSION}",
+                "version {}, this wristemg reads versions {MODEL_VERSION_OLDEST} to \
+                 {MODEL_VERSION}",
                 h.version
             )));
         }

@@ -476,7 +476,7 @@ fn train_then_predict_on_p1() {
     assert!(out.contains("wrote"), "{out}");
     let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     assert_eq!(m["format"], "wristemg-model");
-    assert_eq!(m["version"], 4);
+    assert_eq!(m["version"], 5);
     assert_eq!(m["fitted"]["channels"].as_array().unwrap().len(), 3);
 
     let rec = std::fs::read_dir(&p1)

@@ -234,3 +234,56 @@ fn a_tampered_lda_model_is_refused_by_predict_and_run_before_any_record() {
         );
     }
 }
+
+#[test]
+fn a_gr_model_with_a_tampered_training_row_is_refused_by_predict_and_run_naming_the_row() {
+    // Version 5 stores a KNN's training set as one base64 string per row: a row that is not
+    // base64, or that holds another number of values, is refused at that row.
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("gr.json");
+    let o = wristemg_testkit::data::p1_gr_train(Path::new(bin()), &model)
+        .args(["--channels", "3"])
+        .output()
+        .expect("running wristemg train");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dynamic = wristemg_testkit::data::p1_recording("dynamic");
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(original["version"], 5);
+    let row = original["fitted"]["head"]["gr"]["knn"]["train"]["data"][7]
+        .as_str()
+        .expect("a base64 row")
+        .to_string();
+    let cases: [(&str, String, &str); 2] = [
+        (
+            "bad-char",
+            format!("!{}", &row[1..]),
+            "character 0 ('!') is not base64",
+        ),
+        ("short-row", row[..row.len() - 12].to_string(), "base64 row"),
+    ];
+    for (name, text, want) in cases {
+        let mut v = original.clone();
+        v["fitted"]["head"]["gr"]["knn"]["train"]["data"][7] = text.into();
+        let bad = d.path().join(format!("{name}.json"));
+        std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
+        let err = fails(&wristemg(&["predict", s(&bad), s(&dynamic)]), name);
+        assert!(
+            err.contains(&format!("{name}.json"))
+                && err.contains("fitted.head.gr.knn.train.data[7]")
+                && err.contains(want),
+            "{err}"
+        );
+        let replay = format!("replay:{}", s(&dynamic));
+        let o = Command::new(bin())
+            .args(["run", "--gr-model", s(&bad), "--source", &replay])
+            .args(["--speed", "max", "--enable"])
+            .output()
+            .expect("running wristemg run");
+        let err = fails(&o, name);
+        assert!(
+            err.contains("fitted.head.gr.knn.train.data[7]") && o.stdout.is_empty(),
+            "{err}"
+        );
+    }
+}

@@ -174,8 +174,8 @@ struct KdTree {
 /// when the classifier is read (milliseconds for thousands of points), so files do not depend
 /// on the index's layout; fields of older files' stored indices (`tree`, `scan_order`,
 /// `scan_key`) are ignored.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(try_from = "KnnFile", into = "KnnFile")]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(try_from = "KnnFile")]
 pub struct Knn {
     k: usize,
     dims: usize,
@@ -183,7 +183,24 @@ pub struct Knn {
     algorithm: KnnAlgorithm,
     train: Matrix,
     labels: Vec<u8>,
+    train_form: TrainForm,
     index: Index,
+}
+
+/// How a [`Knn`]'s training set is written (`train.data`); reading takes either.
+///
+/// The choice is kept with the classifier: a fitted one writes [`TrainForm::Packed`], a read
+/// one writes what it was read from, so a file read and written again is the same bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrainForm {
+    /// One JSON number (shortest round-trip decimal) per value, row after row (model files
+    /// up to version 4).
+    Decimal,
+    /// One base64 string per row, of the row's little-endian `f64` bytes
+    /// ([`crate::packed`]): exact, about 10.7 characters per value instead of about 19, and
+    /// several times faster to write and read (model files from version 5).
+    #[default]
+    Packed,
 }
 
 /// The search structure, derived from the training set at fit or load time.
@@ -202,38 +219,50 @@ enum Index {
     },
 }
 
-/// [`Knn`] as stored: everything but the index.
-#[derive(Serialize, Deserialize)]
+/// [`Knn`] as read: everything but the index.
+#[derive(Deserialize)]
 struct KnnFile {
     k: usize,
     dims: usize,
     n_classes: usize,
     #[serde(default)]
     algorithm: KnnAlgorithm,
-    train: Matrix,
+    train: crate::packed::StoredMatrix,
     labels: Vec<u8>,
 }
 
-impl From<Knn> for KnnFile {
-    fn from(m: Knn) -> Self {
-        Self {
-            k: m.k,
-            dims: m.dims,
-            n_classes: m.n_classes,
-            algorithm: m.algorithm,
-            train: m.train,
-            labels: m.labels,
+/// Written field by field from the classifier (no copy of the training set), in
+/// [`KnnFile`]'s order: `k`, `dims`, `n_classes`, `algorithm`, `train`, `labels`; `train`
+/// in the classifier's [`TrainForm`]. In [`TrainForm::Decimal`] these are the bytes the
+/// derived serialisation of earlier builds wrote.
+impl Serialize for Knn {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut st = s.serialize_struct("KnnFile", 6)?;
+        st.serialize_field("k", &self.k)?;
+        st.serialize_field("dims", &self.dims)?;
+        st.serialize_field("n_classes", &self.n_classes)?;
+        st.serialize_field("algorithm", &self.algorithm)?;
+        match self.train_form {
+            TrainForm::Decimal => st.serialize_field("train", &self.train)?,
+            TrainForm::Packed => {
+                st.serialize_field("train", &crate::packed::PackedMatrix(&self.train))?;
+            }
         }
+        st.serialize_field("labels", &self.labels)?;
+        st.end()
     }
 }
 
 impl TryFrom<KnnFile> for Knn {
     type Error = LearnError;
     fn try_from(f: KnnFile) -> Result<Self, LearnError> {
-        if f.train.cols != f.dims {
+        let train_form = f.train.form;
+        let train = f.train.matrix;
+        if train.cols != f.dims {
             return Err(LearnError::invalid(
                 "train.cols",
-                format!("{} columns, but dims is {}", f.train.cols, f.dims),
+                format!("{} columns, but dims is {}", train.cols, f.dims),
             ));
         }
         if f.n_classes == 0 || f.n_classes > MAX_CLASSES {
@@ -242,22 +271,22 @@ impl TryFrom<KnnFile> for Knn {
                 format!("{} classes (expected 1 to {MAX_CLASSES})", f.n_classes),
             ));
         }
-        if f.k == 0 || f.k > f.train.rows {
+        if f.k == 0 || f.k > train.rows {
             return Err(LearnError::invalid(
                 "k",
                 format!(
                     "{} neighbours, but the training set has {} instances",
-                    f.k, f.train.rows
+                    f.k, train.rows
                 ),
             ));
         }
-        if f.labels.len() != f.train.rows {
+        if f.labels.len() != train.rows {
             return Err(LearnError::invalid(
                 "labels",
                 format!(
                     "{} labels for {} training instances",
                     f.labels.len(),
-                    f.train.rows
+                    train.rows
                 ),
             ));
         }
@@ -270,20 +299,20 @@ impl TryFrom<KnnFile> for Knn {
                 ),
             ));
         }
-        if let Some(p) = f.train.data.iter().position(|v| !v.is_finite()) {
-            let c = f.train.cols.max(1);
+        if let Some(p) = train.data.iter().position(|v| !v.is_finite()) {
+            let c = train.cols.max(1);
             return Err(LearnError::invalid(
                 format!("train.data[{p}]"),
                 format!(
                     "{} is not a finite number (row {}, column {})",
-                    f.train.data[p],
+                    train.data[p],
                     p / c,
                     p % c
                 ),
             ));
         }
         let knn = Knn::fit_owned(
-            f.train,
+            train,
             f.labels,
             KnnParams {
                 k: f.k,
@@ -299,6 +328,7 @@ impl TryFrom<KnnFile> for Knn {
         }
         Ok(Self {
             n_classes: f.n_classes,
+            train_form,
             ..knn
         })
     }
@@ -520,6 +550,7 @@ impl Knn {
             algorithm: params.algorithm,
             train: x,
             labels: y,
+            train_form: TrainForm::Packed,
             index,
         })
     }
@@ -533,6 +564,16 @@ impl Knn {
         });
         let key = order.iter().map(|&i| x.data[i as usize * x.cols]).collect();
         Index::Scan { order, key }
+    }
+
+    /// How the training set is written ([`TrainForm`]).
+    pub fn train_form(&self) -> TrainForm {
+        self.train_form
+    }
+
+    /// Sets how the training set is written (the classifier itself is unchanged).
+    pub fn set_train_form(&mut self, form: TrainForm) {
+        self.train_form = form;
     }
 
     /// Number of neighbours.

@@ -98,6 +98,7 @@ mod matrix;
 mod metrics;
 mod mrmr;
 mod neighbours;
+pub mod packed;
 mod pca;
 mod ridge;
 mod screen;
@@ -108,6 +109,7 @@ pub use cv::{CvScheme, Fold, InstanceInfo};
 pub use error::LearnError;
 pub use knn::{
     KDTREE_LEAF, KDTREE_MAX_DIMS, Knn, KnnAlgorithm, KnnParams, KnnPrediction, KnnScratch,
+    TrainForm,
 };
 pub use lda::{Lda, LdaParams, LdaPrediction, LdaStats};
 pub use matrix::Matrix;

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 /// assert_eq!(m.column(0), vec![1.0, 3.0]);
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(try_from = "MatrixFile")]
+#[serde(try_from = "MatrixParts")]
 pub struct Matrix {
     /// Number of rows (instances).
     pub rows: usize,
@@ -29,15 +29,15 @@ pub struct Matrix {
 
 /// [`Matrix`] as stored, before its shape is checked.
 #[derive(Deserialize)]
-struct MatrixFile {
-    rows: usize,
-    cols: usize,
-    data: Vec<f64>,
+pub(crate) struct MatrixParts {
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
+    pub(crate) data: Vec<f64>,
 }
 
-impl TryFrom<MatrixFile> for Matrix {
+impl TryFrom<MatrixParts> for Matrix {
     type Error = String;
-    fn try_from(f: MatrixFile) -> Result<Self, String> {
+    fn try_from(f: MatrixParts) -> Result<Self, String> {
         match f.rows.checked_mul(f.cols) {
             Some(n) if n == f.data.len() => Ok(Self {
                 rows: f.rows,

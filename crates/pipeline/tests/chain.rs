@@ -653,3 +653,80 @@ fn fe_ridge_pipeline_chain_file_and_refusals() {
         assert_eq!(&refused_field(&model, d, edit), want);
     }
 }
+
+/// A version 4 GR model file written by the build before version 5 (`wristemg train --task gr`
+/// on one simulated subject, `--channels 1,2,3 --instance-stride 100`; 290 training points
+/// in 13 PCA dimensions, the training set as decimal numbers).
+fn v4_fixture() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/model_v4_gr.json")
+}
+
+#[test]
+fn a_version_4_file_loads_as_before_and_is_written_back_byte_for_byte() {
+    let path = v4_fixture();
+    let bytes = std::fs::read(&path).unwrap();
+    let m = Model::load(&path).unwrap();
+    assert_eq!(m.version, 4);
+    let ModelHead::Gr { knn, .. } = &m.fitted.head else {
+        panic!("a GR model")
+    };
+    assert_eq!(knn.train_form(), wristemg_learn::TrainForm::Decimal);
+    assert_eq!(knn.n_train(), 290);
+    // Its checksum is the file's, and the canonical serialisation of what was read.
+    let text = std::str::from_utf8(&bytes).unwrap();
+    assert!(text.ends_with(&format!(",\"checksum\":\"{}\"}}", m.checksum())));
+    assert_eq!(m.content_checksum(), m.checksum());
+    let dir = tempfile::tempdir().unwrap();
+    let again = dir.path().join("again.json");
+    m.save(&again).unwrap();
+    assert!(std::fs::read(&again).unwrap() == bytes, "the same bytes");
+}
+
+#[test]
+fn version_5_holds_the_same_training_set_bit_for_bit_and_predicts_the_same() {
+    let m4 = Model::load(&v4_fixture()).unwrap();
+    let mut m5 = m4.clone();
+    m5.version = MODEL_VERSION;
+    if let ModelHead::Gr { knn, .. } = &mut m5.fitted.head {
+        knn.set_train_form(wristemg_learn::TrainForm::Packed);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("v5.json");
+    m5.save(&p).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert!(text.starts_with("{\"format\":\"wristemg-model\",\"version\":5,"));
+    assert!(text.len() < std::fs::metadata(v4_fixture()).unwrap().len() as usize);
+    let back = Model::load(&p).unwrap();
+    let (ModelHead::Gr { knn: a, .. }, ModelHead::Gr { knn: b, .. }) =
+        (&m4.fitted.head, &back.fitted.head)
+    else {
+        panic!("GR models")
+    };
+    assert_eq!(b.train_form(), wristemg_learn::TrainForm::Packed);
+    // Every value, bit for bit: the JSON of the decimal form of both is the same text.
+    let mut a4 = a.clone();
+    let mut b4 = b.clone();
+    a4.set_train_form(wristemg_learn::TrainForm::Decimal);
+    b4.set_train_form(wristemg_learn::TrainForm::Decimal);
+    assert_eq!(
+        serde_json::to_string(&a4).unwrap(),
+        serde_json::to_string(&b4).unwrap()
+    );
+    // The same predictions on a fresh simulated recording (another seed than the fixture's).
+    let sim = wristemg_sim::SimConfig {
+        subjects: 1,
+        seed: 11,
+        ..wristemg_sim::SimConfig::default()
+    };
+    for task in [
+        wristemg_sim::Task::PROTOCOL[0],
+        wristemg_sim::Task::PROTOCOL[2],
+    ] {
+        let rec =
+            wristemg_sim::simulate_recording(&sim, 0, wristemg_core::Hand::Right, task).unwrap();
+        let p4 = predict_recording(&m4, &rec).unwrap();
+        let p5 = predict_recording(&back, &rec).unwrap();
+        assert!(!p4.is_empty());
+        assert_eq!(p4, p5);
+    }
+}

@@ -70,6 +70,20 @@ fn p1_recording(task: &str) -> Recording {
         .clone()
 }
 
+/// The values of a base64 training row of a model's JSON.
+fn decoded(row: &Value) -> Vec<f64> {
+    let mut out = Vec::new();
+    wristemg_learn::packed::decode_row(row.as_str().expect("a base64 row"), &mut out).unwrap();
+    out
+}
+
+/// A base64 training row of `values`.
+fn encoded(values: &[f64]) -> Value {
+    let mut text = String::new();
+    wristemg_learn::packed::encode_row(values, &mut text);
+    json!(text)
+}
+
 /// Writes the model's JSON with one edit to `tampered.json` and loads it; the error message.
 fn tampered(model: &Model, dir: &Path, edit: impl Fn(&mut Value)) -> String {
     let mut v = serde_json::to_value(model).unwrap();
@@ -90,7 +104,7 @@ fn saved_models_load_and_carry_unit_and_checksum() {
         let p = dir.path().join("m.json");
         model.save(&p).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
-        assert!(text.contains("\"version\":4"), "{}", &text[..80]);
+        assert!(text.contains("\"version\":5"), "{}", &text[..80]);
         assert!(text.contains("\"emg_unit\":"));
         let back = Model::load(&p).unwrap();
         assert_eq!(back.emg_unit, model.emg_unit);
@@ -135,7 +149,12 @@ fn gr_model_files_with_inconsistent_fields_are_refused_naming_the_field() {
                 k["dims"] = json!(cols - 1);
                 k["train"]["cols"] = json!(cols - 1);
                 let data = k["train"]["data"].as_array_mut().unwrap();
-                data.truncate((rows * (cols - 1)) as usize);
+                assert_eq!(data.len() as u64, rows);
+                for row in data {
+                    let mut values = decoded(row);
+                    values.pop();
+                    *row = encoded(&values);
+                }
             }),
             &["field fitted.head.gr.knn.dims", "PCA gives"],
         ),
@@ -148,6 +167,82 @@ fn gr_model_files_with_inconsistent_fields_are_refused_naming_the_field() {
                     .pop();
             }),
             &["field fitted.head.gr.knn.train", "holds"],
+        ),
+        (
+            "training row with a value missing",
+            Box::new(|v| {
+                let row = &mut v["fitted"]["head"]["gr"]["knn"]["train"]["data"][3];
+                let mut values = decoded(row);
+                values.pop();
+                *row = encoded(&values);
+            }),
+            &[
+                "field fitted.head.gr.knn.train.data[3]",
+                "the first row has",
+            ],
+        ),
+        (
+            "training row that is not base64",
+            Box::new(|v| {
+                let row = &mut v["fitted"]["head"]["gr"]["knn"]["train"]["data"][5];
+                let mut text = row.as_str().unwrap().to_string();
+                text.replace_range(8..9, "*");
+                *row = json!(text);
+            }),
+            &[
+                "field fitted.head.gr.knn.train.data[5]",
+                "character 8 ('*') is not base64",
+            ],
+        ),
+        (
+            "training row cut short",
+            Box::new(|v| {
+                let row = &mut v["fitted"]["head"]["gr"]["knn"]["train"]["data"][0];
+                let text = row.as_str().unwrap().to_string();
+                *row = json!(&text[..text.len() - 4]);
+            }),
+            &["field fitted.head.gr.knn.train.data[0]", "base64 row"],
+        ),
+        (
+            "a number among the base64 rows",
+            Box::new(|v| v["fitted"]["head"]["gr"]["knn"]["train"]["data"][2] = json!(1.5)),
+            &[
+                "field fitted.head.gr.knn.train.data[2]",
+                "one form or the other",
+            ],
+        ),
+        (
+            "a non-finite value in a base64 row",
+            Box::new(|v| {
+                let row = &mut v["fitted"]["head"]["gr"]["knn"]["train"]["data"][1];
+                let mut values = decoded(row);
+                values[2] = f64::NAN;
+                *row = encoded(&values);
+            }),
+            &[
+                "field fitted.head.gr.knn",
+                "not a finite number (row 1, column 2)",
+            ],
+        ),
+        (
+            "version 5 with the training set in decimals",
+            Box::new(|v| {
+                let data = &mut v["fitted"]["head"]["gr"]["knn"]["train"]["data"];
+                let flat: Vec<f64> = data.as_array().unwrap().iter().flat_map(decoded).collect();
+                *data = json!(flat);
+            }),
+            &[
+                "field fitted.head.gr.knn.train.data",
+                "a version 5 file stores the training set as base64 rows",
+            ],
+        ),
+        (
+            "version 4 with the training set in base64",
+            Box::new(|v| v["version"] = json!(4)),
+            &[
+                "field fitted.head.gr.knn.train.data",
+                "a version 4 file stores the training set as decimal numbers",
+            ],
         ),
         (
             "zero normalisation constant",
