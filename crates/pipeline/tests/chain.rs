@@ -655,8 +655,8 @@ fn fe_ridge_pipeline_chain_file_and_refusals() {
 }
 
 /// A version 4 GR model file written by the build before version 5 (`wristemg train --task gr`
-/// on one simulated subject, `--channels 1,2,3 --instance-stride 100`; 290 training points
-/// in 13 PCA dimensions, the training set as decimal numbers).
+/// on one simulated subject, `--channels 1,2,3 --instance-stride 200`; 150 training points
+/// in 12 PCA dimensions, the training set as decimal numbers).
 fn v4_fixture() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/model_v4_gr.json")
 }
@@ -671,7 +671,7 @@ fn a_version_4_file_loads_as_before_and_is_written_back_byte_for_byte() {
         panic!("a GR model")
     };
     assert_eq!(knn.train_form(), wristemg_learn::TrainForm::Decimal);
-    assert_eq!(knn.n_train(), 290);
+    assert_eq!(knn.n_train(), 150);
     // Its checksum is the file's, and the canonical serialisation of what was read.
     let text = std::str::from_utf8(&bytes).unwrap();
     assert!(text.ends_with(&format!(",\"checksum\":\"{}\"}}", m.checksum())));
