@@ -71,9 +71,6 @@ pub fn run(args: Args) -> Result<()> {
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
-    // The study works on the prepared envelopes alone: the recordings as read are not held
-    // through it (they count against its peak memory, docs/PERFORMANCE.md).
-    drop(ds);
     let counts = parse_counts(&args.channels)?;
     let mut fixed = Vec::new();
     for set in args.fixed.split(';').filter(|s| !s.trim().is_empty()) {

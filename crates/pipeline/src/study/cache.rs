@@ -3,7 +3,7 @@
 
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
-use crate::error::{PipelineError, try_filled};
+use crate::error::{PipelineError, try_filled, try_reserve};
 use crate::steps::{SubjectNorm, features, has_rest, lookup, normalisers};
 use std::collections::BTreeMap;
 use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
@@ -53,7 +53,6 @@ impl FeatureCache {
             .collect();
         let chans: Vec<usize> = (0..c).collect();
         let m = features(cfg, data, &all, &chans, &ones)?;
-        let (rows, cols) = (m.rows, m.cols);
         let pcl = spec.per_channel_len();
         let mut exps = Vec::with_capacity(pcl);
         let mut homogeneous = true;
@@ -68,18 +67,17 @@ impl FeatureCache {
             exps.extend(std::iter::repeat_n(e.unwrap_or(1), reps));
         }
         debug_assert_eq!(exps.len(), pcl);
-        // The per-channel columns of each row moved to the front of the matrix's own buffer
-        // (row r's go to r * c * pcl, which is at most where they were), which is then cut:
-        // a copy into a new buffer held both at once, the study's peak (measured: about
-        // 27 MB of its 80 MB on the pilot data).
-        let keep = c * pcl;
-        debug_assert!(keep <= cols);
-        let mut d = m.data;
-        for r in 1..rows {
-            d.copy_within(r * cols..r * cols + keep, r * keep);
+        let mut d = Vec::new();
+        try_reserve(&mut d, m.rows.saturating_mul(c * pcl), || {
+            format!(
+                "the feature cache ({} instances x {} features)",
+                m.rows,
+                c * pcl
+            )
+        })?;
+        for r in m.iter_rows() {
+            d.extend_from_slice(&r[..c * pcl]);
         }
-        d.truncate(rows * keep);
-        d.shrink_to_fit();
         Ok(Self {
             cfg: cfg.clone(),
             homogeneous,
