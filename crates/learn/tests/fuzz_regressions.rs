@@ -1,7 +1,7 @@
 //! Inputs found by the fuzzers (`fuzz/`, `.ci/fuzz run`) that crashed this crate, kept as
 //! tests. Each builds its input here from synthetic data (never from the shared data).
 
-use wristemg_learn::{Knn, KnnParams, Matrix, Pca};
+use wristemg_learn::{Knn, KnnParams, Matrix, Pca, TrainForm};
 
 /// A matrix whose `data` holds fewer values than `rows * cols` says: the `model_load` fuzzer
 /// cut entries from a KNN training set in a model file, and building the search index on load
@@ -13,15 +13,20 @@ fn knn_with_a_short_training_matrix_is_refused_not_a_panic() {
         .collect();
     let x = Matrix::from_rows(&rows).unwrap();
     let y: Vec<u8> = (0..40).map(|i| (i % 3) as u8).collect();
-    let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
-    let mut json: serde_json::Value = serde_json::to_value(&knn).unwrap();
-    // Cut the stored training values short, as the fuzzer did (rows and cols unchanged).
-    json["train"]["data"].as_array_mut().unwrap().truncate(100);
-    let text = serde_json::to_string(&json).unwrap();
-    let r = std::panic::catch_unwind(|| serde_json::from_str::<Knn>(&text).map(|_| ()));
-    let r = r.expect("loading a KNN with a short training matrix panicked");
-    let e = r.expect_err("a KNN with 100 of 120 training values was accepted");
-    assert!(e.to_string().contains("matrix"), "unclear error: {e}");
+    let mut knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+    // The decimal form (model files up to version 4) cut to 100 of 120 values, and the base64
+    // form (one string per row, version 5) cut to 30 of 40 rows.
+    for (form, keep) in [(TrainForm::Decimal, 100), (TrainForm::Packed, 30)] {
+        knn.set_train_form(form);
+        let mut json: serde_json::Value = serde_json::to_value(&knn).unwrap();
+        // Cut the stored training values short, as the fuzzer did (rows and cols unchanged).
+        json["train"]["data"].as_array_mut().unwrap().truncate(keep);
+        let text = serde_json::to_string(&json).unwrap();
+        let r = std::panic::catch_unwind(|| serde_json::from_str::<Knn>(&text).map(|_| ()));
+        let r = r.expect("loading a KNN with a short training matrix panicked");
+        let e = r.expect_err("a KNN with a short training matrix was accepted");
+        assert!(e.to_string().contains("matrix"), "unclear error: {e}");
+    }
     // The unchanged file still loads (the check does not refuse good models).
     let good = serde_json::to_string(&knn).unwrap();
     assert_eq!(serde_json::from_str::<Knn>(&good).unwrap(), knn);
