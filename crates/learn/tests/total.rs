@@ -6,7 +6,7 @@ use proptest::prelude::*;
 use serde_json::{Value, json};
 use wristemg_learn::{
     Knn, KnnAlgorithm, KnnParams, KnnPrediction, Matrix, Pca, RegressionTree, Standardiser,
-    TreeParams,
+    TrainForm, TreeParams,
 };
 
 /// An edit of a stored object's JSON.
@@ -249,8 +249,7 @@ fn a_matrix_shorter_than_its_stated_size_is_refused_on_reading() {
 #[test]
 fn stored_knns_with_bad_fields_are_refused_naming_the_field() {
     let (x, y, _) = clusters(10, 2);
-    let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
-    let v = serde_json::to_value(&knn).unwrap();
+    let mut knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
     let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|v| v["k"] = json!(21)), "k: 21 neighbours"),
         (Box::new(|v| v["k"] = json!(0)), "k: 0 neighbours"),
@@ -268,17 +267,24 @@ fn stored_knns_with_bad_fields_are_refused_naming_the_field() {
         (Box::new(|v| v["dims"] = json!(3)), "train.cols"),
         (
             Box::new(|v| v["train"]["rows"] = json!(21)),
-            "21 rows x 2 columns holds 40 values",
+            // "... holds 40 values" (decimals), "... holds 20 rows of 2 values" (base64 rows)
+            "matrix of 21 rows x 2 columns holds ",
         ),
         // JSON has no NaN: a number replaced by null is a type error.
         (Box::new(|v| v["train"]["data"][5] = Value::Null), "null"),
     ];
-    for (edit, want) in cases {
-        let mut w = v.clone();
-        edit(&mut w);
-        match serde_json::from_value::<Knn>(w) {
-            Ok(_) => panic!("accepted: {want}"),
-            Err(e) => assert!(e.to_string().contains(want), "{want}: {e}"),
+    // Both stored forms of the training set: decimals (model files up to version 4) and one
+    // base64 string per row (version 5).
+    for form in [TrainForm::Decimal, TrainForm::Packed] {
+        knn.set_train_form(form);
+        let v = serde_json::to_value(&knn).unwrap();
+        for (edit, want) in &cases {
+            let mut w = v.clone();
+            edit(&mut w);
+            match serde_json::from_value::<Knn>(w) {
+                Ok(_) => panic!("{form:?}: accepted: {want}"),
+                Err(e) => assert!(e.to_string().contains(want), "{form:?}: {want}: {e}"),
+            }
         }
     }
 }
