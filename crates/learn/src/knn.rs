@@ -232,7 +232,7 @@ struct KnnFile {
 }
 
 /// Written field by field from the classifier (no copy of the training set), in
-/// [`KnnFile`]'s order: `k`, `dims`, `n_classes`, `algorithm`, `train`, `labels`; `train`
+/// `KnnFile`'s order: `k`, `dims`, `n_classes`, `algorithm`, `train`, `labels`; `train`
 /// in the classifier's [`TrainForm`]. In [`TrainForm::Decimal`] these are the bytes the
 /// derived serialisation of earlier builds wrote.
 impl Serialize for Knn {

@@ -477,7 +477,7 @@ pub fn wearer_constants(
 /// as trained) with a wearer's constants `wc` ([`wearer_constants`]), computed as the
 /// study computes a fold's predictions: the recordings of `ds` prepared, each channel's
 /// envelope mapped by the wearer's rest level and distance, the window features of every
-/// sample with a full window ([`steps::features`]), the model's standardiser, PCA and
+/// sample with a full window ([`crate::steps::features`]), the model's standardiser, PCA and
 /// ridge. One `(recording index in ds, sample at the chain's rate, estimate before the
 /// output low-pass)` per sample. The real-time chain of the model with the calibration
 /// applied ([`wristemg_chain::calibration::Calibration::apply`]) gives the same estimates

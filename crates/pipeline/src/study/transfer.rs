@@ -8,7 +8,7 @@
 //! protocol timing), never by a number stored in a file. Recordings of MVC tasks are left
 //! out on both sides, so that both are normalised by the same rule (the Myo data set has no
 //! MVC recording). Each fold trains on every subject of the training side and tests one
-//! subject of the test side ([`transfer_folds`]); with a calibration
+//! subject of the test side (`transfer_folds`); with a calibration
 //! ([`super::calibrated`]) the test subject's calibration part is taken out of its test.
 
 use crate::dataset::StudyData;
