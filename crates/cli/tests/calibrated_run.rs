@@ -107,11 +107,9 @@ fn edited(src: &Path, dir: &Path, name: &str, edit: impl Fn(&mut Value)) -> Path
     p
 }
 
-#[test]
-fn gr_train_with_calibration_then_calibrate_a_held_out_subject_then_run_with_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let model = d.join("gr.json");
+/// `best` GR (LDA) on Myo Female1 and Male2, made for a calibration (`--calibration-s 2`,
+/// rotate, norm, adapt 0.5), every 8th instance, 8 channels, into `out`.
+fn train_gr_best(out: &Path) {
     ok(&[
         "train",
         "--task",
@@ -132,8 +130,36 @@ fn gr_train_with_calibration_then_calibrate_a_held_out_subject_then_run_with_it(
         "--cv",
         "none",
         "--out",
-        s(&model),
+        s(out),
     ]);
+}
+
+/// `best` FE (rest_mvc_ridge) on these grip-force volunteers, 8 channels, into `out`.
+fn train_fe_best(subjects: &str, out: &Path) {
+    ok(&[
+        "train",
+        "--task",
+        "fe",
+        s(&data_path("grip-force")),
+        "--subjects",
+        subjects,
+        "--pipeline",
+        "best",
+        "--channels",
+        "1..8",
+        "--cv",
+        "none",
+        "--out",
+        s(out),
+    ]);
+}
+
+#[test]
+fn gr_train_with_calibration_then_calibrate_a_held_out_subject_then_run_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = d.join("gr.json");
+    train_gr_best(&model);
     // Held-out Male0: the first 2 s of its cycle-0 recordings of the six classes.
     let cal = d.join("male0.json");
     let cal_recs: Vec<PathBuf> = (0..6).map(|i| myo("Male0", i)).collect();
@@ -227,26 +253,8 @@ fn gr_train_with_calibration_then_calibrate_a_held_out_subject_then_run_with_it(
 fn fe_rest_mvc_model_then_calibrate_a_held_out_volunteer_then_run_with_it() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let train = |subjects: &str, out: &Path| {
-        ok(&[
-            "train",
-            "--task",
-            "fe",
-            s(&data_path("grip-force")),
-            "--subjects",
-            subjects,
-            "--pipeline",
-            "best",
-            "--channels",
-            "1..8",
-            "--cv",
-            "none",
-            "--out",
-            s(out),
-        ]);
-    };
     let model = d.join("fe.json");
-    train("v1,v2,v4", &model);
+    train_fe_best("v1,v2,v4", &model);
     // Held-out volunteer v3: the first 30 s of its first recording (rest and squeezes)
     // calibrate, its second recording is the replay.
     let cal = d.join("v3.json");
@@ -334,7 +342,7 @@ fn fe_rest_mvc_model_then_calibrate_a_held_out_volunteer_then_run_with_it() {
     // Refusals: a calibration of another model (trained on other volunteers), and
     // corrupted or missing rest levels.
     let other = d.join("fe-other.json");
-    train("v1,v2", &other);
+    train_fe_best("v1,v2", &other);
     refused("--fe-model", &other, &cal, &later, "rest.model_checksum");
     let bad = edited(&cal, d, "bad-level.json", |v| {
         v["rest"]["levels"][3] = "low".into()
@@ -361,44 +369,8 @@ fn a_gr_and_an_fe_model_each_with_its_own_calibration_in_one_run() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let (gr, fe) = (d.join("gr.json"), d.join("fe.json"));
-    ok(&[
-        "train",
-        "--task",
-        "gr",
-        s(&data_path("myo-armband-dataset")),
-        "--subjects",
-        "Female1,Male2",
-        "--pipeline",
-        "best",
-        "--channels",
-        "1..8",
-        "--instance-stride",
-        "8",
-        "--calibration-s",
-        "2",
-        "--calibration-steps",
-        "rotate,norm,adapt=0.5",
-        "--cv",
-        "none",
-        "--out",
-        s(&gr),
-    ]);
-    ok(&[
-        "train",
-        "--task",
-        "fe",
-        s(&data_path("grip-force")),
-        "--subjects",
-        "v1,v2,v4",
-        "--pipeline",
-        "best",
-        "--channels",
-        "1..8",
-        "--cv",
-        "none",
-        "--out",
-        s(&fe),
-    ]);
+    train_gr_best(&gr);
+    train_fe_best("v1,v2,v4", &fe);
     let (gr_cal, fe_cal) = (d.join("male0.json"), d.join("v3.json"));
     let mut args = vec!["calibrate", "--model", s(&gr), "--out", s(&gr_cal)];
     let cal_recs: Vec<PathBuf> = (0..6).map(|i| myo("Male0", i)).collect();

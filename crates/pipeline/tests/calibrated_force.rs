@@ -29,27 +29,30 @@ fn recording(subject: &str, session: &str) -> Recording {
         .clone()
 }
 
+/// `best` FE on v1, v2 and v4 with these channels (0-based).
+fn train_on(channels: Option<Vec<usize>>) -> Model {
+    wristemg_pipeline::train(
+        &Pipeline::BEST_FE.config(),
+        grip(),
+        &Selection {
+            task: Some(Task::Fe),
+            subjects: Some(vec!["v1".into(), "v2".into(), "v4".into()]),
+            ..Selection::default()
+        },
+        &TrainOptions {
+            task: Task::Fe,
+            channels,
+            top: 3,
+            cv: None,
+            data_path: "test".into(),
+        },
+    )
+    .unwrap()
+}
+
 fn model() -> &'static Model {
     static M: OnceLock<Model> = OnceLock::new();
-    M.get_or_init(|| {
-        wristemg_pipeline::train(
-            &Pipeline::BEST_FE.config(),
-            grip(),
-            &Selection {
-                task: Some(Task::Fe),
-                subjects: Some(vec!["v1".into(), "v2".into(), "v4".into()]),
-                ..Selection::default()
-            },
-            &TrainOptions {
-                task: Task::Fe,
-                channels: Some((0..8).collect()),
-                top: 3,
-                cv: None,
-                data_path: "test".into(),
-            },
-        )
-        .unwrap()
-    })
+    M.get_or_init(|| train_on(Some((0..8).collect())))
 }
 
 /// v3's constants from the first 30 s of its first recording.
@@ -179,23 +182,7 @@ fn a_force_calibration_for_another_model_or_without_rest_levels_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (cal, sha, file) = calibration_file(&wc, dir.path());
     // Another model: the same settings and data, another channel set.
-    let other = wristemg_pipeline::train(
-        &Pipeline::BEST_FE.config(),
-        grip(),
-        &Selection {
-            task: Some(Task::Fe),
-            subjects: Some(vec!["v1".into(), "v2".into(), "v4".into()]),
-            ..Selection::default()
-        },
-        &TrainOptions {
-            task: Task::Fe,
-            channels: Some(vec![1, 3, 6]),
-            top: 3,
-            cv: None,
-            data_path: "test".into(),
-        },
-    )
-    .unwrap();
+    let other = train_on(Some(vec![1, 3, 6]));
     let mut o = other.clone();
     let e = cal.apply(&mut o, &file, &sha).unwrap_err();
     assert!(
