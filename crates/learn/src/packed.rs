@@ -26,19 +26,12 @@ use crate::{Matrix, TrainForm, matrix::MatrixParts};
 use serde::de::{self, DeserializeSeed, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 
-const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-
-/// Value of each byte in [`ALPHABET`], or `INVALID`.
-const DECODE: [u8; 256] = {
-    let mut t = [INVALID; 256];
-    let mut i = 0;
-    while i < 64 {
-        t[ALPHABET[i] as usize] = i as u8;
-        i += 1;
-    }
-    t
-};
-const INVALID: u8 = 0xff;
+// The codec itself is the `base64` crate's standard engine (RFC 4648 alphabet, canonical `=`
+// padding required, non-zero unused bits refused), already in the workspace for the report's
+// embedded images; this module adds the row layout, the length checks that bound the
+// allocation and the error messages.
+use base64::engine::general_purpose::STANDARD;
+use base64::{DecodeError, Engine as _};
 
 /// Characters [`encode_row`] writes for `n` values.
 pub fn encoded_len(n: usize) -> usize {
@@ -51,40 +44,7 @@ pub fn encode_row(row: &[f64], out: &mut String) {
     for v in row {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    let mut text = Vec::with_capacity(encoded_len(row.len()));
-    let mut groups = bytes.chunks_exact(3);
-    for g in &mut groups {
-        let n = (u32::from(g[0]) << 16) | (u32::from(g[1]) << 8) | u32::from(g[2]);
-        text.extend_from_slice(&[
-            ALPHABET[(n >> 18) as usize & 63],
-            ALPHABET[(n >> 12) as usize & 63],
-            ALPHABET[(n >> 6) as usize & 63],
-            ALPHABET[n as usize & 63],
-        ]);
-    }
-    match *groups.remainder() {
-        [a] => {
-            let n = u32::from(a) << 16;
-            text.extend_from_slice(&[
-                ALPHABET[(n >> 18) as usize & 63],
-                ALPHABET[(n >> 12) as usize & 63],
-                b'=',
-                b'=',
-            ]);
-        }
-        [a, b] => {
-            let n = (u32::from(a) << 16) | (u32::from(b) << 8);
-            text.extend_from_slice(&[
-                ALPHABET[(n >> 18) as usize & 63],
-                ALPHABET[(n >> 12) as usize & 63],
-                ALPHABET[(n >> 6) as usize & 63],
-                b'=',
-            ]);
-        }
-        _ => {}
-    }
-    // Only alphabet bytes and '=' were pushed: ASCII.
-    out.push_str(std::str::from_utf8(&text).unwrap_or_default());
+    STANDARD.encode_string(&bytes, out);
 }
 
 /// Decodes `text` (see the module docs for what is accepted) and appends its values to
@@ -108,27 +68,21 @@ pub fn decode_row(text: &str, out: &mut Vec<f64>) -> Result<usize, String> {
             "{n_bytes} bytes, not a whole number of 8-byte values"
         ));
     }
-    let mut bytes = Vec::with_capacity(n_bytes + 2);
-    for (gi, g) in t.chunks_exact(4).enumerate() {
-        let last = (gi + 1) * 4 == t.len();
-        let used = if last { 4 - pad } else { 4 };
-        let mut n = 0u32;
-        for (j, &c) in g.iter().enumerate() {
-            let v = if j < used { DECODE[c as usize] } else { 0 };
-            if v == INVALID {
-                return Err(format!(
-                    "character {} ('{}') is not base64",
-                    gi * 4 + j,
-                    (c as char).escape_default()
-                ));
-            }
-            n = (n << 6) | u32::from(v);
+    let bytes = STANDARD.decode(t).map_err(|e| match e {
+        DecodeError::InvalidByte(i, c) => format!(
+            "character {i} ('{}') is not base64",
+            (c as char).escape_default()
+        ),
+        DecodeError::InvalidLastSymbol { .. } => {
+            "the unused bits of the last group are not zero".to_string()
         }
-        let b = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
-        if used < 4 && (b[used - 1..].iter().any(|&x| x != 0)) {
-            return Err("the unused bits of the last group are not zero".into());
-        }
-        bytes.extend_from_slice(&b[..used - 1]);
+        other => format!("not canonical base64 ({other})"),
+    })?;
+    if bytes.len() != n_bytes {
+        return Err(format!(
+            "{} bytes decoded, {n_bytes} expected from the length",
+            bytes.len()
+        ));
     }
     let values = n_bytes / 8;
     out.reserve(values);
