@@ -441,6 +441,18 @@ fn err(path: &Path, field: &str, msg: String) -> String {
 }
 
 impl Calibration {
+    /// The model this file was computed for, when it names one: the field that names it
+    /// (`adaptation.model_checksum` or `rest.model_checksum`; a file holds at most one of
+    /// the two parts) and the checksum. `None` for a file of normalisation constants only,
+    /// which fits any model with the same pre-processing.
+    pub fn model_named(&self) -> Option<(&'static str, &str)> {
+        match (&self.adaptation, &self.rest) {
+            (Some(a), _) => Some(("adaptation.model_checksum", a.model_checksum.as_str())),
+            (None, Some(r)) => Some(("rest.model_checksum", r.model_checksum.as_str())),
+            (None, None) => None,
+        }
+    }
+
     /// Writes the file (pretty JSON).
     pub fn save(&self, path: &Path) -> Result<(), String> {
         let json = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;

@@ -555,16 +555,9 @@ fn apply_calibrations(
     // The checksums of the models as given, before any calibration changes them.
     let sums: Vec<String> = models.iter().map(|m| m.checksum().to_string()).collect();
     let mut owner: Vec<Option<usize>> = vec![None; models.len()];
-    let named = |c: &Calibration| -> Option<(&'static str, String)> {
-        match (&c.adaptation, &c.rest) {
-            (Some(a), _) => Some(("adaptation.model_checksum", a.model_checksum.clone())),
-            (None, Some(r)) => Some(("rest.model_checksum", r.model_checksum.clone())),
-            (None, None) => None,
-        }
-    };
     // Files that name a model: to that model.
     for (i, (file, cal, sha)) in files.iter().enumerate() {
-        let Some((field, sum)) = named(cal) else {
+        let Some((field, sum)) = cal.model_named() else {
             continue;
         };
         let Some(j) = sums.iter().position(|s| *s == sum) else {
@@ -597,7 +590,7 @@ fn apply_calibrations(
     }
     // A file of constants only: to every model no other file calibrates.
     for (i, (file, cal, _)) in files.iter().enumerate() {
-        if named(cal).is_some() {
+        if cal.model_named().is_some() {
             continue;
         }
         let free: Vec<usize> = (0..models.len()).filter(|&j| owner[j].is_none()).collect();
