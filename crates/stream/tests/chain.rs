@@ -356,6 +356,96 @@ fn safety_paths_with_real_models() {
     assert_latched(&mut e, &m, at + 1, FaultReason::ChannelMismatch);
 }
 
+/// A force head that computes what no trained model gives: weights or leaf values that a
+/// corrupted or hand-made model could carry, finite so that loading accepts them. Whether
+/// the output is infinite (the chain's output check) or finite but beyond the force limit
+/// (the engine's), the first force estimate latches a model fault with zero torque, and no
+/// sample before or after it commands torque. The same run with the model as trained does
+/// command torque, so the comparison covers the controller.
+#[test]
+fn absurd_force_heads_fault_at_the_first_estimate_with_zero_torque() {
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let fill = |v: &mut serde_json::Value, x: f64| {
+        for e in v.as_array_mut().expect("an array of numbers") {
+            *e = serde_json::json!(x);
+        }
+    };
+    let m = models();
+    let ridge =
+        common::train_fe_sim_with(&wristemg_pipeline::config::Pipeline::BEST_FE.config(), None);
+    let cases: Vec<(&str, &Model, Edit)> = vec![
+        (
+            "ridge whose terms overflow",
+            &ridge,
+            Box::new(move |v| {
+                let r = &mut v["fitted"]["head"]["ridge"]["ridge"];
+                fill(&mut r["weights"], f64::MAX);
+                // Every centred term is about f64::MAX, times a weight of f64::MAX.
+                fill(&mut r["mean"], -f64::MAX);
+            }),
+        ),
+        (
+            "ridge with a finite output of 1e6 MVC",
+            &ridge,
+            Box::new(move |v| {
+                let r = &mut v["fitted"]["head"]["ridge"]["ridge"];
+                fill(&mut r["weights"], 0.0);
+                r["intercept"] = serde_json::json!(1e6);
+            }),
+        ),
+        (
+            "tree with every leaf at 1e6 MVC",
+            &m.fe,
+            Box::new(|v| {
+                let nodes = v["fitted"]["head"]["fe"]["tree"]["nodes"]
+                    .as_array_mut()
+                    .expect("the tree's nodes");
+                for n in nodes {
+                    n["value"] = serde_json::json!(1e6);
+                }
+            }),
+        ),
+    ];
+    for (what, model, edit) in cases {
+        // The model as trained: when its first force estimate comes, and that the run
+        // commands torque.
+        let mut e = chain_engine(Some(&m.gr), Some(model), m.rate, tolerant());
+        e.enable().unwrap();
+        let recs: Vec<OutputRecord> = m.samples[..1500]
+            .iter()
+            .map(|s| e.process_sample(s))
+            .collect();
+        let first = recs
+            .iter()
+            .position(|r| r.force_est.is_some())
+            .expect("the trained model estimates a force");
+        assert!(
+            recs.iter().any(|r| r.command.torque_nm != 0.0),
+            "{what}: the trained model never commanded torque"
+        );
+
+        let mut v = serde_json::to_value(model).unwrap();
+        edit(&mut v);
+        let bad: Model = serde_json::from_value(v).unwrap();
+        let mut e = chain_engine(Some(&m.gr), Some(&bad), m.rate, tolerant());
+        e.enable().unwrap();
+        for (i, s) in m.samples[..1500].iter().enumerate() {
+            let r = e.process_sample(s);
+            assert_eq!(r.command.torque_nm, 0.0, "{what}: sample {i}");
+            if i < first {
+                assert_ne!(r.command.state, State::Fault(FaultReason::ModelFault));
+            } else {
+                assert_eq!(
+                    r.command.state,
+                    State::Fault(FaultReason::ModelFault),
+                    "{what}: sample {i} (first estimate at {first})"
+                );
+            }
+        }
+        assert!(e.enable().is_err(), "{what}: the fault is latched");
+    }
+}
+
 #[test]
 fn recording_channel_mismatch_faults_on_the_sink_from_the_first_sample() {
     let m = models();
