@@ -31,6 +31,10 @@ pub mod reference;
 pub mod seeded;
 pub mod tol;
 
+// The check that every file in a crate's tests/ is compiled into some test binary.
+#[cfg(test)]
+mod test_targets;
+
 pub use golden::{read_csv, read_csv_signals, read_json};
 pub use myo::read_myo_dat;
 pub use tol::{assert_all_close, assert_close, close_rel, isclose};

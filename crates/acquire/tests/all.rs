@@ -1,0 +1,12 @@
+//! This crate's integration tests as one test binary: each file below is a module here
+//! (`#[path]`, so the files stay where they are) and a test's name is `FILE::NAME`, e.g.
+//! `cargo test -p wristemg-acquire --test all bgapi_codec::`.
+//! One binary links the dependencies once, where a binary per file linked them again for
+//! every file. A new file in tests/ goes here or into Cargo.toml as a `[[test]]` of its own
+//! (the crate sets `autotests = false`); the testkit test `every_test_file_is_built` fails
+//! when a file is in neither.
+
+#[path = "bgapi_codec.rs"]
+mod bgapi_codec;
+#[path = "myo_sim.rs"]
+mod myo_sim;

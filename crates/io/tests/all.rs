@@ -1,0 +1,24 @@
+//! This crate's integration tests as one test binary: each file below is a module here
+//! (`#[path]`, so the files stay where they are) and a test's name is `FILE::NAME`, e.g.
+//! `cargo test -p wristemg-io --test all bad_input::`.
+//! One binary links the dependencies once, where a binary per file linked them again for
+//! every file. A new file in tests/ goes here or into Cargo.toml as a `[[test]]` of its own
+//! (the crate sets `autotests = false`); the testkit test `every_test_file_is_built` fails
+//! when a file is in neither.
+
+#[path = "bad_input.rs"]
+mod bad_input;
+#[path = "formats.rs"]
+mod formats;
+#[path = "hostile.rs"]
+mod hostile;
+#[path = "incremental.rs"]
+mod incremental;
+#[path = "mat_synthetic.rs"]
+mod mat_synthetic;
+#[path = "real_data.rs"]
+mod real_data;
+#[path = "units.rs"]
+mod units;
+#[path = "xdf.rs"]
+mod xdf;
