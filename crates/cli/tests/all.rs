@@ -10,6 +10,10 @@
 //! - `lsl.rs`: built with the `lsl` feature only (`.ci/lsl` runs it as `--test lsl`); each
 //!   of its tests re-runs this binary in a network namespace by its exact name.
 
+// Each file keeps its own `mod common;` (a copy of tests/common per file, as when every file
+// was a binary of its own), so that the files stay unchanged.
+#![allow(clippy::duplicate_mod)]
+
 #[path = "bench_watchdog.rs"]
 mod bench_watchdog;
 #[path = "calibrate.rs"]

@@ -6,6 +6,10 @@
 //! (the crate sets `autotests = false`); the testkit test `every_test_file_is_built` fails
 //! when a file is in neither.
 
+// Each file keeps its own `mod common;` (a copy of tests/common per file, as when every file
+// was a binary of its own), so that the files stay unchanged.
+#![allow(clippy::duplicate_mod)]
+
 #[path = "cv.rs"]
 mod cv;
 #[path = "fuzz_regressions.rs"]
