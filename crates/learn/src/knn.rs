@@ -5,7 +5,7 @@
 //! here beside the tests that check they do.)
 
 use crate::neighbours::{dist2, dist2_bounded, offer};
-use crate::screen::{Screen, ScreenScratch};
+use crate::screen::{Screen, ScreenKernel, ScreenScratch};
 use crate::{LearnError, Matrix};
 #[cfg(feature = "parallel")]
 use rayon::prelude::*;
@@ -608,6 +608,35 @@ impl Knn {
             Index::KdTree(_) => KnnAlgorithm::KdTree,
             Index::Screen(_) => KnnAlgorithm::Screen,
             Index::Scan { .. } => KnnAlgorithm::Brute,
+        }
+    }
+
+    /// The screen's block loop, when the search is [`KnnAlgorithm::Screen`].
+    pub fn screen_kernel(&self) -> Option<ScreenKernel> {
+        match &self.index {
+            Index::Screen(s) => Some(s.kernel()),
+            _ => None,
+        }
+    }
+
+    /// Makes the screen run `kernel` (by default the fastest this CPU has). Returns `false`,
+    /// changing nothing, when the search is not the screen or this CPU cannot run `kernel`.
+    /// Every kernel finds the same neighbours; this exists so that tests and benches can run
+    /// each one on the same machine.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, ScreenKernel};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).unwrap();
+    /// let p = KnnParams { k: 1, algorithm: KnnAlgorithm::Screen };
+    /// let mut knn = Knn::fit(&x, &[0, 1, 1], p).unwrap();
+    /// assert!(knn.set_screen_kernel(ScreenKernel::Portable));
+    /// assert_eq!(knn.screen_kernel(), Some(ScreenKernel::Portable));
+    /// assert_eq!(knn.predict_into(&[1.9, 2.1], &mut knn.scratch()).class, 1);
+    /// ```
+    pub fn set_screen_kernel(&mut self, kernel: ScreenKernel) -> bool {
+        match &mut self.index {
+            Index::Screen(s) => s.set_kernel(kernel),
+            _ => false,
         }
     }
 

@@ -10,8 +10,15 @@
 //!
 //! # How
 //! The training set is copied to `f32` in blocks of eight points, laid out dimension-major
-//! inside a block, so one 8-lane vector operation ([`wide::f32x8`]: SSE on baseline x86-64,
-//! NEON on a Raspberry Pi 4's aarch64) advances eight distances by one dimension. The first
+//! inside a block, so one 8-lane vector operation advances eight distances by one dimension:
+//! [`wide::f32x8`] in the portable kernel (two SSE halves on baseline x86-64, NEON on a
+//! Raspberry Pi 4's aarch64), or one 256-bit AVX register with fused multiply-adds in the
+//! x86-64 kernel chosen at run time when the CPU has AVX2 and FMA ([`ScreenKernel`]). The
+//! release build targets baseline x86-64, so the compiler cannot use AVX itself; the one
+//! `unsafe` call into the `#[target_feature]` loop follows the CPU test
+//! (`Screen::blocks_avx2_fma_checked`). Hand-written intrinsics rather than a
+//! multiversioning crate: the loop is short, and the kernel must be a separate, testable
+//! choice (both kernels run against the exhaustive search in the tests). The first
 //! [`HEAD_DIMS`] dimensions (the PCA's largest) are summed first; with the norm of each point's
 //! remaining coordinates they give a lower bound, and a block whose eight bounds all exceed
 //! the threshold is skipped. Every point that passes the screen gets its exact `f64`
@@ -25,11 +32,17 @@
 //! - rounding `x` and `q` to `f32` and subtracting moves each coordinate difference by at
 //!   most `3u (|x_j| + |q_j|)`; by the triangle inequality the `f32` difference vector is
 //!   within `E = 3u (|x| + |q|)` of the true one, so its norm is at most `sqrt(D) + E`;
-//! - squaring and summing `d` non-negative terms in `f32` (any order) multiplies by at most
-//!   `1 + (d + 1) u / (1 - (d + 1) u)`;
+//! - squaring and summing `d` non-negative terms in `f32` (any order, any number of
+//!   accumulators) multiplies by at most `1 + (d + 1) u / (1 - (d + 1) u)`: summing `d` terms
+//!   takes `d - 1` additions whatever the tree (an addition to an accumulator still at zero
+//!   is exact), so each term meets at most one rounding of its square and `d - 1` of sums,
+//!   each a factor of at most `1 + u` on non-negative values. A fused multiply-add
+//!   `fma(s, s, acc)` (the AVX2 kernel) rounds once where `acc + s * s` rounds twice, so
+//!   with it each term meets at most `d` roundings too, never more: the same bound holds;
 //! - the tail-norm bound `(|x_tail| - |q_tail|)^2` never exceeds the tail's squared distance
 //!   (reverse triangle inequality); its `f32` rounding is absorbed by shrinking `| |x_tail| -
-//!   |q_tail| |` by the same kind of bound before squaring.
+//!   |q_tail| |` by the same kind of bound before squaring, and adding it to the head sum
+//!   rounds once (twice without a fused multiply-add), which the widening below covers.
 //!
 //! `T = (sqrt(L (1 + 1e-9)) + E)^2 (1 + 4 (d + 8) u)` covers all of these with room to spare
 //! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
@@ -81,6 +94,46 @@ pub(crate) struct Screen {
     /// Largest training-row norm, and largest tail norm.
     max_norm: f64,
     max_tail_norm: f64,
+    /// The block loop [`Screen::search`] runs.
+    kernel: ScreenKernel,
+}
+
+/// Which block loop a single-precision screen runs. Both find the same neighbours (the
+/// exhaustive search's); they differ in speed only.
+///
+/// [`crate::Knn`] picks [`ScreenKernel::Avx2Fma`] when the CPU running it has AVX2 and FMA
+/// (checked at run time, so one x86-64 binary serves every x86-64 CPU), else
+/// [`ScreenKernel::Portable`]; [`crate::Knn::set_screen_kernel`] overrides the choice (tests
+/// run both kernels on one machine that way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScreenKernel {
+    /// 8-lane vectors of the `wide` crate, in the instructions the build targets (SSE2 on
+    /// baseline x86-64, NEON on aarch64), no fused multiply-add.
+    Portable,
+    /// 256-bit AVX registers with fused multiply-adds (x86-64 only).
+    Avx2Fma,
+}
+
+impl ScreenKernel {
+    /// The fastest kernel this CPU runs.
+    pub fn best_available() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if avx2_fma_available() {
+            return ScreenKernel::Avx2Fma;
+        }
+        ScreenKernel::Portable
+    }
+
+    /// True when this CPU can run the kernel.
+    pub fn is_available(self) -> bool {
+        match self {
+            ScreenKernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            ScreenKernel::Avx2Fma => avx2_fma_available(),
+            #[cfg(not(target_arch = "x86_64"))]
+            ScreenKernel::Avx2Fma => false,
+        }
+    }
 }
 
 /// Per-query single-precision scratch, owned by the caller's `KnnScratch`.
@@ -128,7 +181,21 @@ impl Screen {
             n,
             max_norm,
             max_tail_norm,
+            kernel: ScreenKernel::best_available(),
         })
+    }
+
+    /// The block loop in use.
+    pub(crate) fn kernel(&self) -> ScreenKernel {
+        self.kernel
+    }
+
+    /// Chooses the block loop; `false`, changing nothing, when this CPU cannot run it.
+    pub(crate) fn set_kernel(&mut self, kernel: ScreenKernel) -> bool {
+        if kernel.is_available() {
+            self.kernel = kernel;
+        }
+        self.kernel == kernel
     }
 
     pub(crate) fn scratch(&self) -> ScreenScratch {
@@ -162,28 +229,44 @@ impl Screen {
             return false;
         }
         let (d, m) = (self.dims, self.head_dims);
-        let tail_dims = d - m;
         for (a, &v) in s.q.iter_mut().zip(q) {
             *a = f32x8::splat(v as f32);
         }
         let q_norm = norm(q);
         let q_tail = norm(&q[m..]);
-        let e = 3.0 * U * (self.max_norm + q_norm) + 1e-30;
-        let widen = 1.0 + 4.0 * (d as f64 + 8.0) * U;
-        let threshold = |l: f64| -> f32x8 {
-            if l.is_finite() {
-                let t = (f64::sqrt(l * (1.0 + 1e-9)) + e).powi(2) * widen;
-                // The cast rounds to nearest: push it up by more than half an f32 ulp.
-                f32x8::splat((t * (1.0 + 4.0 * U)) as f32)
-            } else {
-                f32x8::splat(f32::INFINITY)
-            }
+        let bound = Bound {
+            e: 3.0 * U * (self.max_norm + q_norm) + 1e-30,
+            widen: 1.0 + 4.0 * (d as f64 + 8.0) * U,
         };
+        let g_slack = (4.0 * U * (self.max_tail_norm + q_tail) + 1e-30) as f32;
+        let args = BlockArgs {
+            q: &s.q,
+            q_tail: q_tail as f32,
+            g_slack,
+            bound,
+        };
+        match self.kernel {
+            #[cfg(target_arch = "x86_64")]
+            ScreenKernel::Avx2Fma => self.blocks_avx2_fma_checked(&args, best, &mut exact),
+            _ => self.blocks_portable(&args, best, &mut exact),
+        }
+        true
+    }
+
+    /// The block loop in portable 8-lane vectors ([`wide::f32x8`]).
+    fn blocks_portable(
+        &self,
+        a: &BlockArgs<'_>,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        let m = self.head_dims;
+        let tail_dims = self.dims - m;
         let k = best.len();
-        let mut t = threshold(best[k - 1].0);
-        let qt = f32x8::splat(q_tail as f32);
-        let g_slack = f32x8::splat((4.0 * U * (self.max_tail_norm + q_tail) + 1e-30) as f32);
-        let (qh, qtail) = s.q.split_at(m);
+        let mut t = f32x8::splat(a.bound.threshold(best[k - 1].0));
+        let qt = f32x8::splat(a.q_tail);
+        let g_slack = f32x8::splat(a.g_slack);
+        let (qh, qtail) = a.q.split_at(m);
         for (b, head) in self.head.chunks_exact(m).enumerate() {
             let mut acc = match (
                 <&[f32x8; HEAD_DIMS]>::try_from(head),
@@ -199,23 +282,192 @@ impl Screen {
                 }
                 acc = lanes(acc, &self.tail[b * tail_dims..(b + 1) * tail_dims], qtail);
             }
-            let mut mask = acc.simd_le(t).to_bitmask();
-            while mask != 0 {
-                let l = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                let i = b * LANES + l;
-                if i >= self.n {
-                    continue;
-                }
-                let before = best[k - 1];
-                offer(best, exact(i), i as u32);
-                if best[k - 1] != before {
-                    t = threshold(best[k - 1].0);
-                }
+            let mask = acc.simd_le(t).to_bitmask();
+            if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
+                t = f32x8::splat(l);
             }
         }
-        true
     }
+
+    /// Offers the points of block `b` whose lanes are set in `mask` to `best`; returns the
+    /// new threshold when the k-th best distance changed.
+    #[inline(always)]
+    fn offer_lanes(
+        &self,
+        b: usize,
+        mut mask: u32,
+        a: &BlockArgs<'_>,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) -> Option<f32> {
+        let k = best.len();
+        let mut changed = None;
+        while mask != 0 {
+            let l = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let i = b * LANES + l;
+            if i >= self.n {
+                continue;
+            }
+            let before = best[k - 1];
+            offer(best, exact(i), i as u32);
+            if best[k - 1] != before {
+                changed = Some(a.bound.threshold(best[k - 1].0));
+            }
+        }
+        changed
+    }
+
+    /// [`Screen::blocks_avx2_fma`], entered only when the kernel was chosen for a CPU with
+    /// both features (checked again here, so the `unsafe` call rests on a test made in the
+    /// same function, not on how `kernel` was set).
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    fn blocks_avx2_fma_checked(
+        &self,
+        a: &BlockArgs<'_>,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        if avx2_fma_available() {
+            // SAFETY: `blocks_avx2_fma` needs the CPU to support AVX2 and FMA, which
+            // `avx2_fma_available` (std's cached CPUID test) has just confirmed. It has no
+            // other precondition: every memory access in it is a bounds-checked slice access.
+            unsafe { self.blocks_avx2_fma(a, best, exact) }
+        } else {
+            self.blocks_portable(a, best, exact)
+        }
+    }
+
+    /// The block loop in 256-bit AVX registers with fused multiply-adds. The same blocks,
+    /// bounds and thresholds as [`Screen::blocks_portable`]; only the rounding of the `f32`
+    /// sums differs (fewer roundings: see the module's bound), and the tail is summed with
+    /// four accumulators instead of two (the bound holds for any order).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn blocks_avx2_fma(
+        &self,
+        a: &BlockArgs<'_>,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        use core::arch::x86_64::*;
+        let m = self.head_dims;
+        let tail_dims = self.dims - m;
+        let k = best.len();
+        let mut t = _mm256_set1_ps(a.bound.threshold(best[k - 1].0));
+        let qt = _mm256_set1_ps(a.q_tail);
+        let g_slack = _mm256_set1_ps(a.g_slack);
+        let sign = _mm256_set1_ps(-0.0);
+        let zero = _mm256_setzero_ps();
+        let q: &[__m256] = bytemuck::cast_slice(a.q);
+        let head: &[__m256] = bytemuck::cast_slice(&self.head);
+        let tail: &[__m256] = bytemuck::cast_slice(&self.tail);
+        let tail_norm: &[__m256] = bytemuck::cast_slice(&self.tail_norm);
+        let (qh, qtail) = q.split_at(m);
+        for (b, h) in head.chunks_exact(m).enumerate() {
+            let mut acc = match (<&[__m256; HEAD_DIMS]>::try_from(h), <&[__m256; HEAD_DIMS]>::try_from(qh)) {
+                (Ok(h4), Ok(q4)) => head_sum_fma(h4, q4),
+                _ => lanes_fma(zero, h, qh),
+            };
+            if tail_dims > 0 {
+                let diff = _mm256_sub_ps(tail_norm[b], qt);
+                let g = _mm256_max_ps(_mm256_sub_ps(_mm256_andnot_ps(sign, diff), g_slack), zero);
+                let lower = _mm256_fmadd_ps(g, g, acc);
+                if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(lower, t)) == 0xFF {
+                    continue;
+                }
+                acc = lanes_fma(acc, &tail[b * tail_dims..(b + 1) * tail_dims], qtail);
+            }
+            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(acc, t)) as u32;
+            if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
+                t = _mm256_set1_ps(l);
+            }
+        }
+    }
+}
+
+/// What both block loops take from [`Screen::search`].
+struct BlockArgs<'a> {
+    /// The query, each coordinate splatted over the lanes.
+    q: &'a [f32x8],
+    /// Norm of the query's coordinates past the head.
+    q_tail: f32,
+    /// Slack subtracted from the tail-norm gap (its rounding).
+    g_slack: f32,
+    bound: Bound,
+}
+
+/// The screen's threshold for a k-th exact distance `l` (module docs).
+struct Bound {
+    /// `E`, the bound on how far the `f32` difference vector is from the true one.
+    e: f64,
+    /// `1 + 4 (d + 8) u`.
+    widen: f64,
+}
+
+impl Bound {
+    #[inline(always)]
+    fn threshold(&self, l: f64) -> f32 {
+        if l.is_finite() {
+            let t = (f64::sqrt(l * (1.0 + 1e-9)) + self.e).powi(2) * self.widen;
+            // The cast rounds to nearest: push it up by more than half an f32 ulp.
+            (t * (1.0 + 4.0 * U)) as f32
+        } else {
+            f32::INFINITY
+        }
+    }
+}
+
+/// [`lanes`] in AVX with fused multiply-adds and four accumulators.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn lanes_fma(
+    acc: core::arch::x86_64::__m256,
+    block: &[core::arch::x86_64::__m256],
+    q: &[core::arch::x86_64::__m256],
+) -> core::arch::x86_64::__m256 {
+    use core::arch::x86_64::*;
+    let mut s = [acc, _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps()];
+    let mut quads = block.chunks_exact(4).zip(q.chunks_exact(4));
+    for (x, y) in &mut quads {
+        for j in 0..4 {
+            let d = _mm256_sub_ps(x[j], y[j]);
+            s[j] = _mm256_fmadd_ps(d, d, s[j]);
+        }
+    }
+    let r = q.len() - q.len() % 4;
+    for (j, (x, y)) in block[r..].iter().zip(&q[r..]).enumerate() {
+        let d = _mm256_sub_ps(*x, *y);
+        s[j] = _mm256_fmadd_ps(d, d, s[j]);
+    }
+    _mm256_add_ps(_mm256_add_ps(s[0], s[1]), _mm256_add_ps(s[2], s[3]))
+}
+
+/// [`head_sum`] in AVX with fused multiply-adds.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn head_sum_fma(
+    block: &[core::arch::x86_64::__m256; HEAD_DIMS],
+    q: &[core::arch::x86_64::__m256; HEAD_DIMS],
+) -> core::arch::x86_64::__m256 {
+    use core::arch::x86_64::*;
+    let (mut a, mut b) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    for j in (0..HEAD_DIMS).step_by(2) {
+        let s = _mm256_sub_ps(block[j], q[j]);
+        a = _mm256_fmadd_ps(s, s, a);
+        if j + 1 < HEAD_DIMS {
+            let t = _mm256_sub_ps(block[j + 1], q[j + 1]);
+            b = _mm256_fmadd_ps(t, t, b);
+        }
+    }
+    _mm256_add_ps(a, b)
+}
+
+/// True when this CPU has AVX2 and FMA (std caches the CPUID test).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn avx2_fma_available() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 /// Adds the squared differences of `q` and one block's coordinates to `acc`. Two

@@ -5,7 +5,7 @@
 mod common;
 use common::*;
 use proptest::prelude::*;
-use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix};
+use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, ScreenKernel};
 
 fn check_same(knn: &Knn, queries: &Matrix) {
     let mut s = knn.scratch();
@@ -17,13 +17,35 @@ fn check_same(knn: &Knn, queries: &Matrix) {
     }
 }
 
-fn all_searches(x: &Matrix, y: &[u8], k: usize) -> [Knn; 3] {
-    [
+/// Every search: the scan, the kd-tree and the screen with each kernel this CPU runs (the
+/// default one, and the portable one forced when the default differs).
+fn all_searches(x: &Matrix, y: &[u8], k: usize) -> Vec<Knn> {
+    let mut all: Vec<Knn> = [
         KnnAlgorithm::Brute,
         KnnAlgorithm::KdTree,
         KnnAlgorithm::Screen,
     ]
     .map(|algorithm| Knn::fit(x, y, KnnParams { k, algorithm }).unwrap())
+    .into();
+    all.extend(screen_kernels(x, y, k).into_iter().skip(1));
+    all
+}
+
+/// The screen once per kernel this CPU runs, the default kernel first.
+fn screen_kernels(x: &Matrix, y: &[u8], k: usize) -> Vec<Knn> {
+    let p = KnnParams {
+        k,
+        algorithm: KnnAlgorithm::Screen,
+    };
+    let default = Knn::fit(x, y, p).unwrap();
+    let mut all = vec![default.clone()];
+    for kernel in [ScreenKernel::Portable, ScreenKernel::Avx2Fma] {
+        let mut knn = default.clone();
+        if Some(kernel) != default.screen_kernel() && knn.set_screen_kernel(kernel) {
+            all.push(knn);
+        }
+    }
+    all
 }
 
 proptest! {
@@ -75,10 +97,11 @@ proptest! {
         for v in q.data.iter_mut() {
             *v = offset + *v * spread;
         }
-        let knn = Knn::fit(&x, &y, KnnParams { k: 10.min(n), algorithm: KnnAlgorithm::Screen }).unwrap();
-        prop_assert_eq!(knn.search_used(), KnnAlgorithm::Screen);
-        check_same(&knn, &q);
-        check_same(&knn, &x);
+        for knn in screen_kernels(&x, &y, 10.min(n)) {
+            prop_assert_eq!(knn.search_used(), KnnAlgorithm::Screen);
+            check_same(&knn, &q);
+            check_same(&knn, &x);
+        }
     }
 
     /// Continuous clustered data, with some rows duplicated.
@@ -297,4 +320,74 @@ fn fit_rejects_bad_input() {
         )
         .is_err()
     );
+}
+
+/// Both screen kernels against the exhaustive search where their lanes and head split
+/// matter: training sizes around multiples of 8 (padding lanes in the last block), 1 to 3
+/// dimensions (a head shorter than four, no tail), exactly 4 (no tail), 5 and 35 (a tail
+/// of 1 and of 31, not a multiple of the AVX2 kernel's four accumulators), on a half-unit
+/// grid (exact duplicates and distance ties, which must go to the lower index), with a NaN
+/// query in the stream (no answer, then exact again).
+#[test]
+fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
+    let mut r = rng(97);
+    let mut kernels_seen = std::collections::BTreeSet::new();
+    for d in [1usize, 2, 3, 4, 5, 9, 35] {
+        for n in [1usize, 7, 8, 9, 15, 16, 17, 63, 65, 200] {
+            let (mut x, y) = clusters(&mut r, n, d, 3, 0.8);
+            let mut q = walk(&mut r, &x, 25, 0.3, 6);
+            for v in x.data.iter_mut().chain(q.data.iter_mut()) {
+                *v = (*v * 2.0).round() / 2.0;
+            }
+            for k in [1usize, 3, 10] {
+                let k = k.min(n);
+                for knn in screen_kernels(&x, &y, k) {
+                    assert_eq!(knn.search_used(), KnnAlgorithm::Screen);
+                    kernels_seen.insert(format!("{:?}", knn.screen_kernel()));
+                    let mut s = knn.scratch();
+                    for (t, row) in q.iter_rows().enumerate() {
+                        if t == 11 {
+                            let mut bad = row.to_vec();
+                            bad[0] = f64::NAN;
+                            let none = knn.neighbours_into(&bad, &mut s).to_vec();
+                            assert!(none.iter().all(|&(dd, i)| dd.is_infinite() && i == u32::MAX));
+                        }
+                        assert_eq!(
+                            knn.neighbours_into(row, &mut s).to_vec(),
+                            knn.neighbours_exhaustive(row),
+                            "{:?}, n = {n}, d = {d}, k = {k}, query {t}",
+                            knn.screen_kernel()
+                        );
+                        assert_eq!(knn.predict_into(row, &mut s), knn.predict_exhaustive(row));
+                    }
+                    // Every training point as a query: distance 0 to itself and to its
+                    // duplicates, the ties taken in index order.
+                    check_same(&knn, &x);
+                }
+            }
+        }
+    }
+    // On a CPU with AVX2 and FMA both kernels ran.
+    let expected = if ScreenKernel::Avx2Fma.is_available() { 2 } else { 1 };
+    assert_eq!(kernels_seen.len(), expected, "{kernels_seen:?}");
+}
+
+#[test]
+fn the_default_screen_kernel_is_the_fastest_this_cpu_runs() {
+    let mut r = rng(5);
+    let (x, y) = clusters(&mut r, 100, 12, 3, 1.0);
+    let mut knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+    assert_eq!(knn.screen_kernel(), Some(ScreenKernel::best_available()));
+    assert!(knn.set_screen_kernel(ScreenKernel::Portable));
+    assert_eq!(knn.screen_kernel(), Some(ScreenKernel::Portable));
+    // A kernel this CPU lacks is refused and the choice stays.
+    if !ScreenKernel::Avx2Fma.is_available() {
+        assert!(!knn.set_screen_kernel(ScreenKernel::Avx2Fma));
+        assert_eq!(knn.screen_kernel(), Some(ScreenKernel::Portable));
+    }
+    // Not a screen: nothing to set.
+    let (x3, y3) = clusters(&mut r, 100, 3, 3, 1.0);
+    let mut tree = Knn::fit(&x3, &y3, KnnParams::default()).unwrap();
+    assert_eq!(tree.screen_kernel(), None);
+    assert!(!tree.set_screen_kernel(ScreenKernel::Portable));
 }
