@@ -9,6 +9,8 @@
 //!   queries (a random walk through the training clusters with Gaussian steps of `step` per
 //!   coordinate and a jump to another training row every 200 queries, as consecutive EMG
 //!   windows give), with one scratch carried through the stream (the warm start);
+//! - `knn_screen_kernel/<kernel>/n<points>_d<dims>`: one query of the screen with each block
+//!   loop this CPU runs (`Portable`, and `Avx2Fma` on x86-64 CPUs with AVX2 and FMA);
 //! - `knn_fit/<algorithm>/n<points>_d<dims>`: building the index;
 //! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
 //!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).
@@ -19,7 +21,7 @@ mod common;
 use common::{clusters, rng, walk};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
-use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, Pca, Standardiser};
+use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, Pca, ScreenKernel, Standardiser};
 
 const ALGORITHMS: [KnnAlgorithm; 3] = [
     KnnAlgorithm::Brute,
@@ -80,6 +82,32 @@ fn bench_searches(c: &mut Criterion) {
         }
     }
     stream.finish();
+    // The screen's two block loops on the same data (the AVX2/FMA one only where the CPU
+    // has it): queries drawn like `knn_query`'s, at the pilot's and the simulated subject's
+    // shapes.
+    let mut kernels = c.benchmark_group("knn_screen_kernel");
+    kernels.throughput(Throughput::Elements(1));
+    for (n, d) in [(3000usize, 14usize), (28_000, 35)] {
+        let (x, y) = clusters(&mut r, n, d, 6, 1.0);
+        let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
+        for kernel in [ScreenKernel::Portable, ScreenKernel::Avx2Fma] {
+            let mut knn = Knn::fit(&x, &y, params(KnnAlgorithm::Screen)).unwrap();
+            if !knn.set_screen_kernel(kernel) {
+                continue;
+            }
+            let mut s = knn.scratch();
+            let mut i = 0usize;
+            let id = format!("n{n}_d{d}");
+            kernels.bench_function(BenchmarkId::new(format!("{kernel:?}"), id), |b| {
+                b.iter(|| {
+                    let row = q.row(i % q.rows);
+                    i += 1;
+                    black_box(knn.predict_into(black_box(row), &mut s).class)
+                })
+            });
+        }
+    }
+    kernels.finish();
     let mut fit = c.benchmark_group("knn_fit");
     fit.sample_size(20);
     for (id, x, y) in &sets {

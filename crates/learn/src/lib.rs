@@ -119,8 +119,8 @@ pub use mrmr::{
     mrmr, mutual_information,
 };
 pub use pca::Pca;
-pub use screen::ScreenKernel;
 pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};
+pub use screen::ScreenKernel;
 pub use standardise::Standardiser;
 pub use tree::{RegressionTree, TreeParams};
 

@@ -366,7 +366,10 @@ impl Screen {
         let tail_norm: &[__m256] = bytemuck::cast_slice(&self.tail_norm);
         let (qh, qtail) = q.split_at(m);
         for (b, h) in head.chunks_exact(m).enumerate() {
-            let mut acc = match (<&[__m256; HEAD_DIMS]>::try_from(h), <&[__m256; HEAD_DIMS]>::try_from(qh)) {
+            let mut acc = match (
+                <&[__m256; HEAD_DIMS]>::try_from(h),
+                <&[__m256; HEAD_DIMS]>::try_from(qh),
+            ) {
                 (Ok(h4), Ok(q4)) => head_sum_fma(h4, q4),
                 _ => lanes_fma(zero, h, qh),
             };
@@ -428,7 +431,12 @@ fn lanes_fma(
     q: &[core::arch::x86_64::__m256],
 ) -> core::arch::x86_64::__m256 {
     use core::arch::x86_64::*;
-    let mut s = [acc, _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps()];
+    let mut s = [
+        acc,
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+    ];
     let mut quads = block.chunks_exact(4).zip(q.chunks_exact(4));
     for (x, y) in &mut quads {
         for j in 0..4 {

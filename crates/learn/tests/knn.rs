@@ -350,7 +350,10 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
                             let mut bad = row.to_vec();
                             bad[0] = f64::NAN;
                             let none = knn.neighbours_into(&bad, &mut s).to_vec();
-                            assert!(none.iter().all(|&(dd, i)| dd.is_infinite() && i == u32::MAX));
+                            assert!(
+                                none.iter()
+                                    .all(|&(dd, i)| dd.is_infinite() && i == u32::MAX)
+                            );
                         }
                         assert_eq!(
                             knn.neighbours_into(row, &mut s).to_vec(),
@@ -368,7 +371,11 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
         }
     }
     // On a CPU with AVX2 and FMA both kernels ran.
-    let expected = if ScreenKernel::Avx2Fma.is_available() { 2 } else { 1 };
+    let expected = if ScreenKernel::Avx2Fma.is_available() {
+        2
+    } else {
+        1
+    };
     assert_eq!(kernels_seen.len(), expected, "{kernels_seen:?}");
 }
 
