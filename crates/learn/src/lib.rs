@@ -120,6 +120,7 @@ pub use mrmr::{
 };
 pub use pca::Pca;
 pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};
+pub use screen::ScreenKernel;
 pub use standardise::Standardiser;
 pub use tree::{RegressionTree, TreeParams};
 
