@@ -277,16 +277,37 @@ impl Pca {
         if k == 0 {
             return;
         }
-        // `chunks_exact` stops at the end of the stored components, whatever `mean` holds.
-        for ((v, m), comp) in x
-            .iter()
-            .zip(&self.mean)
-            .zip(self.components.data.chunks_exact(k))
-        {
-            let c = v - m;
-            for (o, w) in out.iter_mut().zip(comp) {
-                *o += c * w;
+        // Input dimensions used: as far as the input, the means and the stored components
+        // all reach.
+        let dims = x
+            .len()
+            .min(self.mean.len())
+            .min(self.components.data.len() / k);
+        let (x, mean) = (&x[..dims], &self.mean[..dims]);
+        let comps = &self.components.data[..dims * k];
+        // Each score is `sum over d of (x_d - mean_d) * w_dk`, added in dimension order from
+        // 0.0 (a multiplication then an addition, no fused multiply-add). The scores are
+        // computed in blocks of 16, 8, 4, 2 and 1 held in registers across the dimensions,
+        // which does not change any score's sum, only what is kept in registers.
+        let kk = out.len().min(k);
+        let mut o0 = 0;
+        while o0 < kk {
+            let left = kk - o0;
+            let dst = &mut out[o0..];
+            match left {
+                16.. => score_block::<16>(x, mean, comps, k, o0, dst),
+                8.. => score_block::<8>(x, mean, comps, k, o0, dst),
+                4.. => score_block::<4>(x, mean, comps, k, o0, dst),
+                2.. => score_block::<2>(x, mean, comps, k, o0, dst),
+                _ => score_block::<1>(x, mean, comps, k, o0, dst),
             }
+            o0 += match left {
+                16.. => 16,
+                8.. => 8,
+                4.. => 4,
+                2.. => 2,
+                _ => 1,
+            };
         }
     }
 
@@ -323,6 +344,28 @@ impl Pca {
         }
         out
     }
+}
+
+/// The scores `o0..o0 + N` of [`Pca::transform_row_into`] into `out[..N]`: for each, the sum
+/// over the dimensions, in order from 0.0, of `(x_d - mean_d) * comps[d * k + o]`.
+/// `o0 + N <= k`, `out.len() >= N`, `comps.len() == x.len() * k`, `mean.len() == x.len()`.
+#[inline(always)]
+fn score_block<const N: usize>(
+    x: &[f64],
+    mean: &[f64],
+    comps: &[f64],
+    k: usize,
+    o0: usize,
+    out: &mut [f64],
+) {
+    let mut acc = [0.0f64; N];
+    for ((v, m), row) in x.iter().zip(mean).zip(comps.chunks_exact(k)) {
+        let c = v - m;
+        for (a, w) in acc.iter_mut().zip(&row[o0..][..N]) {
+            *a += c * w;
+        }
+    }
+    out[..N].copy_from_slice(&acc);
 }
 
 /// The scatter of rows about their centres, divided by `divisor`: the sum over the rows of
@@ -426,6 +469,66 @@ fn scatter_tile_row(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f6
             }
         }
         j0 += TILE_J;
+    }
+}
+
+#[cfg(test)]
+mod transform_tests {
+    use super::Pca;
+    use crate::Matrix;
+
+    /// The projection as it was written before the score blocks: every score updated once
+    /// per input dimension, in dimension order, from 0.0.
+    fn by_dimensions(p: &Pca, x: &[f64], out: &mut [f64]) {
+        let k = p.n_components();
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for ((v, m), comp) in x
+            .iter()
+            .zip(p.mean())
+            .zip(p.components().data.chunks_exact(k))
+        {
+            let c = v - m;
+            for (o, w) in out.iter_mut().zip(comp) {
+                *o += c * w;
+            }
+        }
+    }
+
+    #[test]
+    fn blocked_scores_equal_the_dimension_by_dimension_sum_bit_for_bit() {
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10f64.powi((s % 5) as i32 - 2)
+        };
+        // Every block combination up to 40 components (16, 8, 4, 2, 1 and their sums).
+        for d in [1usize, 2, 3, 7, 15, 16, 17, 33, 40, 92] {
+            let n = d + 30;
+            let x = Matrix::new(n, d, (0..n * d).map(|_| next()).collect()).unwrap();
+            let p = Pca::fit(&x, 1.0).unwrap();
+            let k = p.n_components();
+            assert_eq!(k, d, "full variance keeps every component");
+            for r in 0..5 {
+                let row = x.row(r);
+                // An output of exactly k, one shorter, one longer; an input one shorter.
+                for (xin, len) in [
+                    (row, k),
+                    (row, k.saturating_sub(1)),
+                    (row, k + 3),
+                    (&row[..d - 1], k),
+                ] {
+                    let mut got = vec![f64::NAN; len];
+                    let mut want = vec![f64::NAN; len];
+                    p.transform_row_into(xin, &mut got);
+                    by_dimensions(&p, xin, &mut want);
+                    for (j, (g, w)) in got.iter().zip(&want).enumerate() {
+                        assert_eq!(g.to_bits(), w.to_bits(), "d {d} len {len} score {j}");
+                    }
+                }
+            }
+        }
     }
 }
 

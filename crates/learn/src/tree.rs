@@ -355,73 +355,91 @@ struct Entry {
     idx: u32,
 }
 
-/// Fitting state: one sorted entry list per feature.
+/// Fitting state: one sorted entry list per feature, in two buffers.
+///
+/// A node's entries live in one of the two buffers (`sorted[b]`, at the node's range in
+/// every feature's list); splitting it partitions them stably into the same range of the
+/// other buffer, where its children find them. So no list is copied back after a split,
+/// and every node's lists hold exactly what a single buffer partitioned in place would.
 struct Builder {
     n: usize,
     d: usize,
     params: TreeParams,
-    /// `sorted[j * n .. (j + 1) * n]`: within each node's range, the node's samples ordered
-    /// by feature `j` (ties by sample index).
-    sorted: Vec<Entry>,
+    /// `sorted[b][j * n .. (j + 1) * n]`: within each node's range (in the buffer the node
+    /// lives in), the node's samples ordered by feature `j` (ties by sample index).
+    sorted: [Vec<Entry>; 2],
     goes_left: Vec<bool>,
-    tmp: Vec<Entry>,
+    /// `recip[m] = 1 / m` for `m` in `1..=n` (`recip[0]` unused), for the split scan's
+    /// bound.
+    recip: Vec<f64>,
     nodes: Vec<TreeNode>,
+}
+
+/// A key whose unsigned order is `f64::total_cmp`'s: the sign bit flipped for positive
+/// values, every bit flipped for negative ones (as `total_cmp` does on the signed integer).
+fn total_order_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 { !b } else { b | 1 << 63 }
 }
 
 impl Builder {
     fn new(x: &Matrix, y: &[f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
         let mut sorted = Vec::with_capacity(n * d);
+        // Each column ordered by (value in `total_cmp`'s order, sample index): the pairs are
+        // distinct, so an unstable sort of the packed `key << 32 | index` gives the one order
+        // a stable sort by value would (`fit` checks `n < u32::MAX`).
+        let mut keys: Vec<u128> = Vec::with_capacity(n);
         for j in 0..d {
-            let mut col: Vec<Entry> = (0..n)
-                .map(|i| Entry {
+            keys.clear();
+            keys.extend(
+                (0..n).map(|i| (total_order_key(x.data[i * d + j]) as u128) << 32 | i as u128),
+            );
+            keys.sort_unstable();
+            sorted.extend(keys.iter().map(|&k| {
+                let i = (k & u32::MAX as u128) as usize;
+                Entry {
                     x: x.data[i * d + j],
                     y: y[i],
                     idx: i as u32,
-                })
-                .collect();
-            col.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.idx.cmp(&b.idx)));
-            sorted.extend_from_slice(&col);
+                }
+            }));
         }
+        let other = sorted.clone();
         Self {
             n,
             d,
             params,
-            sorted,
+            sorted: [sorted, other],
             goes_left: vec![false; n],
-            tmp: vec![
-                Entry {
-                    x: 0.0,
-                    y: 0.0,
-                    idx: 0
-                };
-                n
-            ],
+            recip: (0..=n).map(|m| 1.0 / m as f64).collect(),
             nodes: Vec::new(),
         }
     }
 
     fn run(mut self) -> RegressionTree {
-        // (node id, start, end, depth); children are filled when popped.
-        let mut stack = vec![(0u32, 0usize, self.n, 0usize)];
-        self.nodes.push(self.leaf_node(0, self.n));
-        while let Some((id, start, end, depth)) = stack.pop() {
-            let Some(split) = self.best_split(start, end, depth) else {
+        // (node id, buffer, start, end, depth); children are filled when popped.
+        let mut stack = vec![(0u32, 0usize, 0usize, self.n, 0usize)];
+        self.nodes.push(self.leaf_node(0, 0, self.n));
+        while let Some((id, b, start, end, depth)) = stack.pop() {
+            let Some(split) = self.best_split(b, start, end, depth) else {
                 continue;
             };
-            self.partition(start, end, &split);
+            self.partition(b, start, end, &split);
+            // The children's lists are now in the other buffer.
+            let c = 1 - b;
             let mid = start + split.n_left;
             let left = self.nodes.len() as u32;
-            self.nodes.push(self.leaf_node(start, mid));
+            self.nodes.push(self.leaf_node(c, start, mid));
             let right = self.nodes.len() as u32;
-            self.nodes.push(self.leaf_node(mid, end));
+            self.nodes.push(self.leaf_node(c, mid, end));
             let node = &mut self.nodes[id as usize];
             node.feature = split.feature as u32;
             node.threshold = split.threshold;
             node.left = left;
             node.right = right;
-            stack.push((right, mid, end, depth + 1));
-            stack.push((left, start, mid, depth + 1));
+            stack.push((right, c, mid, end, depth + 1));
+            stack.push((left, c, start, mid, depth + 1));
         }
         RegressionTree {
             dims: self.d,
@@ -429,13 +447,14 @@ impl Builder {
         }
     }
 
-    /// The targets of a node (in feature 0's order; `fit` guarantees a feature exists).
-    fn targets(&self, start: usize, end: usize) -> impl Iterator<Item = f64> + '_ {
-        self.sorted[start..end].iter().map(|e| e.y)
+    /// The targets of a node living in buffer `b` (in feature 0's order; `fit` guarantees a
+    /// feature exists).
+    fn targets(&self, b: usize, start: usize, end: usize) -> impl Iterator<Item = f64> + '_ {
+        self.sorted[b][start..end].iter().map(|e| e.y)
     }
 
-    fn leaf_node(&self, start: usize, end: usize) -> TreeNode {
-        let sum: f64 = self.targets(start, end).sum();
+    fn leaf_node(&self, b: usize, start: usize, end: usize) -> TreeNode {
+        let sum: f64 = self.targets(b, start, end).sum();
         TreeNode {
             feature: LEAF,
             threshold: 0.0,
@@ -446,7 +465,7 @@ impl Builder {
         }
     }
 
-    fn best_split(&self, start: usize, end: usize, depth: usize) -> Option<Split> {
+    fn best_split(&self, b: usize, start: usize, end: usize, depth: usize) -> Option<Split> {
         let n_node = end - start;
         let p = &self.params;
         if p.max_depth.is_some_and(|m| depth >= m)
@@ -456,7 +475,7 @@ impl Builder {
             return None;
         }
         let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-        for v in self.targets(start, end) {
+        for v in self.targets(b, start, end) {
             lo = lo.min(v);
             hi = hi.max(v);
             sum += v;
@@ -466,11 +485,11 @@ impl Builder {
         }
         let mean = sum / n_node as f64;
         // Centred node total (near zero, but not exactly, after rounding).
-        let total: f64 = self.targets(start, end).map(|v| v - mean).sum();
+        let total: f64 = self.targets(b, start, end).map(|v| v - mean).sum();
         let leaf = p.min_samples_leaf;
         let mut best: Option<Split> = None;
         for j in 0..self.d {
-            let list = &self.sorted[j * self.n + start..j * self.n + end];
+            let list = &self.sorted[b][j * self.n + start..j * self.n + end];
             if list[0].x == list[n_node - 1].x {
                 continue; // constant in this node: no threshold
             }
@@ -489,7 +508,22 @@ impl Builder {
                 let nl = pos + 1;
                 let nr = n_node - nl;
                 let sr = total - sl;
-                let proxy = sl * sl / nl as f64 + sr * sr / nr as f64;
+                let (sl2, sr2) = (sl * sl, sr * sr);
+                // A candidate that cannot beat the best so far is dropped without the two
+                // divisions: with the stored reciprocals the sum is within a few units in the
+                // last place of the divided one (both terms are non-negative), far inside
+                // the relative margin of 1e-12; the absolute 1e-300 covers results too small
+                // for a relative bound (subnormal). So `approx * (1 + 1e-12) + 1e-300 < best`
+                // proves `proxy < best`, and every candidate that could win (or tie) is
+                // computed exactly as documented. A NaN anywhere fails the test and goes the
+                // exact way.
+                if let Some(bs) = &best {
+                    let approx = sl2 * self.recip[nl] + sr2 * self.recip[nr];
+                    if approx * (1.0 + 1e-12) + 1e-300 < bs.proxy {
+                        continue;
+                    }
+                }
+                let proxy = sl2 / nl as f64 + sr2 / nr as f64;
                 if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
                     let mut t = a / 2.0 + b / 2.0;
                     if t >= b || !t.is_finite() {
@@ -507,30 +541,31 @@ impl Builder {
         best
     }
 
-    /// Stable partition of every feature's list in `start..end` into left | right.
-    fn partition(&mut self, start: usize, end: usize, split: &Split) {
+    /// Stable partition of every feature's list in `start..end` of buffer `b` into
+    /// left | right, written to the same range of the other buffer.
+    fn partition(&mut self, b: usize, start: usize, end: usize, split: &Split) {
         let n = self.n;
         let f = split.feature;
-        for e in &self.sorted[f * n + start..f * n + end] {
+        let [b0, b1] = &mut self.sorted;
+        let (src, dst) = if b == 0 { (b0, b1) } else { (b1, b0) };
+        for e in &src[f * n + start..f * n + end] {
             self.goes_left[e.idx as usize] = e.x <= split.threshold;
         }
-        let m = end - start;
         let n_left = split.n_left;
         for j in 0..self.d {
-            let range = &mut self.sorted[j * n + start..j * n + end];
-            let tmp = &mut self.tmp[..m];
+            let from = &src[j * n + start..j * n + end];
+            let to = &mut dst[j * n + start..j * n + end];
             let (mut l, mut r) = (0, n_left);
-            for e in range.iter() {
+            for e in from {
                 if self.goes_left[e.idx as usize] {
-                    tmp[l] = *e;
+                    to[l] = *e;
                     l += 1;
                 } else {
-                    tmp[r] = *e;
+                    to[r] = *e;
                     r += 1;
                 }
             }
             debug_assert_eq!(l, n_left);
-            range.copy_from_slice(tmp);
         }
     }
 }

@@ -167,3 +167,161 @@ fn serde_round_trip_and_errors() {
     bad[3] = f64::NAN;
     assert!(RegressionTree::fit(&x, &bad, leaf(2)).is_err());
 }
+
+/// A direct CART written from the documented rules, independent of the fitting code's
+/// presorted lists: every node sorts its own samples by each feature afresh (by
+/// `total_cmp`, ties by sample index), scans the candidates in feature then position order
+/// with the documented proxy, and numbers its children as the fitting code does (both
+/// children when the parent splits, the left subtree first). Returned as the model file's
+/// JSON (`dims`, `nodes`), so that the fitted tree can be compared field for field.
+fn direct_cart(x: &Matrix, y: &[f64], p: TreeParams) -> serde_json::Value {
+    struct Node {
+        feature: u32,
+        threshold: f64,
+        left: u32,
+        right: u32,
+        value: f64,
+        samples: u32,
+    }
+    let d = x.cols;
+    let sorted_by = |idx: &[usize], j: usize| -> Vec<usize> {
+        let mut v = idx.to_vec();
+        v.sort_by(|&a, &b| x.data[a * d + j].total_cmp(&x.data[b * d + j]).then(a.cmp(&b)));
+        v
+    };
+    // Sums in feature 0's order, as the documented leaf value and node total are.
+    let leaf = |idx: &[usize]| -> Node {
+        let s: f64 = sorted_by(idx, 0).iter().map(|&i| y[i]).sum();
+        Node {
+            feature: u32::MAX,
+            threshold: 0.0,
+            left: 0,
+            right: 0,
+            value: s / idx.len() as f64,
+            samples: idx.len() as u32,
+        }
+    };
+    let all: Vec<usize> = (0..x.rows).collect();
+    let mut nodes = vec![leaf(&all)];
+    let mut stack = vec![(0usize, all, 0usize)];
+    while let Some((id, idx, depth)) = stack.pop() {
+        let m = idx.len();
+        if p.max_depth.is_some_and(|md| depth >= md)
+            || m < p.min_samples_split
+            || m < 2 * p.min_samples_leaf
+        {
+            continue;
+        }
+        let ys: Vec<f64> = sorted_by(&idx, 0).iter().map(|&i| y[i]).collect();
+        let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+        if lo == hi {
+            continue;
+        }
+        let mean = ys.iter().sum::<f64>() / m as f64;
+        let total: f64 = ys.iter().map(|v| v - mean).sum();
+        // (proxy, feature, threshold, order of the feature)
+        let mut best: Option<(f64, usize, f64, Vec<usize>)> = None;
+        for j in 0..d {
+            let order = sorted_by(&idx, j);
+            let xv = |k: usize| x.data[order[k] * d + j];
+            let mut sl = 0.0;
+            for pos in 0..m - 1 {
+                sl += y[order[pos]] - mean;
+                let nl = pos + 1;
+                let (a, b) = (xv(pos), xv(pos + 1));
+                if nl < p.min_samples_leaf || m - nl < p.min_samples_leaf || b <= a {
+                    continue;
+                }
+                let sr = total - sl;
+                let proxy = sl * sl / nl as f64 + sr * sr / (m - nl) as f64;
+                if best.as_ref().is_none_or(|bs| proxy > bs.0) {
+                    let mut t = a / 2.0 + b / 2.0;
+                    if t >= b || !t.is_finite() {
+                        t = a;
+                    }
+                    best = Some((proxy, j, t, order.clone()));
+                }
+            }
+        }
+        let Some((_, j, t, order)) = best else {
+            continue;
+        };
+        let (l, r): (Vec<usize>, Vec<usize>) =
+            order.iter().partition(|&&i| x.data[i * d + j] <= t);
+        let (mut l, mut r) = (l, r);
+        l.sort_unstable();
+        r.sort_unstable();
+        let (li, ri) = (nodes.len(), nodes.len() + 1);
+        nodes.push(leaf(&l));
+        nodes.push(leaf(&r));
+        let n = &mut nodes[id];
+        n.feature = j as u32;
+        n.threshold = t;
+        n.left = li as u32;
+        n.right = ri as u32;
+        stack.push((ri, r, depth + 1));
+        stack.push((li, l, depth + 1));
+    }
+    serde_json::json!({
+        "dims": d,
+        "nodes": nodes.iter().map(|n| serde_json::json!({
+            "feature": n.feature,
+            "threshold": n.threshold,
+            "left": n.left,
+            "right": n.right,
+            "value": n.value,
+            "samples": n.samples,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+#[test]
+fn fitted_tree_equals_a_direct_cart_node_for_node() {
+    // Continuous features, features with many ties (rounded), and negative zeros beside
+    // positive ones, under several leaf sizes and depths.
+    let mut r = rng(29);
+    for (n, d, round, p) in [
+        (400usize, 3usize, false, leaf(10)),
+        (300, 4, true, leaf(5)),
+        (257, 2, true, leaf(1)),
+        (
+            500,
+            5,
+            false,
+            TreeParams {
+                min_samples_leaf: 3,
+                min_samples_split: 20,
+                max_depth: Some(6),
+            },
+        ),
+    ] {
+        let data: Vec<f64> = (0..n * d)
+            .map(|k| {
+                let v = normal(&mut r);
+                if round {
+                    // Few distinct values, and -0.0 from rounding small negatives.
+                    (v * 2.0).round() / 2.0 * if k % 3 == 0 { -1.0 } else { 1.0 }
+                } else {
+                    v
+                }
+            })
+            .collect();
+        let x = Matrix::new(n, d, data).unwrap();
+        let y: Vec<f64> = x
+            .iter_rows()
+            .map(|row| 3.0 * row[0].abs() - row[d - 1] + 0.3 * normal(&mut r))
+            .collect();
+        let t = RegressionTree::fit(&x, &y, p).unwrap();
+        let got = serde_json::to_value(&t).unwrap();
+        let want = direct_cart(&x, &y, p);
+        assert!(t.n_nodes() > 3, "n {n} d {d}: the tree should split");
+        // As text, so that a sign of zero or a last bit would show.
+        assert_eq!(
+            got.to_string(),
+            want.to_string(),
+            "n {n} d {d} round {round} params {p:?}"
+        );
+    }
+}

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use wristemg_pipeline::config::{Classifier, Pipeline, Signal};
 use wristemg_pipeline::{
     ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
-    StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer, run_study_with_progress,
+    FeatureCache, StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer,
+    run_study_with_cache,
 };
 
 /// The chain rate and instance stride of one side of a transfer (its first recording's).
@@ -149,8 +150,8 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("--fixed {set}"))?;
         fixed.push(super::chain_args::parse_channels(&list)?);
     }
-    let mut results = Vec::new();
-    let bar = super::progress::Bar::new(args.quiet);
+    // Every scheme is checked before the features are computed, so a wrong name fails fast.
+    let mut schemes = Vec::new();
     for name in &args.cv {
         let mut scheme = cv_scheme(name, &cfg, args.seed, &args.select)?;
         scheme.transfer = transfer.clone();
@@ -163,6 +164,14 @@ pub fn run(args: Args) -> Result<()> {
                     .context("--calibration-s / --calibration-steps")?,
             );
         }
+        schemes.push((name, scheme));
+    }
+    let mut results = Vec::new();
+    let bar = super::progress::Bar::new(args.quiet);
+    // The window features of every instance, computed once for all the schemes.
+    let cache = FeatureCache::build(&cfg, &data)
+        .with_context(|| format!("computing the features of {}", args.data.display()))?;
+    for (name, scheme) in schemes {
         let opts = StudyOptions {
             task,
             scheme,
@@ -170,7 +179,7 @@ pub fn run(args: Args) -> Result<()> {
             fixed: fixed.clone(),
             exhaustive: args.exhaustive,
         };
-        let r = run_study_with_progress(&cfg, &data, &opts, &bar)
+        let r = run_study_with_cache(&cfg, &data, &cache, &opts, &bar)
             .with_context(|| format!("study under {name}"))?;
         results.push(r);
     }

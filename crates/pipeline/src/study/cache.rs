@@ -89,6 +89,24 @@ impl FeatureCache {
         })
     }
 
+    /// Whether this cache was built by [`FeatureCache::build`] for `cfg` and `data`: the same
+    /// settings, the same channel count and one row per instance of `data`.
+    pub fn fits(&self, cfg: &ChainConfig, data: &StudyData) -> bool {
+        self.cfg == *cfg
+            && self.channels == data.channels
+            && self.data.len() == data.instances.len() * data.channels * self.per_channel
+    }
+
+    /// Number of cached values (instances x channels x per-channel features).
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    /// True when no value is cached (a data set without instances).
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
     /// The feature rows of the given instances on `channels` with each subject's scales.
     /// Features that are not a power of the scale (the thresholded counts, MFL, MSR) are
     /// computed afresh by [`features`] unless every scale used is 1.

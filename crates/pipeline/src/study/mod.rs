@@ -106,6 +106,32 @@ pub fn run_study_with_progress(
     progress: &dyn Progress,
 ) -> Result<StudyResult, PipelineError> {
     cfg.validate()?;
+    let cache = FeatureCache::build(cfg, data)?;
+    run_study_with_cache(cfg, data, &cache, opts, progress)
+}
+
+/// [`run_study_with_progress`] on features already computed by [`FeatureCache::build`] with
+/// the same `cfg` and `data`, so that several schemes over one data set compute them once
+/// (`wristemg study --cv shuffled5,blocked5`). The cache holds the unnormalised features of
+/// every instance, which no scheme changes, so the result is the one
+/// [`run_study_with_progress`] gives.
+pub fn run_study_with_cache(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    cache: &FeatureCache,
+    opts: &StudyOptions,
+    progress: &dyn Progress,
+) -> Result<StudyResult, PipelineError> {
+    cfg.validate()?;
+    if !cache.fits(cfg, data) {
+        return Err(PipelineError::Data(format!(
+            "the feature cache was built for other settings or another data set ({} values, \
+             {} instances x {} channels here)",
+            cache.len(),
+            data.instances.len(),
+            data.channels
+        )));
+    }
     if opts.scheme.calibration.is_some()
         && !matches!(opts.scheme.name, SchemeName::Loso | SchemeName::Transfer)
     {
@@ -157,7 +183,6 @@ pub fn run_study_with_progress(
     } else {
         vec![(0..data.instances.len()).collect()]
     };
-    let cache = FeatureCache::build(cfg, data)?;
     let sets = sets_for(opts, data.channels);
     let per_fold = sets.len() as u64
         + if opts.exhaustive {
@@ -176,7 +201,7 @@ pub fn run_study_with_progress(
     let results: Vec<Vec<SubjectResult>> = units
         .par_iter()
         .map(|u| {
-            let preds = folds::evaluate_unit(cfg, opts, data, &cache, u, &sets, progress)?;
+            let preds = folds::evaluate_unit(cfg, opts, data, cache, u, &sets, progress)?;
             aggregate::score_unit(cfg, opts.task, data, u, &preds, &sets)
         })
         .collect::<Result<_, _>>()?;
