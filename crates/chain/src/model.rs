@@ -314,7 +314,12 @@ impl Fitted {
             Standardiser::fit(&x).map_err(|e| ChainError::learn("standardiser", e))?;
         standardiser.transform(&mut x);
         let pca = Pca::fit(&x, cfg.model.pca_variance).map_err(|e| ChainError::learn("pca", e))?;
-        let p = pca.transform(&x);
+        let p = pca
+            .try_transform(&x, || "the PCA projection of the training set".into())
+            .map_err(|e| ChainError::learn("pca", e))?;
+        // The standardised features are not needed past the projection: freed before the
+        // head is built (they count against a study's peak memory, docs/PERFORMANCE.md).
+        drop(x);
         let head = match target {
             Target::Classes(y) if cfg.model.classifier == Classifier::Lda => {
                 let (lda, st) = Lda::fit_with_stats(
@@ -329,9 +334,10 @@ impl Fitted {
                 ModelHead::Lda { lda }
             }
             Target::Classes(y) => {
-                let knn = Knn::fit(
-                    &p,
-                    y,
+                // The projection moves into the classifier (`Knn::fit` would copy it).
+                let knn = Knn::fit_owned(
+                    p,
+                    y.to_vec(),
                     KnnParams {
                         k: cfg.model.knn_k,
                         ..KnnParams::default()

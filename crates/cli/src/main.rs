@@ -21,6 +21,12 @@ macro_rules! outln {
 }
 mod cmd;
 
+/// A failed allocation that no `try_reserve` handles ends the program with a message and exit
+/// code 1 instead of an abort (`wristemg_core::alloc`); the large ones name what they are.
+#[global_allocator]
+static ALLOC: wristemg_core::alloc::ReportingAlloc =
+    wristemg_core::alloc::ReportingAlloc::new("wristemg: error: ");
+
 /// Ends the program after a failed write to stdout (see `outln!`).
 fn stdout_failed(e: std::io::Error) -> ! {
     if e.kind() == std::io::ErrorKind::BrokenPipe {

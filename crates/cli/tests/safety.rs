@@ -156,6 +156,53 @@ fn a_study_under_an_address_space_limit_says_it_ran_out_of_memory() {
 }
 
 #[test]
+fn a_study_under_any_address_space_limit_ends_in_its_table_or_an_out_of_memory_error() {
+    // Limits from where the reading fails to where the whole study fits, 2 MB apart: each
+    // one stops the study at a different allocation (the recordings, the feature matrix, the
+    // cache, a fold's matrices, a small buffer once the large ones fit). Every run must end
+    // with the table (exit 0) or with an out-of-memory message (exit 1), never a signal
+    // (an allocation failure used to abort with SIGABRT once the large ones were fallible).
+    use std::os::unix::process::ExitStatusExt;
+    let p1 = data_path("wrist-effort-pilot/P1");
+    let (mut ran, mut refused) = (0, 0);
+    for mb in (20..=44).step_by(2) {
+        let script = format!(
+            "ulimit -v {} && exec '{}' study '{}' --task gr --cv shuffled5 --channels 1,3 \
+             --fixed '' --quiet",
+            mb * 1024,
+            bin(),
+            s(&p1)
+        );
+        let o = Command::new("sh")
+            .args(["-c", &script])
+            .output()
+            .expect("running sh");
+        let err = String::from_utf8_lossy(&o.stderr);
+        match o.status.code() {
+            Some(0) => {
+                ran += 1;
+                assert!(
+                    String::from_utf8_lossy(&o.stdout).contains("shuffled5 accuracy %"),
+                    "{mb} MB: no table"
+                );
+            }
+            Some(1) => {
+                refused += 1;
+                assert!(
+                    err.contains("out of memory") && err.lines().count() == 1,
+                    "{mb} MB: {err}"
+                );
+            }
+            code => panic!(
+                "{mb} MB: exit code {code:?}, signal {:?}: {err}",
+                o.status.signal()
+            ),
+        }
+    }
+    assert!(ran >= 1 && refused >= 1, "ran {ran}, refused {refused}");
+}
+
+#[test]
 fn a_tampered_lda_model_is_refused_by_predict_and_run_before_any_record() {
     // The `best` pipeline's head is a shrinkage LDA: its weights, bias and class list are
     // read from the model file and must agree with each other and with the PCA before the

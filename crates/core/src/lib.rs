@@ -30,6 +30,8 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::PathBuf;
 
+pub mod alloc;
+
 /// Errors raised when a recording's parts do not fit together.
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[non_exhaustive]

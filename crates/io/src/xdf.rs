@@ -791,9 +791,9 @@ fn decode_samples(
             ));
         }
         let oom = |_| (count_at, format!("out of memory for {n} samples"));
-        st.stream.time_stamps.try_reserve(n).map_err(oom)?;
+        wristemg_core::alloc::fallible(|| st.stream.time_stamps.try_reserve(n)).map_err(oom)?;
         if let Some(v) = st.stream.values.as_mut() {
-            v.try_reserve(add).map_err(oom)?;
+            wristemg_core::alloc::fallible(|| v.try_reserve(add)).map_err(oom)?;
         }
         *kept_values += add;
     }

@@ -65,6 +65,17 @@ pub enum LearnError {
         /// Why it failed.
         reason: String,
     },
+    /// A large buffer could not be allocated (e.g. under an address-space limit).
+    #[error(
+        "out of memory: could not allocate {:.1} MB for {what}",
+        *bytes as f64 / 1e6
+    )]
+    OutOfMemory {
+        /// What was being allocated.
+        what: String,
+        /// Its size, bytes.
+        bytes: u128,
+    },
 }
 
 impl LearnError {

@@ -91,6 +91,36 @@ impl Matrix {
         }
     }
 
+    /// [`Matrix::zeros`], or [`LearnError::OutOfMemory`] naming `what` (a closure, called only
+    /// on failure) when the buffer cannot be allocated, instead of aborting the process.
+    ///
+    /// ```
+    /// # use wristemg_learn::{LearnError, Matrix};
+    /// assert_eq!(Matrix::try_zeros(2, 3, || "x".into()).unwrap(), Matrix::zeros(2, 3));
+    /// let e = Matrix::try_zeros(usize::MAX / 4, 4, || "a huge matrix".into()).unwrap_err();
+    /// assert!(matches!(e, LearnError::OutOfMemory { .. }), "{e}");
+    /// ```
+    pub fn try_zeros(
+        rows: usize,
+        cols: usize,
+        what: impl FnOnce() -> String,
+    ) -> Result<Self, LearnError> {
+        let n = rows.checked_mul(cols);
+        let mut data = Vec::new();
+        let reserved = match n {
+            Some(n) => wristemg_core::alloc::fallible(|| data.try_reserve_exact(n)).is_ok(),
+            None => false,
+        };
+        if !reserved {
+            return Err(LearnError::OutOfMemory {
+                what: format!("{} ({rows} x {cols})", what()),
+                bytes: rows as u128 * cols as u128 * std::mem::size_of::<f64>() as u128,
+            });
+        }
+        data.resize(rows * cols, 0.0);
+        Ok(Self { rows, cols, data })
+    }
+
     /// Builds from rows of equal length. Zero rows give a `0 x 0` matrix.
     ///
     /// ```

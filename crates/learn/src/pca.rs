@@ -324,8 +324,41 @@ impl Pca {
     /// ```
     pub fn transform(&self, x: &Matrix) -> Matrix {
         assert_eq!(x.cols, self.dims(), "pca: column count differs from fit");
+        let mut out = Matrix::zeros(x.rows, self.n_components());
+        self.project_rows(x, &mut out);
+        out
+    }
+
+    /// [`Pca::transform`] with the output allocated fallibly: when it cannot be allocated,
+    /// [`LearnError::OutOfMemory`] naming `what` (called only then) and the size, instead of
+    /// aborting the process. The same numbers as [`Pca::transform`].
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0]]).unwrap();
+    /// let p = Pca::fit(&x, 0.9).unwrap();
+    /// assert_eq!(p.try_transform(&x, || "x".into()).unwrap(), p.transform(&x));
+    /// ```
+    pub fn try_transform(
+        &self,
+        x: &Matrix,
+        what: impl FnOnce() -> String,
+    ) -> Result<Matrix, LearnError> {
+        if x.cols != self.dims() {
+            return Err(LearnError::Shape {
+                what: "pca input columns",
+                expected: self.dims(),
+                got: x.cols,
+            });
+        }
+        let mut out = Matrix::try_zeros(x.rows, self.n_components(), what)?;
+        self.project_rows(x, &mut out);
+        Ok(out)
+    }
+
+    /// Projects every row of `x` into the rows of `out` (`x.rows x n_components()`).
+    fn project_rows(&self, x: &Matrix, out: &mut Matrix) {
         let k = self.n_components();
-        let mut out = Matrix::zeros(x.rows, k);
         // Row by row with `transform_row_into` (the per-sample chain's own projection), so
         // a batch row equals the streamed one bit for bit; with the `parallel` feature the
         // rows are shared out over rayon's threads (same numbers whatever the thread count).
@@ -342,7 +375,6 @@ impl Pca {
         for (r, o) in x.iter_rows().zip(out.data.chunks_exact_mut(k.max(1))) {
             self.transform_row_into(r, o);
         }
-        out
     }
 }
 

@@ -230,10 +230,10 @@ pub struct StudyData {
     pub preps: Vec<Prepared>,
     /// Calibration-only recordings (MVC), prepared, by subject.
     pub mvc: BTreeMap<String, Vec<Prepared>>,
-    /// Every instance, ordered by recording then position.
+    /// Every instance, ordered by recording then position. Their descriptors for the CV
+    /// schemes come from [`StudyData::info`] (made when asked for: a copy held for every
+    /// instance was a tenth of a study's peak memory on the pilot data).
     pub instances: Vec<Instance>,
-    /// Their descriptors for the CV schemes.
-    pub info: Vec<InstanceInfo>,
     /// Channels of the recordings.
     pub channels: usize,
     /// Nominal rate of the recordings, Hz.
@@ -356,7 +356,6 @@ impl StudyData {
         }
         let first = cfg.features.window.saturating_sub(1);
         let mut instances = Vec::new();
-        let mut info = Vec::new();
         for (pi, p) in preps.iter().enumerate() {
             let force = match (task, &p.force) {
                 (Task::Fe, Some(f)) => Some(normalise_force(
@@ -379,14 +378,6 @@ impl StudyData {
                     class,
                     force: force.as_ref().map_or(0.0, |f| f[pos]),
                 });
-                info.push(InstanceInfo {
-                    group: pi,
-                    pos,
-                    subject: p.subject.clone(),
-                    session: p.session.clone(),
-                    cycle: p.cycle,
-                    task: p.task.clone(),
-                });
             }
         }
         if instances.is_empty() {
@@ -399,13 +390,34 @@ impl StudyData {
             preps,
             mvc,
             instances,
-            info,
             channels,
             rate_hz,
             stride,
             strides,
             window: cfg.features.window,
         })
+    }
+
+    /// The descriptors, for the CV schemes, of the instances `idx` (in their order): the
+    /// recording (`group`), position, subject, session, cycle and task of each.
+    ///
+    /// # Panics
+    /// If an index is past the instances.
+    pub fn info(&self, idx: impl IntoIterator<Item = usize>) -> Vec<InstanceInfo> {
+        idx.into_iter()
+            .map(|i| {
+                let inst = &self.instances[i];
+                let p = &self.preps[inst.prep];
+                InstanceInfo {
+                    group: inst.prep,
+                    pos: inst.pos,
+                    subject: p.subject.clone(),
+                    session: p.session.clone(),
+                    cycle: p.cycle,
+                    task: p.task.clone(),
+                }
+            })
+            .collect()
     }
 
     /// The distinct subjects, sorted.

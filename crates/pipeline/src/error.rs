@@ -54,9 +54,9 @@ pub enum PipelineError {
     },
     /// A large allocation failed (e.g. under an address-space limit).
     #[error(
-        "out of memory: could not allocate {} MB for {what} (free memory, raise the limit, or \
-         select fewer recordings, channels or instances)",
-        bytes / 1_000_000
+        "out of memory: could not allocate {:.1} MB for {what} (free memory, raise the limit, \
+         or select fewer recordings, channels or instances)",
+        *bytes as f64 / 1e6
     )]
     OutOfMemory {
         /// What was being allocated.
@@ -93,11 +93,15 @@ impl PipelineError {
         }
     }
 
-    /// A learn error with its context.
+    /// A learn error with its context; a learn step's [`LearnError::OutOfMemory`] becomes
+    /// [`PipelineError::OutOfMemory`] (what and how big).
     pub fn learn(context: impl Into<String>, source: LearnError) -> Self {
-        PipelineError::Learn {
-            context: context.into(),
-            source,
+        match source {
+            LearnError::OutOfMemory { what, bytes } => PipelineError::OutOfMemory { what, bytes },
+            source => PipelineError::Learn {
+                context: context.into(),
+                source,
+            },
         }
     }
 }
@@ -131,7 +135,7 @@ impl From<ChainError> for PipelineError {
             },
             ChainError::Mismatch { path, reason } => PipelineError::Mismatch { path, reason },
             ChainError::Dsp { context, source } => PipelineError::Dsp { context, source },
-            ChainError::Learn { context, source } => PipelineError::Learn { context, source },
+            ChainError::Learn { context, source } => PipelineError::learn(context, source),
             ChainError::Features(e) => PipelineError::Features(e.to_string()),
             // `Model` and any later variant: the chain's message, whole.
             other => PipelineError::Data(other.to_string()),
@@ -146,7 +150,7 @@ pub(crate) fn try_reserve<T>(
     additional: usize,
     what: impl FnOnce() -> String,
 ) -> Result<(), PipelineError> {
-    v.try_reserve_exact(additional)
+    wristemg_core::alloc::fallible(|| v.try_reserve_exact(additional))
         .map_err(|_| PipelineError::OutOfMemory {
             what: what(),
             bytes: additional as u128 * std::mem::size_of::<T>() as u128,

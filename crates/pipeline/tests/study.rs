@@ -154,7 +154,7 @@ fn study_is_deterministic() {
         serde_json::to_string(&again).unwrap()
     );
     // The seed does reach the folds.
-    let info = &pilot12_gr().info;
+    let info = &pilot12_gr().info(0..pilot12_gr().instances.len());
     let f0 = scheme("shuffled5", &cfg).scheme.folds(info).unwrap();
     let f1 = SchemeSpec::parse("shuffled5", &cfg, 1, &[], &[])
         .unwrap()
@@ -252,19 +252,19 @@ fn tasks_scheme_static_to_dynamic() {
     let spec = SchemeSpec::parse("tasks", &cfg, 0, &train, &test).unwrap();
     assert!(spec.leakage_free());
     // One fold per subject: every static instance trains, every dynamic instance tests.
-    let folds = spec.scheme.folds(&data.info).unwrap();
+    let folds = spec.scheme.folds(&data.info(0..data.instances.len())).unwrap();
     assert_eq!(folds.len(), 1);
     assert!(
         folds[0]
             .train
             .iter()
-            .all(|&i| *data.info[i].task != *"dynamic")
+            .all(|&i| *data.preps[data.instances[i].prep].task != *"dynamic")
     );
     assert!(
         folds[0]
             .test
             .iter()
-            .all(|&i| *data.info[i].task == *"dynamic")
+            .all(|&i| *data.preps[data.instances[i].prep].task == *"dynamic")
     );
     assert_eq!(
         folds[0].train.len() + folds[0].test.len(),
@@ -321,15 +321,15 @@ fn closest_train_test(data: &StudyData, folds: &[Fold]) -> Option<usize> {
         let mut test_pos: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
         for &i in &f.test {
             test_pos
-                .entry(data.info[i].group)
+                .entry(data.instances[i].prep)
                 .or_default()
-                .push(data.info[i].pos);
+                .push(data.instances[i].pos);
         }
         for &i in &f.train {
-            let Some(qs) = test_pos.get(&data.info[i].group) else {
+            let Some(qs) = test_pos.get(&data.instances[i].prep) else {
                 continue;
             };
-            let p = data.info[i].pos;
+            let p = data.instances[i].pos;
             let d = qs.iter().map(|&q| p.abs_diff(q)).min().unwrap();
             best = Some(best.map_or(d, |b: usize| b.min(d)));
         }
@@ -350,7 +350,7 @@ fn blocked_folds_never_share_a_window_between_train_and_test() {
             purge: n + 50
         }
     );
-    let folds = blocked.scheme.folds(&data.info).unwrap();
+    let folds = blocked.scheme.folds(&data.info(0..data.instances.len())).unwrap();
     assert_eq!(folds.len(), 5);
     // Every instance is tested exactly once.
     let mut tested = vec![0u32; data.instances.len()];
@@ -367,7 +367,7 @@ fn blocked_folds_never_share_a_window_between_train_and_test() {
     );
     assert!(gap > n + 50, "the purge gap is N + 50 ({gap} apart)");
     // The check bites: shuffled folds put neighbouring samples on both sides.
-    let sh = scheme("shuffled5", &cfg).scheme.folds(&data.info).unwrap();
+    let sh = scheme("shuffled5", &cfg).scheme.folds(&data.info(0..data.instances.len())).unwrap();
     assert_eq!(closest_train_test(data, &sh), Some(1));
 
     // And the training feature rows do not change when every test-instance sample is
@@ -429,7 +429,7 @@ fn scales_and_ranking_come_from_the_training_part_only() {
     };
     let data = StudyData::build(pilot12(), &cfg, &sel).unwrap();
     assert!(data.mvc.is_empty());
-    let folds = scheme("blocked5", &cfg).scheme.folds(&data.info).unwrap();
+    let folds = scheme("blocked5", &cfg).scheme.folds(&data.info(0..data.instances.len())).unwrap();
     for (j, f) in folds.iter().enumerate() {
         let (scales, src) = data.scales(&cfg, "P1", &f.train).unwrap();
         assert_eq!(src, "training data");

@@ -134,6 +134,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     let data = StudyData::build(&ds, &cfg, &args.select.selection()?)
         .with_context(|| format!("preparing {}", args.data.display()))?;
+    // From here the study works on the prepared envelopes alone: the recordings as read are
+    // not held through it (they count against its peak memory, docs/PERFORMANCE.md).
+    drop(ds);
     if let Some(t) = &transfer {
         wristemg_pipeline::study::transfer::check_rates(t, &data).context(
             "--cv transfer (--target-rate-hz HZ sets the chain's rate; --allow-rate-mismatch \

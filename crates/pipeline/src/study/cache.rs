@@ -3,7 +3,7 @@
 
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
-use crate::error::{PipelineError, try_filled, try_reserve};
+use crate::error::{PipelineError, try_filled};
 use crate::steps::{SubjectNorm, features, has_rest, lookup, normalisers};
 use std::collections::BTreeMap;
 use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
@@ -67,17 +67,24 @@ impl FeatureCache {
             exps.extend(std::iter::repeat_n(e.unwrap_or(1), reps));
         }
         debug_assert_eq!(exps.len(), pcl);
-        let mut d = Vec::new();
-        try_reserve(&mut d, m.rows.saturating_mul(c * pcl), || {
-            format!(
-                "the feature cache ({} instances x {} features)",
-                m.rows,
-                c * pcl
-            )
-        })?;
-        for r in m.iter_rows() {
-            d.extend_from_slice(&r[..c * pcl]);
+        // The per-channel columns of each row moved to the front of the matrix's own buffer
+        // (row r's go to r * c * pcl, never past where they were), which is then cut: a copy
+        // into a new buffer would hold the whole matrix and the cache at once, the study's
+        // largest peak (docs/PERFORMANCE.md, "Peak memory of a study").
+        let (rows, cols) = (m.rows, m.cols);
+        let keep = c * pcl;
+        if keep > cols {
+            return Err(PipelineError::Data(format!(
+                "the feature cache: {keep} per-channel features per instance, the feature \
+                 matrix has {cols} columns"
+            )));
         }
+        let mut d = m.data;
+        for r in 1..rows {
+            d.copy_within(r * cols..r * cols + keep, r * keep);
+        }
+        d.truncate(rows * keep);
+        d.shrink_to_fit();
         Ok(Self {
             cfg: cfg.clone(),
             homogeneous,

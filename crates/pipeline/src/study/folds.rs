@@ -88,7 +88,6 @@ fn fit_predict(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<FoldPred, PipelineError> {
     let xtr = cache.rows(data, &fold.train, channels, scales)?;
-    let xte = cache.rows(data, &fold.test, channels, scales)?;
     let target_c: Vec<u8>;
     let target_v: Vec<f64>;
     let target = match task {
@@ -116,9 +115,15 @@ fn fit_predict(
         xtr,
         target,
     )?;
-    let mut x = xte;
+    // The test part's features once the fit is done: the training matrix and its copies are
+    // freed by then, so the fold holds fewer matrices at once (the study's peak memory).
+    let mut x = cache.rows(data, &fold.test, channels, scales)?;
     fitted.standardiser.transform(&mut x);
-    let p = fitted.pca.transform(&x);
+    let p = fitted
+        .pca
+        .try_transform(&x, || "the PCA projection of a fold's test part".into())
+        .map_err(|e| PipelineError::learn("pca", e))?;
+    drop(x);
     let mut out = FoldPred {
         test: fold.test.clone(),
         class: Vec::new(),
@@ -160,7 +165,7 @@ pub(crate) fn unit_folds(
     if let Some(t) = &opts.scheme.transfer {
         return super::transfer::transfer_folds(t, data, unit);
     }
-    let info: Vec<_> = unit.iter().map(|&i| data.info[i].clone()).collect();
+    let info = data.info(unit.iter().copied());
     let local = opts
         .scheme
         .scheme

@@ -1,0 +1,310 @@
+//! Running out of memory as a message and exit code 1, never an abort.
+//!
+//! Rust's standard collections abort the process when an allocation fails (`memory
+//! allocation of N bytes failed`, then SIGABRT), and the hook that would change this is not
+//! stable. The large buffers of the offline commands (feature matrices, the study's cache,
+//! PCA projections, recordings as read) are therefore obtained with `try_reserve` and fail with
+//! the crate's own error naming what was being allocated and its size. Every other allocation
+//! can still be the one that crosses an address-space limit (`ulimit -v`) once the large ones
+//! fit; [`ReportingAlloc`], the command-line program's global allocator, turns such a failure
+//! into a one-line message on stderr and exit code 1.
+//!
+//! A fallible request must still see its failure, so that its caller can name what it was
+//! allocating: code that calls `try_reserve` wraps the call in [`fallible`], and the allocator
+//! then returns the null pointer as usual instead of ending the process.
+//!
+//! ```
+//! // Without the reporting allocator installed, `fallible` only runs the closure.
+//! let mut v: Vec<u8> = Vec::new();
+//! assert!(wristemg_core::alloc::fallible(|| v.try_reserve_exact(16)).is_ok());
+//! ```
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+thread_local! {
+    /// How many [`fallible`] calls are running on this thread.
+    static FALLIBLE: Cell<u32> = const { Cell::new(0) };
+}
+
+/// Runs `f`, a fallible allocation (`Vec::try_reserve_exact` and the like), with
+/// [`ReportingAlloc`] told that its caller handles a failure: the allocator then returns the
+/// null pointer (so `try_reserve` gives its error) instead of ending the process.
+pub fn fallible<R>(f: impl FnOnce() -> R) -> R {
+    struct Leave;
+    impl Drop for Leave {
+        fn drop(&mut self) {
+            let _ = FALLIBLE.try_with(|c| c.set(c.get().saturating_sub(1)));
+        }
+    }
+    let _ = FALLIBLE.try_with(|c| c.set(c.get() + 1));
+    let _leave = Leave;
+    f()
+}
+
+/// Whether the current thread is inside [`fallible`].
+fn in_fallible() -> bool {
+    FALLIBLE.try_with(|c| c.get() > 0).unwrap_or(false)
+}
+
+/// The system allocator, except that a failed allocation outside [`fallible`] writes
+/// `<prefix>out of memory: could not allocate N MB (...)` to stderr and ends the process with
+/// exit code 1 (stdout is flushed as by [`std::process::exit`]) instead of aborting.
+///
+/// Install it in a program with `#[global_allocator]`:
+///
+/// ```
+/// use wristemg_core::alloc::ReportingAlloc;
+/// #[global_allocator]
+/// static ALLOC: ReportingAlloc = ReportingAlloc::new("myprog: error: ");
+/// fn main() {}
+/// ```
+#[derive(Debug)]
+pub struct ReportingAlloc {
+    prefix: &'static str,
+}
+
+impl ReportingAlloc {
+    /// The allocator, its message starting with `prefix` (e.g. `wristemg: error: `).
+    pub const fn new(prefix: &'static str) -> Self {
+        Self { prefix }
+    }
+
+    #[cold]
+    fn failed(&self, bytes: usize) {
+        if in_fallible() {
+            return;
+        }
+        // A second failure while the first is reported (another thread, or the report
+        // itself): return null, which aborts as without this allocator.
+        static REPORTING: AtomicBool = AtomicBool::new(false);
+        if REPORTING.swap(true, Ordering::SeqCst) {
+            return;
+        }
+        let mut line = Line::default();
+        let _ = std::fmt::Write::write_fmt(
+            &mut line,
+            format_args!(
+                "{}out of memory: could not allocate {:.1} MB (free memory, raise the limit, \
+                 or select fewer recordings, channels or instances)\n",
+                self.prefix,
+                bytes as f64 / 1e6
+            ),
+        );
+        let _ = std::io::Write::write_all(&mut std::io::stderr(), line.as_bytes());
+        std::process::exit(1);
+    }
+}
+
+// SAFETY: every method forwards to `System` with the same arguments and returns its result;
+// `failed` only runs when `System` returned null and either returns (the caller then sees
+// null, as from `System`) or ends the process.
+unsafe impl GlobalAlloc for ReportingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: the caller's contract for `alloc`, passed on.
+        let p = unsafe { System.alloc(layout) };
+        if p.is_null() {
+            self.failed(layout.size());
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: as `alloc`.
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if p.is_null() {
+            self.failed(layout.size());
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System` through this allocator, with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: as `dealloc`; the caller's contract for `new_size`.
+        let p = unsafe { System.realloc(ptr, layout, new_size) };
+        if p.is_null() {
+            self.failed(new_size);
+        }
+        p
+    }
+}
+
+/// For tests of the out-of-memory paths: the system allocator, except that while
+/// [`RefusingAlloc::refusing`] runs, every allocation whose size falls in its band fails (the
+/// null pointer), as an address-space limit refuses the one allocation that crosses it. A
+/// test binary installs it as its `#[global_allocator]`, so that the tests themselves need no
+/// `unsafe` code (the workspace forbids it everywhere but this file).
+///
+/// The band must hold only the fallible allocations under test: an ordinary allocation in it
+/// aborts the test binary, as any failed allocation does without [`ReportingAlloc`].
+///
+/// ```
+/// use wristemg_core::alloc::RefusingAlloc;
+/// #[global_allocator]
+/// static ALLOC: RefusingAlloc = RefusingAlloc::new();
+/// fn main() {
+///     let (r, refused) = ALLOC.refusing(1000, 1001, || Vec::<u8>::new().try_reserve_exact(1000));
+///     assert!(r.is_err() && refused == 1);
+///     let (r, refused) = ALLOC.refusing(1000, 1001, || Vec::<u8>::new().try_reserve_exact(999));
+///     assert!(r.is_ok() && refused == 0);
+/// }
+/// ```
+#[derive(Debug)]
+pub struct RefusingAlloc {
+    /// Allocations of `lo <= size < hi` bytes fail (none while `lo` is `usize::MAX`).
+    lo: AtomicUsize,
+    hi: AtomicUsize,
+    /// How many were refused since the band was set.
+    refused: AtomicUsize,
+    /// One band at a time: tests run on several threads of one process.
+    serial: Mutex<()>,
+}
+
+impl RefusingAlloc {
+    /// The allocator, refusing nothing until [`RefusingAlloc::refusing`] is called.
+    pub const fn new() -> Self {
+        Self {
+            lo: AtomicUsize::new(usize::MAX),
+            hi: AtomicUsize::new(usize::MAX),
+            refused: AtomicUsize::new(0),
+            serial: Mutex::new(()),
+        }
+    }
+
+    /// Runs `f` with the allocations of `lo..hi` bytes refused (on every thread); returns its
+    /// result and how many allocations were refused. Calls from several threads take turns.
+    pub fn refusing<R>(&self, lo: usize, hi: usize, f: impl FnOnce() -> R) -> (R, usize) {
+        let _turn = self.serial.lock().unwrap_or_else(|e| e.into_inner());
+        /// Lifts the band even when `f` panics.
+        struct Lift<'a>(&'a RefusingAlloc);
+        impl Drop for Lift<'_> {
+            fn drop(&mut self) {
+                self.0.lo.store(usize::MAX, Ordering::SeqCst);
+                self.0.hi.store(usize::MAX, Ordering::SeqCst);
+            }
+        }
+        self.refused.store(0, Ordering::SeqCst);
+        self.hi.store(hi, Ordering::SeqCst);
+        self.lo.store(lo, Ordering::SeqCst);
+        let lift = Lift(self);
+        let r = f();
+        drop(lift);
+        (r, self.refused.load(Ordering::SeqCst))
+    }
+
+    fn refuse(&self, size: usize) -> bool {
+        let r = size >= self.lo.load(Ordering::Relaxed) && size < self.hi.load(Ordering::Relaxed);
+        if r {
+            self.refused.fetch_add(1, Ordering::SeqCst);
+        }
+        r
+    }
+}
+
+impl Default for RefusingAlloc {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+// SAFETY: every method either forwards to `System` with the same arguments and returns its
+// result, or returns the null pointer without touching memory (an allocation failure, which
+// every caller of a global allocator handles).
+unsafe impl GlobalAlloc for RefusingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if self.refuse(layout.size()) {
+            return std::ptr::null_mut();
+        }
+        // SAFETY: the caller's contract for `alloc`, passed on.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        if self.refuse(layout.size()) {
+            return std::ptr::null_mut();
+        }
+        // SAFETY: as `alloc`.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System` through this allocator, with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if self.refuse(new_size) {
+            return std::ptr::null_mut();
+        }
+        // SAFETY: as `dealloc`; the caller's contract for `new_size`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// A message formatted without allocating (the allocator cannot allocate to report).
+struct Line {
+    buf: [u8; 256],
+    len: usize,
+}
+
+impl Default for Line {
+    fn default() -> Self {
+        Self {
+            buf: [0; 256],
+            len: 0,
+        }
+    }
+}
+
+impl Line {
+    fn as_bytes(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
+}
+
+impl std::fmt::Write for Line {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        // Cut at the end of the buffer (the message fits in it).
+        let n = s.len().min(self.buf.len() - self.len);
+        self.buf[self.len..self.len + n].copy_from_slice(&s.as_bytes()[..n]);
+        self.len += n;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fallible_nests_and_unwinds_its_count() {
+        assert!(!in_fallible());
+        fallible(|| {
+            assert!(in_fallible());
+            fallible(|| assert!(in_fallible()));
+            assert!(in_fallible());
+        });
+        assert!(!in_fallible());
+        let r = std::panic::catch_unwind(|| fallible(|| panic!("inside")));
+        assert!(r.is_err());
+        assert!(!in_fallible(), "a panic inside leaves the count as it was");
+    }
+
+    #[test]
+    fn the_line_formats_without_overflowing() {
+        let mut l = Line::default();
+        let long = "x".repeat(400);
+        std::fmt::Write::write_str(&mut l, &long).unwrap();
+        assert_eq!(l.as_bytes().len(), 256);
+        let mut l = Line::default();
+        std::fmt::Write::write_fmt(&mut l, format_args!("{:.1} MB", 87_300_000f64 / 1e6)).unwrap();
+        assert_eq!(l.as_bytes(), b"87.3 MB");
+    }
+}
