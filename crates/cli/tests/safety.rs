@@ -136,11 +136,13 @@ fn predict_with_a_tampered_model_names_the_file_and_field() {
 
 #[test]
 fn a_study_under_an_address_space_limit_says_it_ran_out_of_memory() {
-    // 256 MB of address space: the Myo data set's study needs more. It used to abort with
-    // SIGABRT ("memory allocation of ... failed"); now the large allocations are fallible.
+    // 160 MB of address space: the Myo data set's study needs more (its feature matrix alone
+    // is about 93 MB; the study peaks near 180 MB resident). It used to abort with SIGABRT
+    // ("memory allocation of ... failed"); now the large allocations are fallible. (At 256
+    // MB, this test's limit until the study's peak memory came down, the study now runs.)
     let myo = data_path("myo-armband-dataset");
     let script = format!(
-        "ulimit -v 262144 && exec '{}' study '{}' --task gr --cv shuffled5",
+        "ulimit -v 163840 && exec '{}' study '{}' --task gr --cv shuffled5",
         bin(),
         s(&myo)
     );

@@ -28,6 +28,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 thread_local! {
     /// How many [`fallible`] calls are running on this thread.
     static FALLIBLE: Cell<u32> = const { Cell::new(0) };
+    /// Whether this thread is the one reporting a failed allocation (see [`ReportingAlloc`]).
+    static REPORTER: Cell<bool> = const { Cell::new(false) };
 }
 
 /// Runs `f`, a fallible allocation (`Vec::try_reserve_exact` and the like), with
@@ -51,7 +53,7 @@ fn in_fallible() -> bool {
 }
 
 /// The system allocator, except that a failed allocation outside [`fallible`] writes
-/// `<prefix>out of memory: could not allocate N MB (...)` to stderr and ends the process with
+/// `<prefix>out of memory: could not allocate N MB (...)` (or N bytes, below 0.1 MB) to stderr and ends the process with
 /// exit code 1 (stdout is flushed as by [`std::process::exit`]) instead of aborting.
 ///
 /// Install it in a program with `#[global_allocator]`:
@@ -78,21 +80,41 @@ impl ReportingAlloc {
         if in_fallible() {
             return;
         }
-        // A second failure while the first is reported (another thread, or the report
-        // itself): return null, which aborts as without this allocator.
+        // One report per process. A failure on the thread that is reporting (the report or
+        // the exit itself allocating) returns null, which aborts as without this allocator;
+        // one on any other thread waits for the exit under way, so that the message stays
+        // the only line and the exit code 1.
         static REPORTING: AtomicBool = AtomicBool::new(false);
         if REPORTING.swap(true, Ordering::SeqCst) {
-            return;
+            if REPORTER.try_with(Cell::get).unwrap_or(true) {
+                return;
+            }
+            // (`sleep` is a system call; parking could allocate the thread's handle.)
+            loop {
+                std::thread::sleep(std::time::Duration::from_secs(1));
+            }
         }
+        let _ = REPORTER.try_with(|r| r.set(true));
         let mut line = Line::default();
-        let _ = std::fmt::Write::write_fmt(
+        let _ = if bytes < 100_000 {
+            std::fmt::Write::write_fmt(
+                &mut line,
+                format_args!("{}out of memory: could not allocate {bytes} bytes", self.prefix),
+            )
+        } else {
+            std::fmt::Write::write_fmt(
+                &mut line,
+                format_args!(
+                    "{}out of memory: could not allocate {:.1} MB",
+                    self.prefix,
+                    bytes as f64 / 1e6
+                ),
+            )
+        };
+        let _ = std::fmt::Write::write_str(
             &mut line,
-            format_args!(
-                "{}out of memory: could not allocate {:.1} MB (free memory, raise the limit, \
-                 or select fewer recordings, channels or instances)\n",
-                self.prefix,
-                bytes as f64 / 1e6
-            ),
+            " (free memory, raise the limit, or select fewer recordings, channels or \
+             instances)\n",
         );
         let _ = std::io::Write::write_all(&mut std::io::stderr(), line.as_bytes());
         std::process::exit(1);
@@ -101,7 +123,7 @@ impl ReportingAlloc {
 
 // SAFETY: every method forwards to `System` with the same arguments and returns its result;
 // `failed` only runs when `System` returned null and either returns (the caller then sees
-// null, as from `System`) or ends the process.
+// null, as from `System`), ends the process, or waits for another thread to end it.
 unsafe impl GlobalAlloc for ReportingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         // SAFETY: the caller's contract for `alloc`, passed on.
