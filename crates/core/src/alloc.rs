@@ -99,7 +99,10 @@ impl ReportingAlloc {
         let _ = if bytes < 100_000 {
             std::fmt::Write::write_fmt(
                 &mut line,
-                format_args!("{}out of memory: could not allocate {bytes} bytes", self.prefix),
+                format_args!(
+                    "{}out of memory: could not allocate {bytes} bytes",
+                    self.prefix
+                ),
             )
         } else {
             std::fmt::Write::write_fmt(

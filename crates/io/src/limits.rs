@@ -93,10 +93,12 @@ pub fn check_rate(path: &Path, rate_hz: f64, origin: &str) -> Result<f64, IoErro
 /// An empty vector with room for `n` values, or [`IoError::OutOfMemory`] naming `what`.
 pub(crate) fn try_vec<T>(n: usize, path: &Path, what: &str) -> Result<Vec<T>, IoError> {
     let mut v = Vec::new();
-    wristemg_core::alloc::fallible(|| v.try_reserve_exact(n)).map_err(|_| IoError::OutOfMemory {
-        path: path.to_path_buf(),
-        what: what.to_string(),
-        bytes: (n as u64).saturating_mul(std::mem::size_of::<T>() as u64),
+    wristemg_core::alloc::fallible(|| v.try_reserve_exact(n)).map_err(|_| {
+        IoError::OutOfMemory {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+            bytes: (n as u64).saturating_mul(std::mem::size_of::<T>() as u64),
+        }
     })?;
     Ok(v)
 }

@@ -150,11 +150,12 @@ pub(crate) fn try_reserve<T>(
     additional: usize,
     what: impl FnOnce() -> String,
 ) -> Result<(), PipelineError> {
-    wristemg_core::alloc::fallible(|| v.try_reserve_exact(additional))
-        .map_err(|_| PipelineError::OutOfMemory {
+    wristemg_core::alloc::fallible(|| v.try_reserve_exact(additional)).map_err(|_| {
+        PipelineError::OutOfMemory {
             what: what(),
             bytes: additional as u128 * std::mem::size_of::<T>() as u128,
-        })
+        }
+    })
 }
 
 /// A vector of `n` copies of `value`, allocated with [`try_reserve`].

@@ -71,7 +71,11 @@ fn prepared_file(i: usize) -> Prepared {
 /// Instance indices of cycles `cycles`, in StudyData order.
 fn instances_of_cycles(data: &StudyData, cycles: &[u32]) -> Vec<usize> {
     (0..data.instances.len())
-        .filter(|&i| data.preps[data.instances[i].prep].cycle.is_some_and(|c| cycles.contains(&c)))
+        .filter(|&i| {
+            data.preps[data.instances[i].prep]
+                .cycle
+                .is_some_and(|c| cycles.contains(&c))
+        })
         .collect()
 }
 

@@ -43,7 +43,10 @@ fn p1_gr() -> &'static StudyData {
     })
 }
 
-fn study(cfg: &ChainConfig, data: &StudyData) -> Result<wristemg_pipeline::StudyResult, PipelineError> {
+fn study(
+    cfg: &ChainConfig,
+    data: &StudyData,
+) -> Result<wristemg_pipeline::StudyResult, PipelineError> {
     let opts = StudyOptions {
         task: Task::Gr,
         scheme: SchemeSpec::parse("shuffled5", cfg, 0, &[], &[]).unwrap(),
@@ -65,7 +68,9 @@ fn unit_scales(data: &StudyData) -> BTreeMap<String, Vec<f64>> {
 /// Columns of a feature row on `k` channels.
 fn width(cfg: &ChainConfig, data: &StudyData, k: usize) -> usize {
     let chans: Vec<usize> = (0..k).collect();
-    features(cfg, data, &[0], &chans, &unit_scales(data)).unwrap().cols
+    features(cfg, data, &[0], &chans, &unit_scales(data))
+        .unwrap()
+        .cols
 }
 
 #[test]
@@ -90,7 +95,10 @@ fn a_study_that_cannot_hold_its_feature_matrix_names_it_and_its_size() {
             );
             let msg = e.to_string();
             let mb = format!("{:.1} MB", bytes as f64 / 1e6);
-            assert!(msg.starts_with("out of memory: could not allocate") && msg.contains(&mb), "{msg}");
+            assert!(
+                msg.starts_with("out of memory: could not allocate") && msg.contains(&mb),
+                "{msg}"
+            );
         }
         other => panic!("expected the feature matrix to be refused, got {other:?}"),
     }

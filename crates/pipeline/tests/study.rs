@@ -252,7 +252,10 @@ fn tasks_scheme_static_to_dynamic() {
     let spec = SchemeSpec::parse("tasks", &cfg, 0, &train, &test).unwrap();
     assert!(spec.leakage_free());
     // One fold per subject: every static instance trains, every dynamic instance tests.
-    let folds = spec.scheme.folds(&data.info(0..data.instances.len())).unwrap();
+    let folds = spec
+        .scheme
+        .folds(&data.info(0..data.instances.len()))
+        .unwrap();
     assert_eq!(folds.len(), 1);
     assert!(
         folds[0]
@@ -350,7 +353,10 @@ fn blocked_folds_never_share_a_window_between_train_and_test() {
             purge: n + 50
         }
     );
-    let folds = blocked.scheme.folds(&data.info(0..data.instances.len())).unwrap();
+    let folds = blocked
+        .scheme
+        .folds(&data.info(0..data.instances.len()))
+        .unwrap();
     assert_eq!(folds.len(), 5);
     // Every instance is tested exactly once.
     let mut tested = vec![0u32; data.instances.len()];
@@ -367,7 +373,10 @@ fn blocked_folds_never_share_a_window_between_train_and_test() {
     );
     assert!(gap > n + 50, "the purge gap is N + 50 ({gap} apart)");
     // The check bites: shuffled folds put neighbouring samples on both sides.
-    let sh = scheme("shuffled5", &cfg).scheme.folds(&data.info(0..data.instances.len())).unwrap();
+    let sh = scheme("shuffled5", &cfg)
+        .scheme
+        .folds(&data.info(0..data.instances.len()))
+        .unwrap();
     assert_eq!(closest_train_test(data, &sh), Some(1));
 
     // And the training feature rows do not change when every test-instance sample is
@@ -429,7 +438,10 @@ fn scales_and_ranking_come_from_the_training_part_only() {
     };
     let data = StudyData::build(pilot12(), &cfg, &sel).unwrap();
     assert!(data.mvc.is_empty());
-    let folds = scheme("blocked5", &cfg).scheme.folds(&data.info(0..data.instances.len())).unwrap();
+    let folds = scheme("blocked5", &cfg)
+        .scheme
+        .folds(&data.info(0..data.instances.len()))
+        .unwrap();
     for (j, f) in folds.iter().enumerate() {
         let (scales, src) = data.scales(&cfg, "P1", &f.train).unwrap();
         assert_eq!(src, "training data");
