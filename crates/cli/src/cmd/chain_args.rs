@@ -458,7 +458,8 @@ pub fn parse_channel_list(s: &str) -> Result<Vec<usize>> {
 pub const MAX_CHANNEL_COUNT: usize = wristemg_pipeline::model::MAX_INPUT_CHANNELS;
 
 /// Parses a channel-count range like `1..8`, `3` or `1,2,3`; counts are 1 to
-/// [`MAX_CHANNEL_COUNT`].
+/// [`MAX_CHANNEL_COUNT`]. A count listed again is dropped (the study's result for it is the
+/// same), so the list holds at most [`MAX_CHANNEL_COUNT`] counts however long the argument.
 pub fn parse_counts(s: &str) -> Result<Vec<usize>> {
     let count = |x: &str| -> Result<usize> {
         let k: usize = x.trim().parse().map_err(|e| {
@@ -480,7 +481,15 @@ pub fn parse_counts(s: &str) -> Result<Vec<usize>> {
         }
         return Ok((a..=b).collect());
     }
-    s.split(',').map(count).collect()
+    let mut seen = [false; MAX_CHANNEL_COUNT + 1];
+    let mut out = Vec::new();
+    for x in s.split(',') {
+        let k = count(x)?;
+        if !std::mem::replace(&mut seen[k], true) {
+            out.push(k);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -492,6 +501,15 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         chain: ChainArgs,
+    }
+
+    #[test]
+    fn channel_counts_keep_their_order_and_drop_repeats() {
+        assert_eq!(parse_counts("3,1,3,1,2").unwrap(), vec![3, 1, 2]);
+        assert_eq!(parse_counts("2..4").unwrap(), vec![2, 3, 4]);
+        let long = vec!["1"; 100_000].join(",");
+        assert_eq!(parse_counts(&long).unwrap(), vec![1]);
+        assert!(parse_counts("1,0").is_err());
     }
 
     #[test]
