@@ -5,6 +5,10 @@
 //! every file. A new file in tests/ goes here or into Cargo.toml as a `[[test]]` of its own
 //! (the crate sets `autotests = false`); the testkit test `every_test_file_is_built` fails
 //! when a file is in neither.
+//!
+//! Test binaries of their own (Cargo.toml):
+//! - `out_of_memory.rs`: installs a global allocator that refuses chosen sizes, which would
+//!   apply to every test of this binary.
 
 #[path = "calibrated.rs"]
 mod calibrated;
