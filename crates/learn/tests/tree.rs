@@ -186,7 +186,11 @@ fn direct_cart(x: &Matrix, y: &[f64], p: TreeParams) -> serde_json::Value {
     let d = x.cols;
     let sorted_by = |idx: &[usize], j: usize| -> Vec<usize> {
         let mut v = idx.to_vec();
-        v.sort_by(|&a, &b| x.data[a * d + j].total_cmp(&x.data[b * d + j]).then(a.cmp(&b)));
+        v.sort_by(|&a, &b| {
+            x.data[a * d + j]
+                .total_cmp(&x.data[b * d + j])
+                .then(a.cmp(&b))
+        });
         v
     };
     // Sums in feature 0's order, as the documented leaf value and node total are.
@@ -213,9 +217,11 @@ fn direct_cart(x: &Matrix, y: &[f64], p: TreeParams) -> serde_json::Value {
             continue;
         }
         let ys: Vec<f64> = sorted_by(&idx, 0).iter().map(|&i| y[i]).collect();
-        let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
-            (l.min(v), h.max(v))
-        });
+        let (lo, hi) = ys
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
         if lo == hi {
             continue;
         }
@@ -248,8 +254,7 @@ fn direct_cart(x: &Matrix, y: &[f64], p: TreeParams) -> serde_json::Value {
         let Some((_, j, t, order)) = best else {
             continue;
         };
-        let (l, r): (Vec<usize>, Vec<usize>) =
-            order.iter().partition(|&&i| x.data[i * d + j] <= t);
+        let (l, r): (Vec<usize>, Vec<usize>) = order.iter().partition(|&&i| x.data[i * d + j] <= t);
         let (mut l, mut r) = (l, r);
         l.sort_unstable();
         r.sort_unstable();

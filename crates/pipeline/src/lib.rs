@@ -83,9 +83,8 @@ pub use read::{LabelChoice, ReadError, ReadSpec};
 pub use simulated::sim_models;
 pub use study::{
     ChannelList, ChannelSet, FeatureCache, Metric, NoProgress, Progress, SchemeName, SchemeSpec,
-    StudyOptions,
-    StudyResult, TransferSpec, UserCalibration, merge_for_transfer, run_study, run_study_with_cache,
-    run_study_with_progress,
+    StudyOptions, StudyResult, TransferSpec, UserCalibration, merge_for_transfer, run_study,
+    run_study_with_cache, run_study_with_progress,
 };
 pub use train::{PredictionRow, TrainOptions, predict_recording, train, train_with_progress};
 pub use wristemg_chain::{

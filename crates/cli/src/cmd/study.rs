@@ -7,8 +7,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use wristemg_pipeline::config::{Classifier, Pipeline, Signal};
 use wristemg_pipeline::{
-    ChainConfig, ChannelList, ChannelSet, Metric, SchemeName, SchemeSpec, StudyData, StudyOptions,
-    FeatureCache, StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer,
+    ChainConfig, ChannelList, ChannelSet, FeatureCache, Metric, SchemeName, SchemeSpec, StudyData,
+    StudyOptions, StudyResult, Task, TransferSpec, UserCalibration, merge_for_transfer,
     run_study_with_cache,
 };
 
