@@ -40,6 +40,17 @@ fn quick_cfg() -> MyoConfig {
     }
 }
 
+/// Where two sample sequences part: their lengths and the first index that differs, for a
+/// failure message that tells lost samples from reordered or altered ones.
+fn parting(got: &[[i8; 8]], want: &[[i8; 8]]) -> String {
+    let first = got.iter().zip(want).position(|(a, b)| a != b);
+    format!(
+        "got {} samples, expected {}; first difference at {first:?}",
+        got.len(),
+        want.len()
+    )
+}
+
 /// What a run gave: the samples in order, and the other events.
 #[derive(Default)]
 struct Got {
@@ -167,7 +178,9 @@ fn stray_events_before_the_responses_are_skipped_and_counted() {
     let g = collect(&mut d, 400, Duration::from_secs(10));
     assert!(
         g.samples == emg[..400],
-        "stray EMG of the old session leaked in"
+        "stray EMG of the old session leaked in: {} {:?}",
+        parting(&g.samples, &emg[..400]),
+        g.error
     );
     // The old session's EMG, procedure_completed and disconnected(1) are stray; so are the
     // advertisement of the other device and the disconnect responses are not.
@@ -190,7 +203,12 @@ fn split_and_merged_writes_give_the_same_samples() {
         let sim = SimBled112::start(fast(emg.clone(), faults.clone())).unwrap();
         let mut d = MyoDriver::open(sim.path(), quick_cfg()).unwrap();
         let g = collect(&mut d, 400, Duration::from_secs(15));
-        assert!(g.samples == emg[..400], "{faults:?}");
+        assert!(
+            g.samples == emg[..400],
+            "{faults:?}: {} {:?}",
+            parting(&g.samples, &emg[..400]),
+            g.error
+        );
         assert_eq!(d.stats().bad_packets, 0, "{faults:?}");
     }
 }
@@ -214,7 +232,9 @@ fn dropped_notifications_are_missing_samples_and_counted() {
         .collect();
     assert!(
         g.samples == expected,
-        "the samples are not the recording less the dropped ones"
+        "the samples are not the recording less the dropped ones: {} {:?}",
+        parting(&g.samples, &expected),
+        g.error
     );
     // Every drop shows as a gap in the characteristic rotation: the driver has seen up to
     // notification 138, after 19 drops (the 20th, 139, is not yet noticed).
@@ -383,7 +403,12 @@ fn an_unplugged_dongle_is_a_disconnect_then_a_bounded_failure() {
     let sim = SimBled112::start(fast(emg.clone(), faults)).unwrap();
     let mut d = MyoDriver::open(sim.path(), quick_cfg()).unwrap();
     let g = collect(&mut d, 1000, Duration::from_secs(15));
-    assert!(g.samples == emg[..60]);
+    assert!(
+        g.samples == emg[..60],
+        "{} {:?}",
+        parting(&g.samples, &emg[..60]),
+        g.events
+    );
     // Bounded: with the port gone each attempt fails at the reopen, so the two attempts cost
     // one 50 ms pause. Timed from the disconnect (not from the open, which also streams the
     // first 60 samples and waits on a loaded machine's scheduler), with a wide margin.

@@ -29,6 +29,29 @@ fn train(dir: &Path) -> (PathBuf, PathBuf) {
     (gr, fe)
 }
 
+/// A controller file as `crates/control/controller.example.toml` (the built-in defaults) with a
+/// 2 s watchdog instead of 100 ms. The armband simulator runs on a thread of this test process,
+/// which shares the machine with the other tests: a pause of its thread longer than 100 ms is a
+/// real stall to the run, so with the default watchdog a busy machine could latch `stalled`
+/// before the fault under test. These tests are about the link drop and the silence, not the
+/// watchdog's period (tested on a manual clock in crates/stream/tests/faults.rs).
+fn patient_config(dir: &Path) -> PathBuf {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../control/controller.example.toml");
+    let text = std::fs::read_to_string(&example).unwrap();
+    assert!(
+        text.contains("\nwatchdog_ms = 100.0\n"),
+        "{}",
+        example.display()
+    );
+    let path = dir.join("controller-2s-watchdog.toml");
+    std::fs::write(
+        &path,
+        text.replace("\nwatchdog_ms = 100.0\n", "\nwatchdog_ms = 2000.0\n"),
+    )
+    .unwrap();
+    path
+}
+
 /// Runs the child with a deadline (a hang fails the test instead of blocking it), reading
 /// its output as it comes (a full pipe would stall its sink).
 fn run_bounded(mut cmd: Command, limit: Duration) -> std::process::Output {
@@ -92,6 +115,8 @@ fn run_on_a_myo_that_drops_its_link_ends_with_zero_torque_and_a_latched_fault() 
         .arg(&fe)
         .arg("--source")
         .arg(format!("myo:{}@right", sim.path()))
+        .arg("--config")
+        .arg(patient_config(dir.path()))
         .arg("--enable");
     let out = run_bounded(cmd, Duration::from_secs(60));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -217,6 +242,8 @@ fn a_myo_that_goes_silent_while_connected_latches_stalled_with_zero_torque() {
         .arg(&fe)
         .arg("--source")
         .arg(format!("myo:{}@right", sim.path()))
+        .arg("--config")
+        .arg(patient_config(dir.path()))
         .arg("--enable")
         .stdout(Stdio::piped())
         .stderr(Stdio::null())

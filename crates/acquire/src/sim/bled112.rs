@@ -23,7 +23,7 @@
 
 use crate::bgapi::{self, BdAddr, Direction, Framer, Kind, Packet, rsp};
 use crate::myo::gatt;
-use serialport::TTYPort;
+use serialport::{SerialPort, TTYPort};
 use std::collections::HashMap;
 use std::io::{self, Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -505,6 +505,16 @@ impl Sim {
             && self.tick >= n
         {
             self.flush(true);
+            // The unplug comes after the host has read what was sent: closing the master
+            // hangs the pty up, and a hangup discards whatever still waits in the slave's
+            // input queue, so on a busy machine (the host's reading thread not yet scheduled)
+            // the last notifications would vanish at random. Bounded, in case no one reads.
+            if let Some(slave) = &self._slave {
+                let until = Instant::now() + Duration::from_secs(2);
+                while slave.bytes_to_read().is_ok_and(|n| n > 0) && Instant::now() < until {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
             self.master = None;
             self._slave = None;
             self.stat(|s| s.unplugged = true);
