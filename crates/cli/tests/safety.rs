@@ -159,15 +159,16 @@ fn a_study_under_an_address_space_limit_says_it_ran_out_of_memory() {
 
 #[test]
 fn a_study_under_any_address_space_limit_ends_in_its_table_or_an_out_of_memory_error() {
-    // Limits from where the reading fails to where the whole study fits, 2 MB apart: each
-    // one stops the study at a different allocation (the recordings, the feature matrix, the
-    // cache, a fold's matrices, a small buffer once the large ones fit). Every run must end
-    // with the table (exit 0) or with an out-of-memory message (exit 1), never a signal
-    // (an allocation failure used to abort with SIGABRT once the large ones were fallible).
+    // Limits from where the worker threads cannot start to where the whole study fits, 2 MB
+    // apart: each one stops the study at a different point (the threads' stacks, the
+    // recordings, the feature matrix, the cache, a fold's matrices, a small buffer once the
+    // large ones fit). Every run must end with the table (exit 0) or with an out-of-memory
+    // message (exit 1), never a signal (an allocation failure used to abort with SIGABRT once
+    // the large ones were fallible) nor a panic (rayon's, when its threads could not start).
     use std::os::unix::process::ExitStatusExt;
     let p1 = data_path("wrist-effort-pilot/P1");
     let (mut ran, mut refused) = (0, 0);
-    for mb in (20..=44).step_by(2) {
+    for mb in (14..=44).step_by(2) {
         let script = format!(
             "ulimit -v {} && exec '{}' study '{}' --task gr --cv shuffled5 --channels 1,3 \
              --fixed '' --quiet",
@@ -195,6 +196,9 @@ fn a_study_under_any_address_space_limit_ends_in_its_table_or_an_out_of_memory_e
                     "{mb} MB: {err}"
                 );
             }
+            // The dynamic loader's own failure to map the C library, before the program
+            // runs (at the lowest limits on some machines): nothing of the program's to check.
+            Some(127) if err.contains("error while loading shared libraries") => {}
             code => panic!(
                 "{mb} MB: exit code {code:?}, signal {:?}: {err}",
                 o.status.signal()

@@ -92,3 +92,18 @@ pub use wristemg_chain::{
     Model, ModelConfig, ModelHead, NormSource, OnlineChain, PreprocessConfig, SCORE_LIMIT, Task,
     TrainingSummary,
 };
+
+/// Starts rayon's global pool of worker threads (over which studies and fits share out their
+/// work) unless it is running already. Starting a thread maps its stack, which can fail under
+/// an address-space limit; the first parallel call would then panic inside rayon. Called first,
+/// the failure is this error instead (`out of memory: could not start ...`).
+pub fn start_worker_threads() -> Result<(), PipelineError> {
+    match rayon::ThreadPoolBuilder::new().build_global() {
+        Err(e) if std::error::Error::source(&e).is_some() => Err(PipelineError::Data(format!(
+            "out of memory: could not start the worker threads ({e}; free memory, raise the \
+             limit, or set RAYON_NUM_THREADS to fewer threads)"
+        ))),
+        // Ok, or the pool was started already.
+        _ => Ok(()),
+    }
+}

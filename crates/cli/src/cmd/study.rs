@@ -88,6 +88,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let task = args.select.task()?;
     let cfg = args.chain.config(task)?;
+    wristemg_pipeline::start_worker_threads()?;
     if let Some(p) = &args.plot {
         wristemg_report::ImageFormat::from_path(p)?;
     }

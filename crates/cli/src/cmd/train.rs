@@ -38,6 +38,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let task = args.select.task()?;
     let cfg = args.chain.config(task)?;
+    wristemg_pipeline::start_worker_threads()?;
     let ds = args.read.read(&args.data, &cfg.preprocess)?;
     let mut sel = args.select.selection()?;
     // `train` uses the training tasks only; test tasks are for `study --cv tasks`.
