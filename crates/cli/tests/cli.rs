@@ -391,6 +391,33 @@ fn study_gr_on_one_pilot_subject() {
 }
 
 #[test]
+fn study_refuses_a_fixed_set_past_the_recordings_channels() {
+    // The pilot's Myo has 8 channels: {2,5,9} used to vanish from the table without a word.
+    let p1 = data_path("wrist-effort-pilot/P1");
+    for sets in ["2,5,9", "2,5,8;9"] {
+        let err = fails(&[
+            "study",
+            s(&p1),
+            "--task",
+            "gr",
+            "--cv",
+            "blocked5",
+            "--channels",
+            "1",
+            "--fixed",
+            sets,
+            "-q",
+        ]);
+        assert!(
+            err.contains("fixed") && err.contains("channels 1 to 8"),
+            "{sets}: {err}"
+        );
+        let bad = if sets == "2,5,9" { "{2,5,9}" } else { "{9}" };
+        assert!(err.contains(bad), "{sets}: {err}");
+    }
+}
+
+#[test]
 fn study_plot_draws_the_study_it_reports() {
     // Two pilot subjects, top 1..3 channels: the figure's mean line must follow the JSON's
     // mean accuracies (higher accuracy = higher on the page, equal steps = equal heights).

@@ -51,9 +51,11 @@ pub struct Args {
     /// Channel counts (top-k of the mRMR ranking): a range like 1..8 or a list.
     #[arg(long, default_value = "1..8")]
     pub channels: String,
-    /// Fixed channel sets (1-based) evaluated beside the top-k sets, `;` separated.
-    #[arg(long, default_value = "2,5,8")]
-    pub fixed: String,
+    /// Fixed channel sets (1-based) evaluated beside the top-k sets, `;` separated; `''` for
+    /// none. A set naming a channel the recordings do not have is an error. Default: the
+    /// paper's 2,5,8, on recordings with at least 8 channels.
+    #[arg(long, value_name = "SETS")]
+    pub fixed: Option<String>,
     /// Also evaluate every channel subset (slow: 2^K - 1 subsets per fold).
     #[arg(long)]
     pub exhaustive: bool,
@@ -146,7 +148,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let counts = parse_counts(&args.channels)?;
     let mut fixed = Vec::new();
-    for set in args.fixed.split(';').filter(|s| !s.trim().is_empty()) {
+    let sets = match &args.fixed {
+        Some(s) => s.as_str(),
+        None if data.channels >= 8 => "2,5,8",
+        None => "",
+    };
+    for set in sets.split(';').filter(|s| !s.trim().is_empty()) {
         let list: Vec<usize> = set
             .split(',')
             .map(|c| c.trim().parse::<usize>())

@@ -60,6 +60,7 @@ fn sets_for(opts: &StudyOptions, channels: usize) -> Vec<ChannelSet> {
         .filter(|&&k| k >= 1 && k <= channels)
         .map(|&k| ChannelSet::TopK(k))
         .collect();
+    // Every fixed set was checked against the channels by run_study_with_cache.
     for f in &opts.fixed {
         if f.iter().all(|&c| c < channels) {
             v.push(ChannelSet::Fixed(ChannelList(f.clone())));
@@ -131,6 +132,23 @@ pub fn run_study_with_cache(
             data.instances.len(),
             data.channels
         )));
+    }
+    // A fixed set names channels of the data: one past them is a mistake to report, not a
+    // row to leave out of the table. (Counts above the channel count are skipped: the default
+    // counts 1 to 8 also serve data with fewer channels.)
+    if let Some(f) = opts
+        .fixed
+        .iter()
+        .find(|f| f.is_empty() || f.iter().any(|&c| c >= data.channels))
+    {
+        return Err(PipelineError::Setting {
+            name: "fixed",
+            value: ChannelList(f.clone()).to_string(),
+            expected: format!(
+                "a non-empty set of channels 1 to {} (the recordings' channels)",
+                data.channels
+            ),
+        });
     }
     if opts.scheme.calibration.is_some()
         && !matches!(opts.scheme.name, SchemeName::Loso | SchemeName::Transfer)
