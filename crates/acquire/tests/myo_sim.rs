@@ -44,8 +44,25 @@ fn quick_cfg() -> MyoConfig {
 /// failure message that tells lost samples from reordered or altered ones.
 fn parting(got: &[[i8; 8]], want: &[[i8; 8]]) -> String {
     let first = got.iter().zip(want).position(|(a, b)| a != b);
+    // Whether what follows the difference is the expected stream shifted: by +n, n samples
+    // were lost there; by -n, n were repeated.
+    let shift = first.and_then(|i| {
+        (-8i64..=8).filter(|&n| n != 0).find(|&n| {
+            let j = i as i64 + n;
+            j >= 0 && {
+                let j = j as usize;
+                let len = got
+                    .len()
+                    .saturating_sub(i)
+                    .min(want.len().saturating_sub(j))
+                    .min(20);
+                len > 0 && got[i..i + len] == want[j..j + len]
+            }
+        })
+    });
     format!(
-        "got {} samples, expected {}; first difference at {first:?}",
+        "got {} samples, expected {}; first difference at {first:?}; the rest matches the \
+         expected stream shifted by {shift:?}",
         got.len(),
         want.len()
     )
@@ -493,14 +510,19 @@ fn malformed_imu_notifications_are_counted_and_skipped_not_fatal() {
     assert_eq!(g.imu.len() as u64, st.imu_notifications);
     d.stop().unwrap();
     let s = sim.stop();
-    // Every IMU notification sent is either delivered or counted as malformed (the last
-    // ones may still be in flight when the driver stops reading).
+    // Every IMU notification sent is either delivered or counted as malformed, except the
+    // last ones, still in flight when the driver stopped reading. The simulator sends one
+    // IMU notification with every second EMG one, so those in flight are at most half the
+    // EMG notifications sent and not read (rounded up), plus one (a busy machine lets the simulator run
+    // further ahead of the reader than a fixed allowance).
     assert!(
         st.imu_notifications + st.bad_imu <= s.imu_sent,
         "{s:?} {st:?}"
     );
+    assert!(s.imu_sent <= s.emg_sent.div_ceil(2), "{s:?}");
+    let emg_in_flight = s.emg_sent - st.emg_notifications;
     assert!(
-        st.imu_notifications + st.bad_imu + 4 >= s.imu_sent,
+        st.imu_notifications + st.bad_imu + emg_in_flight.div_ceil(2) + 1 >= s.imu_sent,
         "{s:?} {st:?}"
     );
 }
