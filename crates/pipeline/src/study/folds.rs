@@ -180,6 +180,9 @@ pub(crate) fn unit_folds(
         .collect())
 }
 
+/// Fits run in parallel before their predictions are merged (see [`evaluate_unit`]).
+const PARALLEL_FITS: usize = 64;
+
 /// Runs every fold of one unit. In each fold the normalisation constants of each subject
 /// and the mRMR ranking come from the training part only.
 pub(crate) fn evaluate_unit(
@@ -206,32 +209,69 @@ pub(crate) fn evaluate_unit(
         evaluate_calibrated(cfg, opts, data, cache, &folds, sets, uc, &mut out, progress)?;
         return Ok(out);
     }
-    for fold in &folds {
-        let mut scales = BTreeMap::new();
-        for s in &out.subjects {
-            scales.insert(s.clone(), data.scales(cfg, s, &fold.train)?.0);
-        }
-        let ranking = rank(cfg, opts.task, data, &fold.train, &scales)?;
+    // Every (fold, channel set) fit is independent, so they run in parallel, not only the
+    // units: a study with one unit (`loso`) or with units of unequal size (the grip-force
+    // volunteers) kept one core idle otherwise. The results are merged in the sequential
+    // order (fold by fold, then the sets, then the subsets), so the output is the same
+    // whatever the thread count.
+    use rayon::prelude::*;
+    let per_fold: Vec<(BTreeMap<String, Vec<f64>>, Vec<usize>)> = folds
+        .par_iter()
+        .map(|fold| -> Result<_, PipelineError> {
+            let mut scales = BTreeMap::new();
+            for s in &out.subjects {
+                scales.insert(s.clone(), data.scales(cfg, s, &fold.train)?.0);
+            }
+            let ranking = rank(cfg, opts.task, data, &fold.train, &scales)?;
+            Ok((scales, ranking.order))
+        })
+        .collect::<Result<_, _>>()?;
+    // (fold, channels, the set it stands for: `None` for an exhaustive subset).
+    let mut tasks: Vec<(usize, Vec<usize>, Option<&ChannelSet>)> = Vec::new();
+    for (f, (_, order)) in per_fold.iter().enumerate() {
         for set in sets {
             let channels: Vec<usize> = match set {
-                ChannelSet::TopK(k) => ranking.order[..*k].to_vec(),
+                ChannelSet::TopK(k) => order[..*k].to_vec(),
                 ChannelSet::Fixed(c) => c.channels().to_vec(),
             };
-            let fp = fit_predict(cfg, opts.task, data, cache, fold, &channels, &scales)?;
-            out.components
-                .entry(set.clone())
-                .or_default()
-                .push(fp.components);
-            out.by_set.entry(set.clone()).or_default().extend(&fp);
-            progress.advance(1);
+            tasks.push((f, channels, Some(set)));
         }
         if opts.exhaustive {
             let c = data.channels.min(16);
             for mask in 1u32..(1 << c) {
-                let channels: Vec<usize> = (0..c).filter(|b| mask >> b & 1 == 1).collect();
-                let fp = fit_predict(cfg, opts.task, data, cache, fold, &channels, &scales)?;
-                out.subsets.entry(channels).or_default().extend(&fp);
+                tasks.push((f, (0..c).filter(|b| mask >> b & 1 == 1).collect(), None));
+            }
+        }
+    }
+    // In chunks, so that the predictions waiting to be merged stay a few folds' worth even
+    // for an exhaustive search (255 subsets per fold on 8 channels).
+    for chunk in tasks.chunks(PARALLEL_FITS) {
+        let fps: Vec<FoldPred> = chunk
+            .par_iter()
+            .map(|(f, channels, _)| {
+                let fp = fit_predict(
+                    cfg,
+                    opts.task,
+                    data,
+                    cache,
+                    &folds[*f],
+                    channels,
+                    &per_fold[*f].0,
+                )?;
                 progress.advance(1);
+                Ok(fp)
+            })
+            .collect::<Result<_, PipelineError>>()?;
+        for ((_, channels, set), fp) in chunk.iter().zip(fps) {
+            match set {
+                Some(set) => {
+                    out.components
+                        .entry((*set).clone())
+                        .or_default()
+                        .push(fp.components);
+                    out.by_set.entry((*set).clone()).or_default().extend(&fp);
+                }
+                None => out.subsets.entry(channels.clone()).or_default().extend(&fp),
             }
         }
     }

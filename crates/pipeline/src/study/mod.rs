@@ -372,4 +372,40 @@ mod tests {
         assert_eq!(r.per_subject.len(), 2);
         assert_eq!(r.ranking.order.len(), 3);
     }
+
+    /// The fits of a unit run in parallel and their predictions are merged in a fixed order:
+    /// one worker thread or several give the same result, to the last byte, for a single
+    /// unit (`loso`), per-subject units (`blocked5`) and the exhaustive search.
+    #[test]
+    fn a_study_is_the_same_on_one_thread_and_on_several() {
+        let cfg = ChainConfig::reference();
+        let data = toy_gr_data(&cfg);
+        let cache = FeatureCache::build(&cfg, &data).unwrap();
+        let run = |threads: usize, cv: &str| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let scheme = SchemeSpec::parse(cv, &cfg, 0, &[], &[]).unwrap();
+            let opts = StudyOptions {
+                task: Task::Gr,
+                scheme,
+                counts: vec![1, 2, 3],
+                fixed: vec![vec![0, 2]],
+                exhaustive: true,
+            };
+            let r = pool
+                .install(|| run_study_with_cache(&cfg, &data, &cache, &opts, &NoProgress))
+                .unwrap();
+            serde_json::to_string(&r).unwrap()
+        };
+        for cv in ["loso", "blocked5"] {
+            let one = run(1, cv);
+            assert!(
+                one.contains("best_subsets"),
+                "{cv}: no exhaustive result in {one}"
+            );
+            assert_eq!(one, run(3, cv), "{cv}: 1 thread against 3");
+        }
+    }
 }
