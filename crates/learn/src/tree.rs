@@ -425,7 +425,17 @@ impl Builder {
             let Some(split) = self.best_split(b, start, end, depth) else {
                 continue;
             };
-            self.partition(b, start, end, &split);
+            // Children that will never be split need only feature 0's list (their means are
+            // summed in its order): the other lists are not partitioned for them.
+            let n_right = end - start - split.n_left;
+            let lists = if self.splittable(split.n_left, depth + 1)
+                || self.splittable(n_right, depth + 1)
+            {
+                self.d
+            } else {
+                1
+            };
+            self.partition(b, start, end, &split, lists);
             // The children's lists are now in the other buffer.
             let c = 1 - b;
             let mid = start + split.n_left;
@@ -465,13 +475,19 @@ impl Builder {
         }
     }
 
+    /// Whether a node of `n_node` samples at `depth` may be split at all (else it is a leaf
+    /// whatever its samples).
+    fn splittable(&self, n_node: usize, depth: usize) -> bool {
+        let p = &self.params;
+        !(p.max_depth.is_some_and(|m| depth >= m)
+            || n_node < p.min_samples_split
+            || n_node < 2 * p.min_samples_leaf)
+    }
+
     fn best_split(&self, b: usize, start: usize, end: usize, depth: usize) -> Option<Split> {
         let n_node = end - start;
         let p = &self.params;
-        if p.max_depth.is_some_and(|m| depth >= m)
-            || n_node < p.min_samples_split
-            || n_node < 2 * p.min_samples_leaf
-        {
+        if !self.splittable(n_node, depth) {
             return None;
         }
         let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
@@ -541,9 +557,9 @@ impl Builder {
         best
     }
 
-    /// Stable partition of every feature's list in `start..end` of buffer `b` into
-    /// left | right, written to the same range of the other buffer.
-    fn partition(&mut self, b: usize, start: usize, end: usize, split: &Split) {
+    /// Stable partition of the first `lists` features' lists in `start..end` of buffer `b`
+    /// into left | right, written to the same range of the other buffer.
+    fn partition(&mut self, b: usize, start: usize, end: usize, split: &Split, lists: usize) {
         let n = self.n;
         let f = split.feature;
         let [b0, b1] = &mut self.sorted;
@@ -552,18 +568,19 @@ impl Builder {
             self.goes_left[e.idx as usize] = e.x <= split.threshold;
         }
         let n_left = split.n_left;
-        for j in 0..self.d {
+        for j in 0..lists {
             let from = &src[j * n + start..j * n + end];
             let to = &mut dst[j * n + start..j * n + end];
             let (mut l, mut r) = (0, n_left);
+            // Without a branch on the side: the side is as good as random in every list
+            // but the split feature's, so a branch was mispredicted about half the time
+            // (perf: the partition was over half of the tree fit on the grip-force study).
             for e in from {
-                if self.goes_left[e.idx as usize] {
-                    to[l] = *e;
-                    l += 1;
-                } else {
-                    to[r] = *e;
-                    r += 1;
-                }
+                let left = self.goes_left[e.idx as usize];
+                let at = if left { l } else { r };
+                to[at] = *e;
+                l += usize::from(left);
+                r += usize::from(!left);
             }
             debug_assert_eq!(l, n_left);
         }
