@@ -272,6 +272,15 @@ impl Pca {
     /// assert!((out[0] - 0.5f64.sqrt()).abs() < 1e-12);
     /// ```
     pub fn transform_row_into(&self, x: &[f64], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        avx2::transform_row(self, x, out);
+        #[cfg(not(target_arch = "x86_64"))]
+        self.transform_row_body(x, out);
+    }
+
+    /// The body of [`Pca::transform_row_into`], inlined into each instruction set's copy.
+    #[inline(always)]
+    fn transform_row_body(&self, x: &[f64], out: &mut [f64]) {
         let k = self.n_components();
         out.iter_mut().for_each(|o| *o = 0.0);
         if k == 0 {
@@ -469,6 +478,15 @@ const TILE_J: usize = 8;
 /// Adds one block's products to the rows `i0..` of the upper triangle held in `out` (up to
 /// [`TILE_I`] rows of `d`), columns `j >= i`, in the block's row order.
 fn scatter_tile_row(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    avx2::scatter_tile_row(d, dp, block, i0, out);
+    #[cfg(not(target_arch = "x86_64"))]
+    scatter_tile_row_body(d, dp, block, i0, out);
+}
+
+/// The body of [`scatter_tile_row`], inlined into each instruction set's copy.
+#[inline(always)]
+fn scatter_tile_row_body(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f64]) {
     let ni = out.len() / d;
     let mut j0 = i0 / TILE_J * TILE_J;
     while j0 < d {
@@ -501,6 +519,64 @@ fn scatter_tile_row(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f6
             }
         }
         j0 += TILE_J;
+    }
+}
+
+/// The projection and the scatter compiled a second time with AVX2 enabled, chosen at run
+/// time on x86-64 CPUs that have it (the release build targets baseline x86-64, whose
+/// 128-bit SSE2 registers hold two `f64`; AVX2's hold four).
+///
+/// The numbers are the same to the last bit: the same source, so the same additions,
+/// subtractions and multiplications in the same order, each rounded once by IEEE 754 in
+/// either instruction set; `fma` is not enabled and Rust never contracts a multiplication
+/// and an addition into one. The tests compare the dispatched results (this copy, on a CPU
+/// with AVX2) with plain loops compiled for the baseline
+/// (`blocked_scores_equal_the_dimension_by_dimension_sum_bit_for_bit`,
+/// `tiled_scatter_equals_the_row_by_row_sum_bit_for_bit`). Measured in docs/PERFORMANCE.md
+/// (sixth round).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::Pca;
+
+    /// Whether this CPU runs AVX2 (std's cached CPUID test).
+    #[inline]
+    pub(super) fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn transform_row_avx2(p: &Pca, x: &[f64], out: &mut [f64]) {
+        p.transform_row_body(x, out);
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn scatter_tile_row_avx2(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f64]) {
+        super::scatter_tile_row_body(d, dp, block, i0, out);
+    }
+
+    /// [`Pca::transform_row_into`]: the AVX2 copy when the CPU has AVX2, else the baseline.
+    #[allow(unsafe_code)]
+    pub(super) fn transform_row(p: &Pca, x: &[f64], out: &mut [f64]) {
+        if available() {
+            // SAFETY: the function's only precondition is a CPU with AVX2, which std's
+            // CPUID test has just confirmed; every memory access in it is a bounds-checked
+            // slice access.
+            unsafe { transform_row_avx2(p, x, out) }
+        } else {
+            p.transform_row_body(x, out);
+        }
+    }
+
+    /// `scatter_tile_row`: the AVX2 copy when the CPU has AVX2, else the baseline.
+    #[allow(unsafe_code)]
+    pub(super) fn scatter_tile_row(d: usize, dp: usize, block: &[f64], i0: usize, out: &mut [f64]) {
+        if available() {
+            // SAFETY: as in `transform_row`: AVX2 confirmed just above, no other
+            // precondition.
+            unsafe { scatter_tile_row_avx2(d, dp, block, i0, out) }
+        } else {
+            super::scatter_tile_row_body(d, dp, block, i0, out);
+        }
     }
 }
 

@@ -386,18 +386,17 @@ impl Builder {
     fn new(x: &Matrix, y: &[f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
         let mut sorted = Vec::with_capacity(n * d);
-        // Each column ordered by (value in `total_cmp`'s order, sample index): the pairs are
-        // distinct, so an unstable sort of the packed `key << 32 | index` gives the one order
-        // a stable sort by value would (`fit` checks `n < u32::MAX`).
-        let mut keys: Vec<u128> = Vec::with_capacity(n);
+        // Each column ordered by (value in `total_cmp`'s order, sample index): a stable
+        // radix sort of the keys, which start in index order, gives exactly that order
+        // (`fit` checks `n < u32::MAX`). It replaced an unstable sort of packed
+        // `key << 32 | index` values (the same order): criterion `tree_fit` (below).
+        let mut keys: Vec<(u64, u32)> = Vec::with_capacity(n);
         for j in 0..d {
             keys.clear();
-            keys.extend(
-                (0..n).map(|i| (total_order_key(x.data[i * d + j]) as u128) << 32 | i as u128),
-            );
-            keys.sort_unstable();
-            sorted.extend(keys.iter().map(|&k| {
-                let i = (k & u32::MAX as u128) as usize;
+            keys.extend((0..n).map(|i| (total_order_key(x.data[i * d + j]), i as u32)));
+            radsort::sort_by_key(&mut keys, |k| k.0);
+            sorted.extend(keys.iter().map(|&(_, i)| {
+                let i = i as usize;
                 Entry {
                     x: x.data[i * d + j],
                     y: y[i],
