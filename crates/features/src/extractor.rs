@@ -281,7 +281,8 @@ fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
         Variance::Population => n,
         Variance::Sample => n - 1.0,
     };
-    let var = sum_sq_dev(x, m) / denom;
+    let ssd = sum_sq_dev(x, m);
+    let var = ssd / denom;
     let mut o = 0;
     for f in &spec.per_channel {
         match f {
@@ -293,7 +294,7 @@ fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
             ChannelFeature::Min => out[o] = min,
             ChannelFeature::Wl => out[o] = wl,
             ChannelFeature::Ar => {
-                yule_walker(x, m, &mut out[o..o + spec.ar_order]);
+                yule_walker(x, m, ssd, &mut out[o..o + spec.ar_order]);
                 o += spec.ar_order;
                 continue;
             }
@@ -355,19 +356,17 @@ fn l_scale(x: &[f64]) -> f64 {
 }
 
 /// Yule-Walker AR coefficients (mean removed, biased autocorrelation, Levinson-Durbin),
-/// `out.len()` = the order. Conventions in the crate docs.
-fn yule_walker(x: &[f64], m: f64, out: &mut [f64]) {
+/// `out.len()` = the order. Conventions in the crate docs. `ssd` is the window's
+/// [`sum_sq_dev`] about `m`, the lag-0 sum.
+fn yule_walker(x: &[f64], m: f64, ssd: f64, out: &mut [f64]) {
     let p = out.len();
     debug_assert!(p <= MAX_AR_ORDER && p < x.len());
     let n = x.len();
     let mut r = [0.0; MAX_AR_ORDER + 1];
-    for (k, rk) in r.iter_mut().enumerate().take(p + 1) {
-        let s: f64 = x[..n - k]
-            .iter()
-            .zip(&x[k..])
-            .map(|(a, b)| (a - m) * (b - m))
-            .sum();
-        *rk = s / n as f64;
+    lag_sums(x, m, p, &mut r);
+    r[0] = ssd;
+    for rk in r.iter_mut().take(p + 1) {
+        *rk /= n as f64;
     }
     out.iter_mut().for_each(|v| *v = 0.0);
     if r[0] <= 0.0 || !r[0].is_finite() {
@@ -397,10 +396,133 @@ fn yule_walker(x: &[f64], m: f64, out: &mut [f64]) {
     out.copy_from_slice(&a[1..=p]);
 }
 
+/// `r[k]` for `k` in `1..=p`: the sum over `i` of `(x[i] - m) * (x[i + k] - m)`, added in
+/// ascending `i` from -0.0 (as `Iterator::sum` adds). The lags are summed side by side in one
+/// pass over the window, which gives each the same additions in the same order as a pass
+/// per lag, but lets the processor overlap the lags' addition chains (one pass per lag waited
+/// on one chain at a time: the AR estimate was most of a window's features). The common
+/// orders have a copy with the lag count fixed, so the accumulators stay in registers.
+fn lag_sums(x: &[f64], m: f64, p: usize, r: &mut [f64; MAX_AR_ORDER + 1]) {
+    match p {
+        1 => lag_sums_fixed::<1>(x, m, r),
+        2 => lag_sums_fixed::<2>(x, m, r),
+        3 => lag_sums_fixed::<3>(x, m, r),
+        4 => lag_sums_fixed::<4>(x, m, r),
+        5 => lag_sums_fixed::<5>(x, m, r),
+        6 => lag_sums_fixed::<6>(x, m, r),
+        _ => {
+            for (k, rk) in r.iter_mut().enumerate().take(p + 1).skip(1) {
+                *rk = x[..x.len() - k]
+                    .iter()
+                    .zip(&x[k..])
+                    .map(|(a, b)| (a - m) * (b - m))
+                    .sum();
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn lag_sums_fixed<const P: usize>(x: &[f64], m: f64, r: &mut [f64; MAX_AR_ORDER + 1]) {
+    let n = x.len();
+    let mut acc = [-0.0f64; P];
+    // Every lag has a partner for `i < n - P`; past that, lag `k + 1` only while
+    // `i + k + 1 < n`.
+    let full = n.saturating_sub(P);
+    for i in 0..full {
+        let a = x[i] - m;
+        let ahead = &x[i + 1..i + 1 + P];
+        for (s, b) in acc.iter_mut().zip(ahead) {
+            *s += a * (b - m);
+        }
+    }
+    for i in full..n {
+        let a = x[i] - m;
+        for (s, b) in acc.iter_mut().zip(&x[i + 1..]) {
+            *s += a * (b - m);
+        }
+    }
+    r[1..=P].copy_from_slice(&acc);
+}
+
 fn spatial_features(frame: &[f64], out: &mut [f64]) {
     let m = frame.iter().sum::<f64>() / frame.len() as f64;
     out[0] = m;
     out[1] = (sum_sq_dev(frame, m) / frame.len() as f64).sqrt();
     out[2] = frame.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     out[3] = frame.iter().copied().fold(f64::INFINITY, f64::min);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{MAX_AR_ORDER, lag_sums};
+
+    /// One pass per lag, as the AR estimate summed before the lags went side by side.
+    fn lag_by_lag(x: &[f64], m: f64, p: usize) -> Vec<f64> {
+        (1..=p)
+            .map(|k| {
+                x[..x.len() - k]
+                    .iter()
+                    .zip(&x[k..])
+                    .map(|(a, b)| (a - m) * (b - m))
+                    .sum()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn side_by_side_lag_sums_equal_one_pass_per_lag_bit_for_bit() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut checked = 0;
+        for case in 0..3000 {
+            let p = 1 + case % 9; // the fixed copies (1..=6) and the general loop
+            let n = p + 1 + (next() % 40) as usize;
+            let x: Vec<f64> = (0..n)
+                .map(|_| match next() % 8 {
+                    // Exact zeros of both signs and repeated values, beside spread ones.
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => 0.5,
+                    _ => (next() % 2_000_000) as f64 / 1e3 - 1e3,
+                })
+                .collect();
+            // The window's own mean, and means that make some differences exactly zero.
+            for m in [x.iter().sum::<f64>() / n as f64, 0.0, 0.5] {
+                let mut r = [f64::NAN; MAX_AR_ORDER + 1];
+                lag_sums(&x, m, p, &mut r);
+                let want = lag_by_lag(&x, m, p);
+                for (k, w) in want.iter().enumerate() {
+                    assert_eq!(
+                        r[k + 1].to_bits(),
+                        w.to_bits(),
+                        "lag {} of order {p}, window {x:?}, mean {m}",
+                        k + 1
+                    );
+                }
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 9000);
+        // Every product a negative zero: the sum's sign shows where it starts (-0.0).
+        let x = [0.0, -0.0, 0.0, -0.0, 0.0];
+        for p in 1..=4 {
+            let mut r = [f64::NAN; MAX_AR_ORDER + 1];
+            lag_sums(&x, 0.0, p, &mut r);
+            let want = lag_by_lag(&x, 0.0, p);
+            for k in 0..p {
+                assert_eq!(
+                    r[k + 1].to_bits(),
+                    want[k].to_bits(),
+                    "order {p} lag {}",
+                    k + 1
+                );
+            }
+        }
+    }
 }
