@@ -7,7 +7,7 @@ use wristemg_core::Signals;
 /// (numpy's default `method='linear'`): with the values sorted, the virtual index is
 /// `(n - 1) q / 100` and the result interpolates its two neighbours.
 ///
-/// Errors: no values, a non-finite value, `q` outside `0..=100`. Allocates a sorted copy.
+/// Errors: no values, a non-finite value, `q` outside `0..=100`. Allocates a copy.
 /// ```
 /// use wristemg_dsp::percentile;
 /// assert_eq!(percentile(&[1.0, 2.0, 3.0, 4.0], 50.0).unwrap(), 2.5);
@@ -41,13 +41,16 @@ pub fn percentile_in_place(values: &mut [f64], q: f64) -> Result<f64, DspError> 
             value: *v,
         });
     }
-    values.sort_unstable_by(f64::total_cmp);
     let n = values.len();
     let h = (n - 1) as f64 * (q / 100.0);
     let lo = (h.floor() as usize).min(n - 1);
-    let hi = (lo + 1).min(n - 1);
     let t = h - lo as f64;
-    let (a, b) = (values[lo], values[hi]);
+    // The two order statistics by selection, not a full sort (linear time; the sort was
+    // the serial part of `train` that read the normalisation constants): the `lo`-th
+    // smallest in `total_cmp`'s order, then the smallest of what lies above it, which is the
+    // `lo + 1`-th. The same two values a sort would give.
+    let (_, &mut a, above) = values.select_nth_unstable_by(lo, f64::total_cmp);
+    let b = above.iter().copied().min_by(f64::total_cmp).unwrap_or(a);
     let d = b - a;
     // numpy's _lerp: from the nearer end, so that t = 1 gives b exactly.
     Ok(if t >= 0.5 {
