@@ -418,6 +418,33 @@ fn study_refuses_a_fixed_set_past_the_recordings_channels() {
 }
 
 #[test]
+fn study_refuses_a_channel_count_past_the_recordings_channels() {
+    // 8 channels: a count of 9 used to be left out of the table without a word.
+    let p1 = data_path("wrist-effort-pilot/P1");
+    for counts in ["9", "1..9", "3,9"] {
+        let err = fails(&[
+            "study",
+            s(&p1),
+            "--task",
+            "gr",
+            "--cv",
+            "blocked5",
+            "--channels",
+            counts,
+            "--fixed",
+            "",
+            "-q",
+        ]);
+        assert!(
+            err.contains(&format!("--channels {counts}"))
+                && err.contains("a count of 9 channels")
+                && err.contains("the recordings have 8"),
+            "{counts}: {err}"
+        );
+    }
+}
+
+#[test]
 fn study_plot_draws_the_study_it_reports() {
     // Two pilot subjects, top 1..3 channels: the figure's mean line must follow the JSON's
     // mean accuracies (higher accuracy = higher on the page, equal steps = equal heights).

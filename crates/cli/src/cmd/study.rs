@@ -48,9 +48,11 @@ pub struct Args {
     /// (refused by default: the feature windows would span different times).
     #[arg(long, requires = "test_data")]
     pub allow_rate_mismatch: bool,
-    /// Channel counts (top-k of the mRMR ranking): a range like 1..8 or a list.
-    #[arg(long, default_value = "1..8")]
-    pub channels: String,
+    /// Channel counts (top-k of the mRMR ranking): a range like 1..8 or a list. A count
+    /// above the recordings' channels is an error. Default: 1 to the recordings' channel
+    /// count, at most 8.
+    #[arg(long, value_name = "COUNTS")]
+    pub channels: Option<String>,
     /// Fixed channel sets (1-based) evaluated beside the top-k sets, `;` separated; `''` for
     /// none. A set naming a channel the recordings do not have is an error. Default: the
     /// paper's 2,5,8, on recordings with at least 8 channels.
@@ -146,7 +148,21 @@ pub fn run(args: Args) -> Result<()> {
              runs anyway, to measure the mismatch)",
         )?;
     }
-    let counts = parse_counts(&args.channels)?;
+    let counts = match &args.channels {
+        Some(c) => {
+            let counts = parse_counts(c)?;
+            if let Some(k) = counts.iter().find(|&&k| k > data.channels) {
+                anyhow::bail!(
+                    "--channels {c}: a count of {k} channels, but the recordings have {} \
+                     (counts 1 to {})",
+                    data.channels,
+                    data.channels
+                );
+            }
+            counts
+        }
+        None => (1..=data.channels.min(8)).collect(),
+    };
     let mut fixed = Vec::new();
     let sets = match &args.fixed {
         Some(s) => s.as_str(),
