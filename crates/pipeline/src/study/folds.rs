@@ -215,7 +215,9 @@ pub(crate) fn evaluate_unit(
     // order (fold by fold, then the sets, then the subsets), so the output is the same
     // whatever the thread count.
     use rayon::prelude::*;
-    let per_fold: Vec<(BTreeMap<String, Vec<f64>>, Vec<usize>)> = folds
+    // Per fold: each subject's normalisation constants, and the mRMR channel order.
+    type FoldSetup = (BTreeMap<String, Vec<f64>>, Vec<usize>);
+    let per_fold: Vec<FoldSetup> = folds
         .par_iter()
         .map(|fold| -> Result<_, PipelineError> {
             let mut scales = BTreeMap::new();
