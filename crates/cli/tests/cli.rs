@@ -390,24 +390,30 @@ fn study_gr_on_one_pilot_subject() {
     assert!((0.92..0.95).contains(&a), "accuracy {a}");
 }
 
+/// The error of a `blocked5` GR study of pilot P1 (8 channels) with these `--channels` and
+/// `--fixed` values.
+fn p1_study_error(channels: &str, fixed: &str) -> String {
+    let p1 = data_path("wrist-effort-pilot/P1");
+    fails(&[
+        "study",
+        s(&p1),
+        "--task",
+        "gr",
+        "--cv",
+        "blocked5",
+        "--channels",
+        channels,
+        "--fixed",
+        fixed,
+        "-q",
+    ])
+}
+
 #[test]
 fn study_refuses_a_fixed_set_past_the_recordings_channels() {
     // The pilot's Myo has 8 channels: {2,5,9} used to vanish from the table without a word.
-    let p1 = data_path("wrist-effort-pilot/P1");
     for sets in ["2,5,9", "2,5,8;9"] {
-        let err = fails(&[
-            "study",
-            s(&p1),
-            "--task",
-            "gr",
-            "--cv",
-            "blocked5",
-            "--channels",
-            "1",
-            "--fixed",
-            sets,
-            "-q",
-        ]);
+        let err = p1_study_error("1", sets);
         assert!(
             err.contains("fixed") && err.contains("channels 1 to 8"),
             "{sets}: {err}"
@@ -420,21 +426,8 @@ fn study_refuses_a_fixed_set_past_the_recordings_channels() {
 #[test]
 fn study_refuses_a_channel_count_past_the_recordings_channels() {
     // 8 channels: a count of 9 used to be left out of the table without a word.
-    let p1 = data_path("wrist-effort-pilot/P1");
     for counts in ["9", "1..9", "3,9"] {
-        let err = fails(&[
-            "study",
-            s(&p1),
-            "--task",
-            "gr",
-            "--cv",
-            "blocked5",
-            "--channels",
-            counts,
-            "--fixed",
-            "",
-            "-q",
-        ]);
+        let err = p1_study_error(counts, "");
         assert!(
             err.contains(&format!("--channels {counts}"))
                 && err.contains("a count of 9 channels")
