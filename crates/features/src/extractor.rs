@@ -445,7 +445,20 @@ fn lag_sums_fixed<const P: usize>(x: &[f64], m: f64, r: &mut [f64; MAX_AR_ORDER 
     r[1..=P].copy_from_slice(&acc);
 }
 
-fn spatial_features(frame: &[f64], out: &mut [f64]) {
+/// The spatial features ([`SPATIAL_NAMES`](crate::SPATIAL_NAMES): mean, population standard
+/// deviation, maximum and minimum across the channels) of one frame into `out[..4]`: what
+/// [`window_features`] and [`FeatureExtractor`] append after the per-channel features, from
+/// the last sample of each channel's window.
+///
+/// # Panics
+/// If `out` is shorter than 4.
+///
+/// ```
+/// let mut out = [0.0; 4];
+/// wristemg_features::spatial_features(&[1.0, 3.0], &mut out);
+/// assert_eq!(out, [2.0, 1.0, 3.0, 1.0]);
+/// ```
+pub fn spatial_features(frame: &[f64], out: &mut [f64]) {
     let m = frame.iter().sum::<f64>() / frame.len() as f64;
     out[0] = m;
     out[1] = (sum_sq_dev(frame, m) / frame.len() as f64).sqrt();

@@ -64,7 +64,9 @@
 mod extractor;
 mod spec;
 
-pub use extractor::{FeatureExtractor, FeatureMatrix, batch_features, window_features};
+pub use extractor::{
+    FeatureExtractor, FeatureMatrix, batch_features, spatial_features, window_features,
+};
 pub use spec::{ChannelFeature, FeatureSpec, MAX_AR_ORDER, SPATIAL_NAMES, Variance};
 
 /// Errors of this crate: bad feature specifications and mismatched input shapes.

@@ -6,7 +6,7 @@ use crate::dataset::StudyData;
 use crate::error::{PipelineError, try_filled};
 use crate::steps::{SubjectNorm, features, has_rest, lookup, normalisers};
 use std::collections::BTreeMap;
-use wristemg_features::{ChannelFeature, FeatureSpec, window_features};
+use wristemg_features::{ChannelFeature, SPATIAL_NAMES, spatial_features};
 use wristemg_learn::Matrix;
 
 /// Per-channel window features of every instance, computed once on the unnormalised
@@ -138,15 +138,9 @@ impl FeatureCache {
         }
         let k = channels.len();
         let pcl = self.per_channel;
-        let spatial_spec = FeatureSpec {
-            window: 1,
-            per_channel: vec![],
-            spatial: self.spatial,
-            ..FeatureSpec::paper()
-        };
         // Each subject's constants for the selected channels, in their order.
         let selected: BTreeMap<&str, SubjectNorm> = normalisers(scales, Some(channels), false)?;
-        let cols = k * pcl + if self.spatial { spatial_spec.len(k) } else { 0 };
+        let cols = k * pcl + if self.spatial { SPATIAL_NAMES.len() } else { 0 };
         let mut out = try_filled(idx.len().saturating_mul(cols), 0.0, || {
             format!(
                 "a fold's feature matrix ({} instances x {cols} features)",
@@ -155,10 +149,20 @@ impl FeatureCache {
         })?;
         let mut raw = vec![0.0; k];
         let mut last = vec![0.0; k];
+        // The instances of one recording come in runs: its subject's constants are looked up
+        // once per run, not per row.
+        let mut held: Option<(usize, &SubjectNorm)> = None;
         for (row, &i) in out.chunks_exact_mut(cols).zip(idx) {
             let inst = &data.instances[i];
             let p = &data.preps[inst.prep];
-            let norm = lookup(&selected, &p.subject)?;
+            let norm = match held {
+                Some((prep, n)) if prep == inst.prep => n,
+                _ => {
+                    let n = lookup(&selected, &p.subject)?;
+                    held = Some((inst.prep, n));
+                    n
+                }
+            };
             let base = i * self.channels * pcl;
             for (j, (&c, &s)) in channels.iter().zip(norm.norm.scales()).enumerate() {
                 let src = &self.data[base + c * pcl..base + (c + 1) * pcl];
@@ -181,8 +185,9 @@ impl FeatureCache {
                     *r = env[c];
                 }
                 norm.process_frame(&raw, &mut last);
-                let windows: Vec<&[f64]> = last.chunks(1).collect();
-                window_features(&spatial_spec, &windows, &mut row[k * pcl..]);
+                // The spatial features of the normalised frame, as a window of one sample
+                // per channel would give them (no allocation per row).
+                spatial_features(&last, &mut row[k * pcl..]);
             }
         }
         Matrix::new(idx.len(), cols, out).map_err(|e| PipelineError::learn("features", e))
