@@ -70,6 +70,17 @@ pub(crate) struct UnitPreds {
     pub calibration: BTreeMap<String, serde_json::Value>,
 }
 
+impl UnitPreds {
+    /// Adds one fold's predictions of `set` (after the folds before it).
+    fn add(&mut self, set: &ChannelSet, fp: &FoldPred) {
+        self.components
+            .entry(set.clone())
+            .or_default()
+            .push(fp.components);
+        self.by_set.entry(set.clone()).or_default().extend(fp);
+    }
+}
+
 /// Out-of-fold predictions of one channel set in one fold.
 struct FoldPred {
     test: Vec<usize>,
@@ -266,13 +277,7 @@ pub(crate) fn evaluate_unit(
             .collect::<Result<_, PipelineError>>()?;
         for ((_, channels, set), fp) in chunk.iter().zip(fps) {
             match set {
-                Some(set) => {
-                    out.components
-                        .entry((*set).clone())
-                        .or_default()
-                        .push(fp.components);
-                    out.by_set.entry((*set).clone()).or_default().extend(&fp);
-                }
+                Some(set) => out.add(set, &fp),
                 None => out.subsets.entry(channels.clone()).or_default().extend(&fp),
             }
         }
@@ -352,11 +357,7 @@ fn evaluate_calibrated(
         .collect::<Result<_, _>>()?;
     for (subject, info, preds) in done {
         for (set, fp) in preds {
-            out.components
-                .entry(set.clone())
-                .or_default()
-                .push(fp.components);
-            out.by_set.entry(set).or_default().extend(&fp);
+            out.add(&set, &fp);
         }
         out.calibration.insert(subject, info);
     }
