@@ -185,6 +185,8 @@ pub enum FaultReason {
     Overrun,
     /// A sink (the actuator link, a log) failed, closed or stopped accepting records.
     SinkFailed,
+    /// The program ran out of memory and is ending (the last record of every sink).
+    OutOfMemory,
 }
 
 impl FaultReason {
@@ -201,13 +203,14 @@ impl FaultReason {
             FaultReason::ModelFault => "model_fault",
             FaultReason::Overrun => "overrun",
             FaultReason::SinkFailed => "sink_failed",
+            FaultReason::OutOfMemory => "out_of_memory",
         }
     }
 }
 
 impl FaultReason {
     /// Every reason, in a fixed order (codes 1.. in [`FaultReason::code`]).
-    pub const ALL: [FaultReason; 10] = [
+    pub const ALL: [FaultReason; 11] = [
         FaultReason::NonFinite,
         FaultReason::Saturated,
         FaultReason::ChannelMismatch,
@@ -218,6 +221,7 @@ impl FaultReason {
         FaultReason::ModelFault,
         FaultReason::Overrun,
         FaultReason::SinkFailed,
+        FaultReason::OutOfMemory,
     ];
 
     /// A small non-zero code (1-based position in [`FaultReason::ALL`]), for lock-free flags.

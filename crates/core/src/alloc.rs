@@ -47,6 +47,42 @@ pub fn fallible<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
+/// What [`ReportingAlloc`] runs before it ends the process: the program's last words.
+///
+/// The hook gets the report line under way and may append to it (it must not allocate: the
+/// line is a fixed buffer, and the allocator that just failed is the one it would use). It
+/// runs on the thread whose allocation failed, once per process, before the message is
+/// written; a hook that panics is caught and the exit goes ahead.
+pub type OutOfMemoryHook = fn(&mut dyn std::fmt::Write);
+
+/// The hook [`ReportingAlloc`] calls. (A `Mutex` neither allocates nor is held across an
+/// allocation here, so the failing thread can always take it.)
+static HOOK: Mutex<Option<OutOfMemoryHook>> = Mutex::new(None);
+
+/// Sets the hook that [`ReportingAlloc`] runs after a failed allocation and before it ends
+/// the process (replacing any earlier one). The real-time engine uses it to send zero torque
+/// to its sinks before the program exits (`wristemg_stream`).
+///
+/// ```
+/// fn last_words(line: &mut dyn std::fmt::Write) {
+///     let _ = line.write_str("; zero torque sent");
+/// }
+/// wristemg_core::alloc::set_out_of_memory_hook(last_words);
+/// ```
+pub fn set_out_of_memory_hook(hook: OutOfMemoryHook) {
+    if let Ok(mut h) = HOOK.lock() {
+        *h = Some(hook);
+    }
+}
+
+/// Runs the hook set by [`set_out_of_memory_hook`], if any, catching a panic.
+fn run_hook(line: &mut Line) {
+    let hook = HOOK.lock().map(|h| *h).unwrap_or(None);
+    if let Some(hook) = hook {
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| hook(line)));
+    }
+}
+
 /// Whether the current thread is inside [`fallible`].
 fn in_fallible() -> bool {
     FALLIBLE.try_with(|c| c.get() > 0).unwrap_or(false)
@@ -117,8 +153,10 @@ impl ReportingAlloc {
         let _ = std::fmt::Write::write_str(
             &mut line,
             " (free memory, raise the limit, or select fewer recordings, channels or \
-             instances)\n",
+             instances)",
         );
+        run_hook(&mut line);
+        line.end_line();
         let _ = std::io::Write::write_all(&mut std::io::stderr(), line.as_bytes());
         std::process::exit(1);
     }
@@ -275,20 +313,27 @@ unsafe impl GlobalAlloc for RefusingAlloc {
 
 /// A message formatted without allocating (the allocator cannot allocate to report).
 struct Line {
-    buf: [u8; 256],
+    buf: [u8; 512],
     len: usize,
 }
 
 impl Default for Line {
     fn default() -> Self {
         Self {
-            buf: [0; 256],
+            buf: [0; 512],
             len: 0,
         }
     }
 }
 
 impl Line {
+    /// Ends the line with a newline, over the last byte if the buffer is full.
+    fn end_line(&mut self) {
+        self.len = self.len.min(self.buf.len() - 1);
+        self.buf[self.len] = b'\n';
+        self.len += 1;
+    }
+
     fn as_bytes(&self) -> &[u8] {
         &self.buf[..self.len]
     }
@@ -325,9 +370,16 @@ mod tests {
     #[test]
     fn the_line_formats_without_overflowing() {
         let mut l = Line::default();
-        let long = "x".repeat(400);
+        let long = "x".repeat(600);
         std::fmt::Write::write_str(&mut l, &long).unwrap();
-        assert_eq!(l.as_bytes().len(), 256);
+        assert_eq!(l.as_bytes().len(), 512);
+        l.end_line();
+        assert_eq!(
+            l.as_bytes().len(),
+            512,
+            "the newline replaces the last byte"
+        );
+        assert_eq!(l.as_bytes().last(), Some(&b'\n'));
         let mut l = Line::default();
         std::fmt::Write::write_fmt(&mut l, format_args!("{:.1} MB", 87_300_000f64 / 1e6)).unwrap();
         assert_eq!(l.as_bytes(), b"87.3 MB");

@@ -91,6 +91,7 @@ pub mod chain_model;
 mod engine;
 pub mod frame;
 mod latency;
+pub mod oom;
 mod run;
 pub mod safety;
 pub mod sink;
@@ -393,7 +394,8 @@ pub struct OutputLine {
     /// `disabled`, `active` or `fault`.
     pub state: &'static str,
     /// Fault reason: `non_finite`, `saturated`, `channel_mismatch`, `stalled`, `disconnected`,
-    /// `out_of_range`, `bad_timestamps`, `model_fault`, `overrun`, `sink_failed`.
+    /// `out_of_range`, `bad_timestamps`, `model_fault`, `overrun`, `sink_failed`,
+    /// `out_of_memory`.
     pub fault: Option<&'static str>,
     /// Processing latency, ns.
     pub latency_ns: u64,

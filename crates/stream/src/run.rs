@@ -38,7 +38,7 @@ impl Default for RunOptions {
 
 /// The zero-torque record the safety layer sends itself for `reason`, stamped with the last
 /// processed sample.
-fn safety_record(safety: &Safety, reason: FaultReason) -> OutputRecord {
+pub(crate) fn safety_record(safety: &Safety, reason: FaultReason) -> OutputRecord {
     let (t_s, seq) = safety.last_sample();
     OutputRecord {
         event: Event::Safety,
@@ -153,6 +153,7 @@ pub fn run_threads(
     let engine_view = view.clone();
     let engine_stop = stop.clone();
     install_panic_latch();
+    crate::oom::install();
     let eng = std::thread::Builder::new()
         .name("wristemg-engine".into())
         .spawn(move || {

@@ -218,7 +218,9 @@ pub fn gate(r: &mut OutputRecord, safety: &Safety) {
     }
 }
 
-/// Runs `sink` on a new thread. It writes what the safety monitor sends on `monitor` first
+/// Runs `sink` on a new thread. When memory runs out (module `oom`), it latches that fault
+/// and writes one zero-torque record, flushed, before anything still queued. It writes what
+/// the safety monitor sends on `monitor` first
 /// (those records pre-empt the engine's), then what arrives on `cons` through the
 /// zero-torque [`gate`], until [`SinkMsg::End`] on either queue, or until the engine drops its
 /// end of `cons`. Each write is timed on `watch` (a write blocked past the safety deadline
@@ -234,6 +236,8 @@ pub fn spawn_sink(
     let join = std::thread::Builder::new()
         .name("wristemg-sink".into())
         .spawn(move || {
+            let alive = crate::oom::SinkAlive::enter();
+            let mut zeroed = false;
             let mut written = 0u64;
             let mut write = |sink: &mut Box<dyn RecordSink>, r: &OutputRecord| {
                 watch.begin(safety.now_ns());
@@ -250,6 +254,16 @@ pub fn spawn_sink(
                 }
             };
             'run: loop {
+                if !zeroed && crate::oom::pending() {
+                    // Memory ran out and the program is about to end (module `oom`): zero
+                    // torque out of this sink first, flushed, whatever is queued.
+                    zeroed = true;
+                    safety.latch(crate::oom::REASON);
+                    let rec = crate::run::safety_record(&safety, crate::oom::REASON);
+                    let res = write(&mut sink, &rec).and_then(|()| sink.flush());
+                    alive.done();
+                    res?;
+                }
                 let mut idle = true;
                 while let Ok(m) = monitor.pop() {
                     idle = false;

@@ -12,6 +12,8 @@
 //! - `alloc_chain.rs`: the same counting allocator.
 //! - `faults.rs`: installs a panic hook, which is process-wide, and leaves a hung engine
 //!   thread behind (`a_looping_model_is_abandoned_and_the_run_ends`).
+//! - `out_of_memory.rs`: installs the program's reporting allocator, whose failure path ends
+//!   the process (the test runs itself again as a child).
 
 #[path = "chain.rs"]
 mod chain;
