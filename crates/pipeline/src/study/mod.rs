@@ -52,19 +52,12 @@ pub struct StudyOptions {
     pub exhaustive: bool,
 }
 
-/// The channel sets of `opts` that fit `channels` channels.
-fn sets_for(opts: &StudyOptions, channels: usize) -> Vec<ChannelSet> {
-    let mut v: Vec<ChannelSet> = opts
-        .counts
-        .iter()
-        .filter(|&&k| k >= 1 && k <= channels)
-        .map(|&k| ChannelSet::TopK(k))
-        .collect();
-    // Every fixed set was checked against the channels by run_study_with_cache.
+/// The channel sets of `opts` (every count and fixed set was checked against the data's
+/// channels by `run_study_with_cache`).
+fn sets_for(opts: &StudyOptions) -> Vec<ChannelSet> {
+    let mut v: Vec<ChannelSet> = opts.counts.iter().map(|&k| ChannelSet::TopK(k)).collect();
     for f in &opts.fixed {
-        if f.iter().all(|&c| c < channels) {
-            v.push(ChannelSet::Fixed(ChannelList(f.clone())));
-        }
+        v.push(ChannelSet::Fixed(ChannelList(f.clone())));
     }
     v
 }
@@ -133,9 +126,18 @@ pub fn run_study_with_cache(
             data.channels
         )));
     }
-    // A fixed set names channels of the data: one past them is a mistake to report, not a
-    // row to leave out of the table. (Counts above the channel count are skipped: the default
-    // counts 1 to 8 also serve data with fewer channels.)
+    // A count above the data's channels, or a fixed set naming one past them, is a mistake
+    // to report, not a row to leave out of the table.
+    if let Some(&k) = opts.counts.iter().find(|&&k| k == 0 || k > data.channels) {
+        return Err(PipelineError::Setting {
+            name: "channels",
+            value: k.to_string(),
+            expected: format!(
+                "channel counts 1 to {} (the recordings' channels)",
+                data.channels
+            ),
+        });
+    }
     if let Some(f) = opts
         .fixed
         .iter()
@@ -201,7 +203,7 @@ pub fn run_study_with_cache(
     } else {
         vec![(0..data.instances.len()).collect()]
     };
-    let sets = sets_for(opts, data.channels);
+    let sets = sets_for(opts);
     let per_fold = sets.len() as u64
         + if opts.exhaustive {
             (1u64 << data.channels.min(16)) - 1
@@ -371,6 +373,35 @@ mod tests {
         assert!(a > 0.95, "accuracy {a}");
         assert_eq!(r.per_subject.len(), 2);
         assert_eq!(r.ranking.order.len(), 3);
+    }
+
+    /// A channel count the data cannot have is an error naming it, not a row silently left
+    /// out of the table (the toy data has 3 channels).
+    #[test]
+    fn a_count_of_zero_or_past_the_channels_is_refused() {
+        let cfg = ChainConfig::reference();
+        let data = toy_gr_data(&cfg);
+        for (counts, bad) in [(vec![1, 4], "4"), (vec![0, 2], "0"), (vec![9], "9")] {
+            let scheme = SchemeSpec::parse("blocked5", &cfg, 0, &[], &[]).unwrap();
+            let opts = StudyOptions {
+                task: Task::Gr,
+                scheme,
+                counts,
+                fixed: vec![],
+                exhaustive: false,
+            };
+            match run_study(&cfg, &data, &opts) {
+                Err(PipelineError::Setting {
+                    name,
+                    value,
+                    expected,
+                }) => {
+                    assert_eq!((name, value.as_str()), ("channels", bad));
+                    assert!(expected.contains("1 to 3"), "{expected}");
+                }
+                other => panic!("{bad}: {other:?}"),
+            }
+        }
     }
 
     /// The fits of a unit run in parallel and their predictions are merged in a fixed order:
