@@ -10,7 +10,8 @@
 //!   coordinate and a jump to another training row every 200 queries, as consecutive EMG
 //!   windows give), with one scratch carried through the stream (the warm start);
 //! - `knn_screen_kernel/<kernel>/n<points>_d<dims>`: one query of the screen with each block
-//!   loop this CPU runs (`Portable`, and `Avx2Fma` on x86-64 CPUs with AVX2 and FMA);
+//!   loop this CPU runs (`Portable`, and `Avx2Fma` and `Avx2FmaI16` on x86-64 CPUs with AVX2
+//!   and FMA);
 //! - `knn_fit/<algorithm>/n<points>_d<dims>`: building the index;
 //! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
 //!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).
@@ -82,7 +83,7 @@ fn bench_searches(c: &mut Criterion) {
         }
     }
     stream.finish();
-    // The screen's two block loops on the same data (the AVX2/FMA one only where the CPU
+    // The screen's block loops on the same data (the AVX2/FMA ones only where the CPU
     // has it): queries drawn like `knn_query`'s, at the pilot's and the simulated subject's
     // shapes.
     let mut kernels = c.benchmark_group("knn_screen_kernel");
@@ -90,7 +91,11 @@ fn bench_searches(c: &mut Criterion) {
     for (n, d) in [(3000usize, 14usize), (28_000, 35)] {
         let (x, y) = clusters(&mut r, n, d, 6, 1.0);
         let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
-        for kernel in [ScreenKernel::Portable, ScreenKernel::Avx2Fma] {
+        for kernel in [
+            ScreenKernel::Portable,
+            ScreenKernel::Avx2Fma,
+            ScreenKernel::Avx2FmaI16,
+        ] {
             let mut knn = Knn::fit(&x, &y, params(KnnAlgorithm::Screen)).unwrap();
             if !knn.set_screen_kernel(kernel) {
                 continue;

@@ -634,8 +634,19 @@ impl Knn {
     /// assert_eq!(knn.predict_into(&[1.9, 2.1], &mut knn.scratch()).class, 1);
     /// ```
     pub fn set_screen_kernel(&mut self, kernel: ScreenKernel) -> bool {
+        if !kernel.is_available() {
+            return false;
+        }
         match &mut self.index {
-            Index::Screen(s) => s.set_kernel(kernel),
+            Index::Screen(s) if s.kernel() == kernel => true,
+            // Each kernel keeps only the copy it reads, so the screen is made again for it.
+            Index::Screen(s) => match Screen::build_for(&self.train.data, self.dims, kernel) {
+                Some(new) if new.kernel() == kernel => {
+                    *s = new;
+                    true
+                }
+                _ => false,
+            },
             _ => false,
         }
     }

@@ -18,7 +18,11 @@
 //! `unsafe` call into the `#[target_feature]` loop follows the CPU test
 //! (`Screen::blocks_avx2_fma_checked`). Hand-written intrinsics rather than a
 //! multiversioning crate: the loop is short, and the kernel must be a separate, testable
-//! choice (both kernels run against the exhaustive search in the tests). The first
+//! choice (every kernel runs against the exhaustive search in the tests). The x86-64 default
+//! ([`ScreenKernel::Avx2FmaI16`]) keeps the coordinates past the head as 16-bit integers on
+//! one scale and sums their squared differences exactly with `vpmaddwd`, two dimensions per
+//! instruction: half the bytes of the `f32` copy, which the 8-channel search is waiting on
+//! once the training set is past the core's L2 cache. The first
 //! [`HEAD_DIMS`] dimensions (the PCA's largest) are summed first; with the norm of each point's
 //! remaining coordinates they give a lower bound, and a block whose eight bounds all exceed
 //! the threshold is skipped. Every point that passes the screen gets its exact `f64`
@@ -43,6 +47,16 @@
 //!   (reverse triangle inequality); its `f32` rounding is absorbed by shrinking `| |x_tail| -
 //!   |q_tail| |` by the same kind of bound before squaring, and adding it to the head sum
 //!   rounds once (twice without a fused multiply-add), which the widening below covers.
+//!
+//! - with [`ScreenKernel::Avx2FmaI16`], the tail's differences are those of a 16-bit
+//!   integer copy `c = round(x / s)` of the `f32` tail against the query's `round(q / s)`
+//!   (one scale `s` for every tail dimension; [`Int16Tail`]). The integer sums are exact;
+//!   the quantised difference vector `s (c - c_q)` is within `e_x + e_q` of the true one,
+//!   where `e_x` is the largest norm over the points of `s c - x` (measured when the copy is
+//!   made) and `e_q` that of `s c_q - q` (measured per query, clamping included), both in
+//!   `f64` and widened by 1e-6 relative; the two are added to `E`. Converting the exact sum to
+//!   `f32` and scaling it by `s^2` rounds about three times, inside the widening below. The
+//!   head and the tail norms stay in `f32`.
 //!
 //! `T = (sqrt(L (1 + 1e-9)) + E)^2 (1 + 4 (d + 8) u)` covers all of these with room to spare
 //! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
@@ -85,10 +99,14 @@ pub(crate) struct Screen {
     head_dims: usize,
     /// `blocks x head_dims` vectors: block `b`, dimension `j` at `b * head_dims + j`.
     head: Vec<f32x8>,
-    /// `blocks x (dims - head_dims)` vectors, laid out like `head`.
+    /// `blocks x (dims - head_dims)` vectors, laid out like `head` (empty with the integer
+    /// tail, `int16`).
     tail: Vec<f32x8>,
     /// Per block, the norm of each point's coordinates past `head_dims`.
     tail_norm: Vec<f32x8>,
+    /// `tail` as 16-bit integers, set exactly when the kernel is
+    /// [`ScreenKernel::Avx2FmaI16`] (`tail` is then empty: `Screen::choose_kernel`).
+    int16: Option<Box<Int16Tail>>,
     /// Points in the data set (the last block is padded with far-away points).
     n: usize,
     /// Largest training-row norm, and largest tail norm.
@@ -98,13 +116,23 @@ pub(crate) struct Screen {
     kernel: ScreenKernel,
 }
 
-/// Which block loop a single-precision screen runs. Both find the same neighbours (the
+/// Which block loop a single-precision screen runs. All find the same neighbours (the
 /// exhaustive search's); they differ in speed only.
 ///
-/// [`crate::Knn`] picks [`ScreenKernel::Avx2Fma`] when the CPU running it has AVX2 and FMA
+/// [`crate::Knn`] picks [`ScreenKernel::Avx2FmaI16`] when the CPU running it has AVX2 and FMA
 /// (checked at run time, so one x86-64 binary serves every x86-64 CPU), else
 /// [`ScreenKernel::Portable`]; [`crate::Knn::set_screen_kernel`] overrides the choice (tests
-/// run both kernels on one machine that way).
+/// run every kernel on one machine that way).
+///
+/// Measured for [`ScreenKernel::Avx2FmaI16`] against [`ScreenKernel::Avx2Fma`] on this
+/// 2-core machine (AMD EPYC, 512 kB L2 per core), µs per query: criterion
+/// `knn_screen_kernel`, 3000 points in 14 dimensions 10.2 against 6.5, 28 000 in 35 86.5
+/// against 68.7; `wristemg bench latency`, alternating builds, p50 per computed sample on the
+/// embedded 8-channel model (28 256 points, 35 dimensions) 48.3 / 46.9 / 56.4 against
+/// 79.9 / 64.2 / 61.0, and per sample on an 8-channel pilot model (19 067 points, 36
+/// dimensions) 34.9 / 26.2 / 35.9 against 44.0 / 41.9 / 33.0. The half-precision tail (F16C)
+/// was tried first: faster on the 28 256-point model, slower on the pilot's (two
+/// instructions to convert where the integer path saves one).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ScreenKernel {
     /// 8-lane vectors of the `wide` crate, in the instructions the build targets (SSE2 on
@@ -112,6 +140,11 @@ pub enum ScreenKernel {
     Portable,
     /// 256-bit AVX registers with fused multiply-adds (x86-64 only).
     Avx2Fma,
+    /// [`ScreenKernel::Avx2Fma`] with the coordinates past the head as 16-bit integers on
+    /// one scale, summed exactly by `vpmaddwd`: half the bytes of the `f32` tail and fewer
+    /// instructions per coordinate. The threshold carries the quantisation error, so the
+    /// neighbours are the same.
+    Avx2FmaI16,
 }
 
 impl ScreenKernel {
@@ -119,7 +152,7 @@ impl ScreenKernel {
     pub fn best_available() -> Self {
         #[cfg(target_arch = "x86_64")]
         if avx2_fma_available() {
-            return ScreenKernel::Avx2Fma;
+            return ScreenKernel::Avx2FmaI16;
         }
         ScreenKernel::Portable
     }
@@ -129,9 +162,9 @@ impl ScreenKernel {
         match self {
             ScreenKernel::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            ScreenKernel::Avx2Fma => avx2_fma_available(),
+            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => avx2_fma_available(),
             #[cfg(not(target_arch = "x86_64"))]
-            ScreenKernel::Avx2Fma => false,
+            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => false,
         }
     }
 }
@@ -140,11 +173,20 @@ impl ScreenKernel {
 #[derive(Debug, Clone)]
 pub(crate) struct ScreenScratch {
     q: Vec<f32x8>,
+    /// The query's tail on the 16-bit integer copy's scale, each pair of dimensions repeated
+    /// for the eight points of a block ([`Int16Tail`]).
+    qi: Vec<wide::i16x16>,
 }
 
 impl Screen {
-    /// Builds the screen, or `None` when a coordinate exceeds [`F32_SAFE`].
+    /// Builds the screen for the fastest kernel this CPU runs, or `None` when a coordinate
+    /// exceeds [`F32_SAFE`].
     pub(crate) fn build(data: &[f64], dims: usize) -> Option<Self> {
+        Self::build_for(data, dims, ScreenKernel::best_available())
+    }
+
+    /// [`Screen::build`] for `kernel` (the portable one when this CPU cannot run it).
+    pub(crate) fn build_for(data: &[f64], dims: usize, kernel: ScreenKernel) -> Option<Self> {
         if dims == 0 || !data.iter().all(|v| screenable(*v)) {
             return None;
         }
@@ -172,17 +214,20 @@ impl Screen {
             max_tail_norm = max_tail_norm.max(tn);
         }
         let vecs = |v: Vec<[f32; LANES]>| v.into_iter().map(f32x8::from).collect();
-        Some(Self {
+        let mut screen = Self {
             dims,
             head_dims,
             head: vecs(head),
             tail: vecs(tail),
             tail_norm: vecs(tail_norm),
+            int16: None,
             n,
             max_norm,
             max_tail_norm,
-            kernel: ScreenKernel::best_available(),
-        })
+            kernel: ScreenKernel::Portable,
+        };
+        screen.choose_kernel(kernel);
+        Some(screen)
     }
 
     /// The block loop in use.
@@ -190,17 +235,30 @@ impl Screen {
         self.kernel
     }
 
-    /// Chooses the block loop; `false`, changing nothing, when this CPU cannot run it.
-    pub(crate) fn set_kernel(&mut self, kernel: ScreenKernel) -> bool {
-        if kernel.is_available() {
-            self.kernel = kernel;
+    /// Chooses the block loop (the portable one stays when this CPU cannot run `kernel`).
+    /// For [`ScreenKernel::Avx2FmaI16`] the integer tail is made from the `f32` one, which
+    /// is then dropped: that kernel never reads it, and it is the largest part of the screen
+    /// (3.5 MB of 4.4 at 28 256 points in 35 dimensions). Invariant: the kernel is
+    /// `Avx2FmaI16` exactly when `int16` is set, and then `tail` is empty.
+    fn choose_kernel(&mut self, kernel: ScreenKernel) {
+        if !kernel.is_available() {
+            return;
         }
-        self.kernel == kernel
+        if kernel == ScreenKernel::Avx2FmaI16 {
+            self.int16 = Some(Box::new(Int16Tail::build(
+                &self.tail,
+                self.n,
+                self.dims - self.head_dims,
+            )));
+            self.tail = Vec::new();
+        }
+        self.kernel = kernel;
     }
 
     pub(crate) fn scratch(&self) -> ScreenScratch {
         ScreenScratch {
             q: vec![f32x8::ZERO; self.dims],
+            qi: vec![wide::i16x16::ZERO; (self.dims - self.head_dims).div_ceil(2)],
         }
     }
 
@@ -234,20 +292,31 @@ impl Screen {
         }
         let q_norm = norm(q);
         let q_tail = norm(&q[m..]);
+        // The integer tail (set only for its kernel): the scratch must have been made for this
+        // shape; then its query, and its share of the bound (the copy's and the query's
+        // quantisation errors).
+        let int16 = self.int16.as_deref();
+        if int16.is_some_and(|t| s.qi.len() != t.pairs) {
+            return false;
+        }
+        let int16_err = int16.map_or(0.0, |t| t.err + t.quantise_query(&q[m..], &mut s.qi));
         let bound = Bound {
-            e: 3.0 * U * (self.max_norm + q_norm) + 1e-30,
+            e: 3.0 * U * (self.max_norm + q_norm) + 1e-30 + int16_err,
             widen: 1.0 + 4.0 * (d as f64 + 8.0) * U,
         };
         let g_slack = (4.0 * U * (self.max_tail_norm + q_tail) + 1e-30) as f32;
         let args = BlockArgs {
             q: &s.q,
+            qi: &s.qi,
             q_tail: q_tail as f32,
             g_slack,
             bound,
         };
         match self.kernel {
             #[cfg(target_arch = "x86_64")]
-            ScreenKernel::Avx2Fma => self.blocks_avx2_fma_checked(&args, best, &mut exact),
+            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => {
+                self.blocks_avx2_fma_checked(&args, int16, best, &mut exact)
+            }
             _ => self.blocks_portable(&args, best, &mut exact),
         }
         true
@@ -326,6 +395,7 @@ impl Screen {
     fn blocks_avx2_fma_checked(
         &self,
         a: &BlockArgs<'_>,
+        int16: Option<&Int16Tail>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
@@ -333,7 +403,7 @@ impl Screen {
             // SAFETY: `blocks_avx2_fma` needs the CPU to support AVX2 and FMA, which
             // `avx2_fma_available` (std's cached CPUID test) has just confirmed. It has no
             // other precondition: every memory access in it is a bounds-checked slice access.
-            unsafe { self.blocks_avx2_fma(a, best, exact) }
+            unsafe { self.blocks_avx2_fma(a, int16, best, exact) }
         } else {
             self.blocks_portable(a, best, exact)
         }
@@ -343,11 +413,18 @@ impl Screen {
     /// bounds and thresholds as [`Screen::blocks_portable`]; only the rounding of the `f32`
     /// sums differs (fewer roundings: see the module's bound), and the tail is summed with
     /// four accumulators instead of two (the bound holds for any order).
+    ///
+    /// With `int16` ([`ScreenKernel::Avx2FmaI16`]) the tail comes from the 16-bit integer
+    /// copy: per block and pair of tail dimensions, one `vpsubw` against the query's pair and
+    /// one `vpmaddwd` give the eight points' exact sums of two squared differences; the
+    /// block's exact integer sum is converted once and scaled by `s^2` onto the head's sum.
+    /// The threshold then carries the quantisation errors (module docs).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn blocks_avx2_fma(
         &self,
         a: &BlockArgs<'_>,
+        int16: Option<&Int16Tail>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
@@ -355,6 +432,12 @@ impl Screen {
         let m = self.head_dims;
         let tail_dims = self.dims - m;
         let k = best.len();
+        // The integer tail: its vectors, the query's pairs, pairs per block and `s^2`.
+        let int16 = int16.map(|t16| {
+            let tail: &[__m256i] = bytemuck::cast_slice(&t16.tail);
+            let qi: &[__m256i] = bytemuck::cast_slice(a.qi);
+            (tail, qi, t16.pairs, _mm256_set1_ps(t16.s2))
+        });
         let mut t = _mm256_set1_ps(a.bound.threshold(best[k - 1].0));
         let qt = _mm256_set1_ps(a.q_tail);
         let g_slack = _mm256_set1_ps(a.g_slack);
@@ -380,7 +463,13 @@ impl Screen {
                 if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(lower, t)) == 0xFF {
                     continue;
                 }
-                acc = lanes_fma(acc, &tail[b * tail_dims..(b + 1) * tail_dims], qtail);
+                acc = match int16 {
+                    Some((tail16, qi, pairs, s2)) => {
+                        let sum = pair_sums(&tail16[b * pairs..(b + 1) * pairs], qi);
+                        _mm256_fmadd_ps(_mm256_cvtepi32_ps(sum), s2, acc)
+                    }
+                    None => lanes_fma(acc, &tail[b * tail_dims..(b + 1) * tail_dims], qtail),
+                };
             }
             let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(acc, t)) as u32;
             if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
@@ -394,6 +483,9 @@ impl Screen {
 struct BlockArgs<'a> {
     /// The query, each coordinate splatted over the lanes.
     q: &'a [f32x8],
+    /// The query's tail on the integer copy's scale (used by [`ScreenKernel::Avx2FmaI16`]).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    qi: &'a [wide::i16x16],
     /// Norm of the query's coordinates past the head.
     q_tail: f32,
     /// Slack subtracted from the tail-norm gap (its rounding).
@@ -450,6 +542,155 @@ fn lanes_fma(
         s[j] = _mm256_fmadd_ps(d, d, s[j]);
     }
     _mm256_add_ps(_mm256_add_ps(s[0], s[1]), _mm256_add_ps(s[2], s[3]))
+}
+
+/// One block's exact sum over the tail of squared integer differences, per point: the pairs
+/// of dimensions of [`Int16Tail`] against the query's, two accumulators. No overflow: the
+/// copy's range keeps every point's whole sum below `2^31` ([`Int16Tail::build`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pair_sums(
+    block: &[core::arch::x86_64::__m256i],
+    q: &[core::arch::x86_64::__m256i],
+) -> core::arch::x86_64::__m256i {
+    use core::arch::x86_64::*;
+    let (mut a, mut b) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+    let mut twos = block.chunks_exact(2).zip(q.chunks_exact(2));
+    for (x, y) in &mut twos {
+        let d = _mm256_sub_epi16(x[0], y[0]);
+        a = _mm256_add_epi32(a, _mm256_madd_epi16(d, d));
+        let e = _mm256_sub_epi16(x[1], y[1]);
+        b = _mm256_add_epi32(b, _mm256_madd_epi16(e, e));
+    }
+    if block.len() % 2 == 1 {
+        let j = block.len() - 1;
+        let d = _mm256_sub_epi16(block[j], q[j]);
+        a = _mm256_add_epi32(a, _mm256_madd_epi16(d, d));
+    }
+    _mm256_add_epi32(a, b)
+}
+
+/// The screen's tail coordinates as 16-bit integers on one scale, for
+/// [`ScreenKernel::Avx2FmaI16`]: half the bytes of the `f32` tail (what the 8-channel search
+/// waits on), and a sum of two squared differences per instruction.
+///
+/// Block `b`, pair `p` of tail dimensions (`2p`, `2p + 1`; a last odd dimension pairs with
+/// zeros) is one vector of sixteen values at `b * pairs + p`: point `l`'s two at lanes `2l`
+/// and `2l + 1`, so that `vpmaddwd` of the differences with themselves gives each point's
+/// sum of the two squares.
+#[derive(Debug, Clone)]
+// The kernel that reads it is x86-64 only.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct Int16Tail {
+    tail: Vec<wide::i16x16>,
+    pairs: usize,
+    /// The scale `s`: a stored value `c` stands for `s c`; and `1 / s`.
+    scale: f64,
+    inv: f64,
+    /// Largest magnitude stored, for the points and for a query (clamped).
+    range: i32,
+    /// `s^2` in `f32`.
+    s2: f32,
+    /// Largest norm over the points of (`s c` minus the `f32` tail), widened: the copy's
+    /// share of the bound's `E`.
+    err: f64,
+}
+
+impl Int16Tail {
+    /// The copy of `tail` (the screen's `f32` tail of `n` points, `tail_dims` wide). Made from
+    /// the `f32` copy, so its error is counted from there: `E` already covers rounding to
+    /// `f32`.
+    ///
+    /// The range `R` keeps every sum exact in `i32`: a difference is at most `2R` (which
+    /// `i16` holds for `R <= 16383`), so a point's sum is at most `2 pairs (2R)^2`, below
+    /// `2^31` for `R <= sqrt((2^31 - 1) / (8 pairs))` (4095 for the 16 pairs of an
+    /// 8-channel model's 31 tail dimensions).
+    fn build(tail: &[f32x8], n: usize, tail_dims: usize) -> Self {
+        let pairs = tail_dims.div_ceil(2);
+        let blocks = tail.len().checked_div(tail_dims).unwrap_or(0);
+        let limit = ((i32::MAX as f64) / (8.0 * pairs.max(1) as f64))
+            .sqrt()
+            .floor();
+        let range = limit.min(16383.0) as i32;
+        let lanes = |i: usize| tail[i].to_array();
+        let mut max = 0.0f64;
+        for b in 0..blocks {
+            for j in 0..tail_dims {
+                for (l, &x) in lanes(b * tail_dims + j).iter().enumerate() {
+                    if b * LANES + l < n {
+                        max = max.max(f64::from(x).abs());
+                    }
+                }
+            }
+        }
+        let scale = if max > 0.0 {
+            max / f64::from(range)
+        } else {
+            1.0
+        };
+        let inv = 1.0 / scale;
+        let mut words = vec![[0i16; 16]; blocks * pairs];
+        let mut e2 = vec![0.0f64; blocks * LANES];
+        for b in 0..blocks {
+            for j in 0..tail_dims {
+                for (l, &x) in lanes(b * tail_dims + j).iter().enumerate() {
+                    // Padding lanes (past `n`) stay 0: their exact distance is never asked
+                    // for, and their head sums are infinite anyway.
+                    if b * LANES + l >= n {
+                        continue;
+                    }
+                    let c = quantise(f64::from(x), inv, range);
+                    words[b * pairs + j / 2][2 * l + j % 2] = c as i16;
+                    e2[b * LANES + l] += (scale * f64::from(c) - f64::from(x)).powi(2);
+                }
+            }
+        }
+        let err = e2.iter().fold(0.0f64, |m, &e| m.max(e.sqrt()));
+        Self {
+            tail: words.into_iter().map(wide::i16x16::from).collect(),
+            pairs,
+            scale,
+            inv,
+            range,
+            s2: (scale * scale) as f32,
+            // The f64 sums and roots are within a few ulps of the true norms: 1e-6 relative
+            // covers them.
+            err: err * (1.0 + 1e-6) + 1e-300,
+        }
+    }
+
+    /// Writes the query's tail `q` on the copy's scale into `out` (one vector per pair, the
+    /// pair repeated for the eight points), and returns the norm of its quantisation error,
+    /// clamping included, widened like [`Int16Tail::err`].
+    fn quantise_query(&self, q: &[f64], out: &mut [wide::i16x16]) -> f64 {
+        let mut e2 = 0.0f64;
+        for (p, o) in out.iter_mut().enumerate() {
+            let mut pair = [0i16; 2];
+            for (i, c) in pair.iter_mut().enumerate() {
+                if let Some(&v) = q.get(2 * p + i) {
+                    let k = quantise(v, self.inv, self.range);
+                    *c = k as i16;
+                    e2 += (self.scale * f64::from(k) - v).powi(2);
+                }
+            }
+            let mut lanes = [0i16; 16];
+            for l in lanes.chunks_exact_mut(2) {
+                l.copy_from_slice(&pair);
+            }
+            *o = wide::i16x16::from(lanes);
+        }
+        e2.sqrt() * (1.0 + 1e-6) + 1e-300
+    }
+}
+
+/// `v / s` (given `inv = 1 / s`) to the nearest integer, clamped to `-range..=range`. Any
+/// integer would do for exactness (the copy's and the query's errors are measured from the
+/// integers chosen); the nearest keeps them small. Rounded by adding a half and truncating:
+/// `f64::round` is a library call on baseline x86-64 (no SSE4.1).
+fn quantise(v: f64, inv: f64, range: i32) -> i32 {
+    let r = f64::from(range);
+    let t = (v * inv).clamp(-r, r);
+    (t + 0.5f64.copysign(t)) as i32
 }
 
 /// [`head_sum`] in AVX with fused multiply-adds.

@@ -39,7 +39,11 @@ fn screen_kernels(x: &Matrix, y: &[u8], k: usize) -> Vec<Knn> {
     };
     let default = Knn::fit(x, y, p).unwrap();
     let mut all = vec![default.clone()];
-    for kernel in [ScreenKernel::Portable, ScreenKernel::Avx2Fma] {
+    for kernel in [
+        ScreenKernel::Portable,
+        ScreenKernel::Avx2Fma,
+        ScreenKernel::Avx2FmaI16,
+    ] {
         let mut knn = default.clone();
         if Some(kernel) != default.screen_kernel() && knn.set_screen_kernel(kernel) {
             all.push(knn);
@@ -370,9 +374,9 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
             }
         }
     }
-    // On a CPU with AVX2 and FMA both kernels ran.
+    // On a CPU with AVX2 and FMA all three kernels ran (the half-precision tail too).
     let expected = if ScreenKernel::Avx2Fma.is_available() {
-        2
+        3
     } else {
         1
     };
@@ -397,4 +401,53 @@ fn the_default_screen_kernel_is_the_fastest_this_cpu_runs() {
     let mut tree = Knn::fit(&x3, &y3, KnnParams::default()).unwrap();
     assert_eq!(tree.screen_kernel(), None);
     assert!(!tree.set_screen_kernel(ScreenKernel::Portable));
+}
+
+/// The 16-bit integer tail where its quantisation step is far larger than the neighbour
+/// distances: coordinates near 1000 (one step is 1000 / 4095, about 0.24, for 31 tail
+/// dimensions) that differ by hundredths. The threshold must carry the quantisation error,
+/// or the screen drops true neighbours. Queries past the copy's range (clamped) and a single
+/// far outlier in the training set (which coarsens the scale) stay exact too.
+#[test]
+fn the_integer_tail_stays_exact_when_its_step_dwarfs_the_distances() {
+    let mut r = rng(31);
+    let (d, n) = (35usize, 300usize);
+    let (mut x, y) = clusters(&mut r, n, d, 3, 0.05);
+    let mut q = walk(&mut r, &x, 60, 0.02, 10);
+    for m in [&mut x, &mut q] {
+        for row in m.data.chunks_exact_mut(d) {
+            for v in &mut row[4..] {
+                *v += 1000.0;
+            }
+        }
+    }
+    let fit = |x: &Matrix| {
+        let mut knn = Knn::fit(
+            x,
+            &y,
+            KnnParams {
+                k: 10,
+                algorithm: KnnAlgorithm::Screen,
+            },
+        )
+        .unwrap();
+        let set = knn.set_screen_kernel(ScreenKernel::Avx2FmaI16);
+        assert_eq!(set, ScreenKernel::Avx2FmaI16.is_available());
+        knn
+    };
+    let knn = fit(&x);
+    check_same(&knn, &q);
+    check_same(&knn, &x);
+    // Queries far past the training range: clamped on the integer scale, still exact.
+    let mut far = q.clone();
+    for v in far.data.iter_mut().skip(5).step_by(7) {
+        *v *= -40.0;
+    }
+    check_same(&knn, &far);
+    // One outlier at 1e6 makes the step about 244: still exact.
+    let mut wide = x.clone();
+    wide.data[d - 1] = 1e6;
+    let knn = fit(&wide);
+    check_same(&knn, &q);
+    check_same(&knn, &wide);
 }
