@@ -18,11 +18,13 @@
 //! `unsafe` call into the `#[target_feature]` loop follows the CPU test
 //! (`Screen::blocks_avx2_fma_checked`). Hand-written intrinsics rather than a
 //! multiversioning crate: the loop is short, and the kernel must be a separate, testable
-//! choice (every kernel runs against the exhaustive search in the tests). The x86-64 default
-//! ([`ScreenKernel::Avx2FmaI16`]) keeps the coordinates past the head as 16-bit integers on
-//! one scale and sums their squared differences exactly with `vpmaddwd`, two dimensions per
-//! instruction: half the bytes of the `f32` copy, which the 8-channel search is waiting on
-//! once the training set is past the core's L2 cache. The first
+//! choice (every kernel runs against the exhaustive search in the tests). The defaults
+//! ([`ScreenKernel::Avx2FmaI16`] on x86-64 with AVX2 and FMA, [`ScreenKernel::PortableI16`]
+//! elsewhere, the Raspberry Pi 4 among them) keep the coordinates past the head as 16-bit
+//! integers on one scale and sum their squared differences exactly (`vpmaddwd`, two
+//! dimensions per instruction; NEON's widening multiply-accumulate on aarch64): half the
+//! bytes of the `f32` copy, which the 8-channel search is waiting on once the training set
+//! is past the core's L2 cache. The first
 //! [`HEAD_DIMS`] dimensions (the PCA's largest) are summed first; with the norm of each point's
 //! remaining coordinates they give a lower bound, and a block whose eight bounds all exceed
 //! the threshold is skipped. Every point that passes the screen gets its exact `f64`
@@ -48,15 +50,17 @@
 //!   |q_tail| |` by the same kind of bound before squaring, and adding it to the head sum
 //!   rounds once (twice without a fused multiply-add), which the widening below covers.
 //!
-//! - with [`ScreenKernel::Avx2FmaI16`], the tail's differences are those of a 16-bit
-//!   integer copy `c = round(x / s)` of the `f32` tail against the query's `round(q / s)`
-//!   (one scale `s` for every tail dimension; [`Int16Tail`]). The integer sums are exact;
+//! - with the integer-tail kernels (`Avx2FmaI16`, `PortableI16`), the tail's differences
+//!   are those of a 16-bit integer copy `c = round(x / s)` of the `f32` tail against the
+//!   query's `round(q / s)` (one scale `s` for every tail dimension; [`Int16Tail`]). The
+//!   integer sums are exact;
 //!   the quantised difference vector `s (c - c_q)` is within `e_x + e_q` of the true one,
 //!   where `e_x` is the largest norm over the points of `s c - x` (measured when the copy is
 //!   made) and `e_q` that of `s c_q - q` (measured per query, clamping included), both in
 //!   `f64` and widened by 1e-6 relative; the two are added to `E`. Converting the exact sum to
-//!   `f32` and scaling it by `s^2` rounds about three times, inside the widening below. The
-//!   head and the tail norms stay in `f32`.
+//!   `f32` and scaling it by `s^2` rounds twice (with a fused multiply-add onto the head's
+//!   sum) or three times (the portable kernel's multiply, then add), inside the widening
+//!   below. The head and the tail norms stay in `f32`.
 //!
 //! `T = (sqrt(L (1 + 1e-9)) + E)^2 (1 + 4 (d + 8) u)` covers all of these with room to spare
 //! (the `f64` exact distance itself is within `d 2^-53` relative of the true one). Queries or
@@ -121,7 +125,7 @@ pub(crate) struct Screen {
 ///
 /// [`crate::Knn`] picks [`ScreenKernel::Avx2FmaI16`] when the CPU running it has AVX2 and FMA
 /// (checked at run time, so one x86-64 binary serves every x86-64 CPU), else
-/// [`ScreenKernel::Portable`]; [`crate::Knn::set_screen_kernel`] overrides the choice (tests
+/// [`ScreenKernel::PortableI16`]; [`crate::Knn::set_screen_kernel`] overrides the choice (tests
 /// run every kernel on one machine that way).
 ///
 /// Measured for [`ScreenKernel::Avx2FmaI16`] against [`ScreenKernel::Avx2Fma`] on this
@@ -133,11 +137,24 @@ pub(crate) struct Screen {
 /// dimensions) 34.9 / 26.2 / 35.9 against 44.0 / 41.9 / 33.0. The half-precision tail (F16C)
 /// was tried first: faster on the 28 256-point model, slower on the pilot's (two
 /// instructions to convert where the integer path saves one).
+///
+/// [`ScreenKernel::PortableI16`] against [`ScreenKernel::Portable`] (criterion, the same
+/// shapes, SSE2 on this machine): 3000 × 14 7.9 against 11.5 µs, 28 000 × 35 83.4 against
+/// 122.1 and 93.1 against 124.1 µs. On aarch64 (`bench/cpu_budget.sh`, qemu's instruction
+/// count per sample of the README's chain): 8 channels 127 287 against 135 260, 3 channels
+/// 64 522 against 64 038 (the 3-channel tail is small, so the query's quantisation costs
+/// about what the tail saves).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ScreenKernel {
     /// 8-lane vectors of the `wide` crate, in the instructions the build targets (SSE2 on
     /// baseline x86-64, NEON on aarch64), no fused multiply-add.
     Portable,
+    /// [`ScreenKernel::Portable`] with the coordinates past the head as 16-bit integers on
+    /// one scale (the same copy as [`ScreenKernel::Avx2FmaI16`]'s), summed exactly in 32-bit
+    /// lanes: `pmaddwd` on x86-64's SSE2; on aarch64 a widening multiply-accumulate
+    /// (`smlal`) per four coordinates. The default where AVX2 and FMA are missing, a
+    /// Raspberry Pi 4 among them.
+    PortableI16,
     /// 256-bit AVX registers with fused multiply-adds (x86-64 only).
     Avx2Fma,
     /// [`ScreenKernel::Avx2Fma`] with the coordinates past the head as 16-bit integers on
@@ -154,13 +171,18 @@ impl ScreenKernel {
         if avx2_fma_available() {
             return ScreenKernel::Avx2FmaI16;
         }
-        ScreenKernel::Portable
+        ScreenKernel::PortableI16
+    }
+
+    /// True when the kernel screens the tail as 16-bit integers ([`Int16Tail`]).
+    fn integer_tail(self) -> bool {
+        matches!(self, ScreenKernel::PortableI16 | ScreenKernel::Avx2FmaI16)
     }
 
     /// True when this CPU can run the kernel.
     pub fn is_available(self) -> bool {
         match self {
-            ScreenKernel::Portable => true,
+            ScreenKernel::Portable | ScreenKernel::PortableI16 => true,
             #[cfg(target_arch = "x86_64")]
             ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => avx2_fma_available(),
             #[cfg(not(target_arch = "x86_64"))]
@@ -236,15 +258,17 @@ impl Screen {
     }
 
     /// Chooses the block loop (the portable one stays when this CPU cannot run `kernel`).
-    /// For [`ScreenKernel::Avx2FmaI16`] the integer tail is made from the `f32` one, which
-    /// is then dropped: that kernel never reads it, and it is the largest part of the screen
-    /// (3.5 MB of 4.4 at 28 256 points in 35 dimensions). Invariant: the kernel is
-    /// `Avx2FmaI16` exactly when `int16` is set, and then `tail` is empty.
+    /// For the integer-tail kernels ([`ScreenKernel::Avx2FmaI16`],
+    /// [`ScreenKernel::PortableI16`]) the integer tail is made from the `f32` one, which is
+    /// then dropped: those kernels never read it, and it is the largest part of the screen
+    /// (3.5 MB of 4.4 at 28 256 points in 35 dimensions). Invariant: the kernel has an
+    /// integer tail exactly when `int16` is set, and then `tail` is empty. (The screen is
+    /// made with the `f32` tail, so only a kernel without one can be chosen after it.)
     fn choose_kernel(&mut self, kernel: ScreenKernel) {
-        if !kernel.is_available() {
+        if !kernel.is_available() || self.int16.is_some() {
             return;
         }
-        if kernel == ScreenKernel::Avx2FmaI16 {
+        if kernel.integer_tail() {
             self.int16 = Some(Box::new(Int16Tail::build(
                 &self.tail,
                 self.n,
@@ -317,15 +341,18 @@ impl Screen {
             ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => {
                 self.blocks_avx2_fma_checked(&args, int16, best, &mut exact)
             }
-            _ => self.blocks_portable(&args, best, &mut exact),
+            _ => self.blocks_portable(&args, int16, best, &mut exact),
         }
         true
     }
 
-    /// The block loop in portable 8-lane vectors ([`wide::f32x8`]).
+    /// The block loop in portable 8-lane vectors ([`wide::f32x8`]); with `int16`
+    /// ([`ScreenKernel::PortableI16`]) the tail comes from the integer copy, as in
+    /// [`Screen::blocks_avx2_fma`].
     fn blocks_portable(
         &self,
         a: &BlockArgs<'_>,
+        int16: Option<&Int16Tail>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
@@ -349,7 +376,14 @@ impl Screen {
                 if (acc + g * g).simd_gt(t).all() {
                     continue;
                 }
-                acc = lanes(acc, &self.tail[b * tail_dims..(b + 1) * tail_dims], qtail);
+                acc = match int16 {
+                    Some(t16) => {
+                        let p = t16.pairs;
+                        let sum = pair_sums_portable(&t16.tail[b * p..(b + 1) * p], a.qi);
+                        acc + sum.round_float() * f32x8::splat(t16.s2)
+                    }
+                    None => lanes(acc, &self.tail[b * tail_dims..(b + 1) * tail_dims], qtail),
+                };
             }
             let mask = acc.simd_le(t).to_bitmask();
             if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
@@ -405,7 +439,7 @@ impl Screen {
             // other precondition: every memory access in it is a bounds-checked slice access.
             unsafe { self.blocks_avx2_fma(a, int16, best, exact) }
         } else {
-            self.blocks_portable(a, best, exact)
+            self.blocks_portable(a, int16, best, exact)
         }
     }
 
@@ -483,8 +517,7 @@ impl Screen {
 struct BlockArgs<'a> {
     /// The query, each coordinate splatted over the lanes.
     q: &'a [f32x8],
-    /// The query's tail on the integer copy's scale (used by [`ScreenKernel::Avx2FmaI16`]).
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    /// The query's tail on the integer copy's scale (used by the integer-tail kernels).
     qi: &'a [wide::i16x16],
     /// Norm of the query's coordinates past the head.
     q_tail: f32,
@@ -570,8 +603,53 @@ fn pair_sums(
     _mm256_add_epi32(a, b)
 }
 
+/// [`pair_sums`] in the build's own instructions: per point of the block, the exact sum over
+/// the tail of squared integer differences (the same bound on the sums: no overflow).
+///
+/// On aarch64 the `wide` crate's `i16x16::dot` is two multiplies and a pairwise add per
+/// eight lanes; summing the squares with the widening multiply-accumulate `smlal` instead
+/// takes one instruction per four lanes and one pairwise add per block, not per pair.
+#[cfg(target_arch = "aarch64")]
+#[allow(unsafe_code)]
+#[inline(always)]
+fn pair_sums_portable(block: &[wide::i16x16], q: &[wide::i16x16]) -> wide::i32x8 {
+    use core::arch::aarch64::*;
+    let block: &[[int16x8_t; 2]] = bytemuck::cast_slice(block);
+    let q: &[[int16x8_t; 2]] = bytemuck::cast_slice(q);
+    // SAFETY: NEON is part of the aarch64 baseline (every aarch64 target Rust builds for
+    // enables it, and `wide` itself compiles its aarch64 paths to it); the intrinsics only
+    // read and write registers.
+    unsafe {
+        let mut acc = [vdupq_n_s32(0); 4];
+        for (x, y) in block.iter().zip(q) {
+            for h in 0..2 {
+                let d = vsubq_s16(x[h], y[h]);
+                acc[2 * h] = vmlal_s16(acc[2 * h], vget_low_s16(d), vget_low_s16(d));
+                acc[2 * h + 1] = vmlal_high_s16(acc[2 * h + 1], d, d);
+            }
+        }
+        // Lanes 2l and 2l + 1 of the sixteen hold point l's even and odd dimensions.
+        let lo = vpaddq_s32(acc[0], acc[1]);
+        let hi = vpaddq_s32(acc[2], acc[3]);
+        bytemuck::cast([lo, hi])
+    }
+}
+
+/// [`pair_sums`] in the build's own instructions (`pmaddwd` on x86-64's SSE2): per point of
+/// the block, the exact sum over the tail of squared integer differences.
+#[cfg(not(target_arch = "aarch64"))]
+#[inline(always)]
+fn pair_sums_portable(block: &[wide::i16x16], q: &[wide::i16x16]) -> wide::i32x8 {
+    let mut acc = wide::i32x8::ZERO;
+    for (x, y) in block.iter().zip(q) {
+        let d = *x - *y;
+        acc += d.dot(d);
+    }
+    acc
+}
+
 /// The screen's tail coordinates as 16-bit integers on one scale, for
-/// [`ScreenKernel::Avx2FmaI16`]: half the bytes of the `f32` tail (what the 8-channel search
+/// [`ScreenKernel::Avx2FmaI16`] and [`ScreenKernel::PortableI16`]: half the bytes of the `f32` tail (what the 8-channel search
 /// waits on), and a sum of two squared differences per instruction.
 ///
 /// Block `b`, pair `p` of tail dimensions (`2p`, `2p + 1`; a last odd dimension pairs with
@@ -579,8 +657,6 @@ fn pair_sums(
 /// and `2l + 1`, so that `vpmaddwd` of the differences with themselves gives each point's
 /// sum of the two squares.
 #[derive(Debug, Clone)]
-// The kernel that reads it is x86-64 only.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Int16Tail {
     tail: Vec<wide::i16x16>,
     pairs: usize,

@@ -41,6 +41,7 @@ fn screen_kernels(x: &Matrix, y: &[u8], k: usize) -> Vec<Knn> {
     let mut all = vec![default.clone()];
     for kernel in [
         ScreenKernel::Portable,
+        ScreenKernel::PortableI16,
         ScreenKernel::Avx2Fma,
         ScreenKernel::Avx2FmaI16,
     ] {
@@ -326,7 +327,7 @@ fn fit_rejects_bad_input() {
     );
 }
 
-/// Both screen kernels against the exhaustive search where their lanes and head split
+/// Every screen kernel against the exhaustive search where their lanes and head split
 /// matter: training sizes around multiples of 8 (padding lanes in the last block), 1 to 3
 /// dimensions (a head shorter than four, no tail), exactly 4 (no tail), 5 and 35 (a tail
 /// of 1 and of 31, not a multiple of the AVX2 kernel's four accumulators), on a half-unit
@@ -374,11 +375,11 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
             }
         }
     }
-    // On a CPU with AVX2 and FMA all three kernels ran (the half-precision tail too).
+    // Both portable kernels ran everywhere, and on a CPU with AVX2 and FMA both AVX2 ones.
     let expected = if ScreenKernel::Avx2Fma.is_available() {
-        3
+        4
     } else {
-        1
+        2
     };
     assert_eq!(kernels_seen.len(), expected, "{kernels_seen:?}");
 }
@@ -421,7 +422,7 @@ fn the_integer_tail_stays_exact_when_its_step_dwarfs_the_distances() {
             }
         }
     }
-    let fit = |x: &Matrix| {
+    let fit = |x: &Matrix, kernel: ScreenKernel| {
         let mut knn = Knn::fit(
             x,
             &y,
@@ -431,23 +432,25 @@ fn the_integer_tail_stays_exact_when_its_step_dwarfs_the_distances() {
             },
         )
         .unwrap();
-        let set = knn.set_screen_kernel(ScreenKernel::Avx2FmaI16);
-        assert_eq!(set, ScreenKernel::Avx2FmaI16.is_available());
+        let set = knn.set_screen_kernel(kernel);
+        assert_eq!(set, kernel.is_available());
         knn
     };
-    let knn = fit(&x);
-    check_same(&knn, &q);
-    check_same(&knn, &x);
-    // Queries far past the training range: clamped on the integer scale, still exact.
     let mut far = q.clone();
     for v in far.data.iter_mut().skip(5).step_by(7) {
         *v *= -40.0;
     }
-    check_same(&knn, &far);
-    // One outlier at 1e6 makes the step about 244: still exact.
     let mut wide = x.clone();
     wide.data[d - 1] = 1e6;
-    let knn = fit(&wide);
-    check_same(&knn, &q);
-    check_same(&knn, &wide);
+    for kernel in [ScreenKernel::PortableI16, ScreenKernel::Avx2FmaI16] {
+        let knn = fit(&x, kernel);
+        check_same(&knn, &q);
+        check_same(&knn, &x);
+        // Queries far past the training range: clamped on the integer scale, still exact.
+        check_same(&knn, &far);
+        // One outlier at 1e6 makes the step about 244: still exact.
+        let knn = fit(&wide, kernel);
+        check_same(&knn, &q);
+        check_same(&knn, &wide);
+    }
 }
