@@ -108,8 +108,8 @@ pub(crate) struct Screen {
     tail: Vec<f32x8>,
     /// Per block, the norm of each point's coordinates past `head_dims`.
     tail_norm: Vec<f32x8>,
-    /// `tail` as 16-bit integers, set exactly when the kernel is
-    /// [`ScreenKernel::Avx2FmaI16`] (`tail` is then empty: `Screen::choose_kernel`).
+    /// The tail as 16-bit integers, set exactly when the kernel has an integer tail
+    /// (`tail` is then empty: [`Screen::build_for`]).
     int16: Option<Box<Int16Tail>>,
     /// Points in the data set (the last block is padded with far-away points).
     n: usize,
@@ -208,10 +208,24 @@ impl Screen {
     }
 
     /// [`Screen::build`] for `kernel` (the portable one when this CPU cannot run it).
+    ///
+    /// An integer-tail kernel ([`ScreenKernel::Avx2FmaI16`], [`ScreenKernel::PortableI16`])
+    /// gets the 16-bit copy of the tail and no `f32` one: it never reads it, and it is the
+    /// largest part of the screen (3.5 MB of 4.4 at 28 256 points in 35 dimensions). The
+    /// integer copy is quantised from the `f32`-rounded coordinates (as if from the `f32`
+    /// copy, which is never made: holding it while the copy was built raised the peak
+    /// memory of loading a model). Invariant: the kernel has an integer tail exactly when
+    /// `int16` is set, and then `tail` is empty.
     pub(crate) fn build_for(data: &[f64], dims: usize, kernel: ScreenKernel) -> Option<Self> {
         if dims == 0 || !data.iter().all(|v| screenable(*v)) {
             return None;
         }
+        let kernel = if kernel.is_available() {
+            kernel
+        } else {
+            ScreenKernel::Portable
+        };
+        let integer_tail = kernel.integer_tail();
         let n = data.len() / dims;
         let head_dims = HEAD_DIMS.min(dims);
         let tail_dims = dims - head_dims;
@@ -219,7 +233,8 @@ impl Screen {
         // Padding lanes sit at f32::MAX: their distance is +inf (or huge), and their index
         // is past `n`, which the search ignores.
         let mut head = vec![[f32::MAX; LANES]; blocks * head_dims];
-        let mut tail = vec![[f32::MAX; LANES]; blocks * tail_dims];
+        let f32_tail = if integer_tail { 0 } else { blocks * tail_dims };
+        let mut tail = vec![[f32::MAX; LANES]; f32_tail];
         let mut tail_norm = vec![[f32::MAX; LANES]; blocks];
         let (mut max_norm, mut max_tail_norm) = (0.0f64, 0.0f64);
         for (p, row) in data.chunks_exact(dims).enumerate() {
@@ -227,56 +242,41 @@ impl Screen {
             for (j, &v) in row[..head_dims].iter().enumerate() {
                 head[b * head_dims + j][l] = v as f32;
             }
-            for (j, &v) in row[head_dims..].iter().enumerate() {
-                tail[b * tail_dims + j][l] = v as f32;
+            if !integer_tail {
+                for (j, &v) in row[head_dims..].iter().enumerate() {
+                    tail[b * tail_dims + j][l] = v as f32;
+                }
             }
             let tn = norm(&row[head_dims..]);
             tail_norm[b][l] = tn as f32;
             max_norm = max_norm.max(norm(row));
             max_tail_norm = max_tail_norm.max(tn);
         }
+        let int16 = integer_tail.then(|| {
+            Box::new(Int16Tail::build(
+                |p, j| data[p * dims + head_dims + j] as f32,
+                n,
+                tail_dims,
+            ))
+        });
         let vecs = |v: Vec<[f32; LANES]>| v.into_iter().map(f32x8::from).collect();
-        let mut screen = Self {
+        Some(Self {
             dims,
             head_dims,
             head: vecs(head),
             tail: vecs(tail),
             tail_norm: vecs(tail_norm),
-            int16: None,
+            int16,
             n,
             max_norm,
             max_tail_norm,
-            kernel: ScreenKernel::Portable,
-        };
-        screen.choose_kernel(kernel);
-        Some(screen)
+            kernel,
+        })
     }
 
     /// The block loop in use.
     pub(crate) fn kernel(&self) -> ScreenKernel {
         self.kernel
-    }
-
-    /// Chooses the block loop (the portable one stays when this CPU cannot run `kernel`).
-    /// For the integer-tail kernels ([`ScreenKernel::Avx2FmaI16`],
-    /// [`ScreenKernel::PortableI16`]) the integer tail is made from the `f32` one, which is
-    /// then dropped: those kernels never read it, and it is the largest part of the screen
-    /// (3.5 MB of 4.4 at 28 256 points in 35 dimensions). Invariant: the kernel has an
-    /// integer tail exactly when `int16` is set, and then `tail` is empty. (The screen is
-    /// made with the `f32` tail, so only a kernel without one can be chosen after it.)
-    fn choose_kernel(&mut self, kernel: ScreenKernel) {
-        if !kernel.is_available() || self.int16.is_some() {
-            return;
-        }
-        if kernel.integer_tail() {
-            self.int16 = Some(Box::new(Int16Tail::build(
-                &self.tail,
-                self.n,
-                self.dims - self.head_dims,
-            )));
-            self.tail = Vec::new();
-        }
-        self.kernel = kernel;
     }
 
     pub(crate) fn scratch(&self) -> ScreenScratch {
@@ -290,6 +290,10 @@ impl Screen {
     #[cfg(test)]
     pub(crate) fn bytes(&self) -> usize {
         (self.head.len() + self.tail.len() + self.tail_norm.len()) * std::mem::size_of::<f32x8>()
+            + self
+                .int16
+                .as_ref()
+                .map_or(0, |t| t.tail.len() * std::mem::size_of::<wide::i16x16>())
     }
 
     /// Offers every training point that can be among the k nearest of `q` to `best` (the
@@ -673,30 +677,25 @@ struct Int16Tail {
 }
 
 impl Int16Tail {
-    /// The copy of `tail` (the screen's `f32` tail of `n` points, `tail_dims` wide). Made from
-    /// the `f32` copy, so its error is counted from there: `E` already covers rounding to
-    /// `f32`.
+    /// The copy of a tail of `n` points, `tail_dims` wide, whose coordinate `j` of point `p`
+    /// is `x(p, j)` (the coordinate rounded to `f32`). Counted from the `f32` values, so its
+    /// error is counted from there: `E` already covers rounding to `f32`.
     ///
     /// The range `R` keeps every sum exact in `i32`: a difference is at most `2R` (which
     /// `i16` holds for `R <= 16383`), so a point's sum is at most `2 pairs (2R)^2`, below
     /// `2^31` for `R <= sqrt((2^31 - 1) / (8 pairs))` (4095 for the 16 pairs of an
     /// 8-channel model's 31 tail dimensions).
-    fn build(tail: &[f32x8], n: usize, tail_dims: usize) -> Self {
+    fn build(x: impl Fn(usize, usize) -> f32, n: usize, tail_dims: usize) -> Self {
         let pairs = tail_dims.div_ceil(2);
-        let blocks = tail.len().checked_div(tail_dims).unwrap_or(0);
+        let blocks = n.div_ceil(LANES);
         let limit = ((i32::MAX as f64) / (8.0 * pairs.max(1) as f64))
             .sqrt()
             .floor();
         let range = limit.min(16383.0) as i32;
-        let lanes = |i: usize| tail[i].to_array();
         let mut max = 0.0f64;
-        for b in 0..blocks {
+        for p in 0..n {
             for j in 0..tail_dims {
-                for (l, &x) in lanes(b * tail_dims + j).iter().enumerate() {
-                    if b * LANES + l < n {
-                        max = max.max(f64::from(x).abs());
-                    }
-                }
+                max = max.max(f64::from(x(p, j)).abs());
             }
         }
         let scale = if max > 0.0 {
@@ -705,23 +704,21 @@ impl Int16Tail {
             1.0
         };
         let inv = 1.0 / scale;
+        // Padding lanes (past `n`) stay 0: their exact distance is never asked for, and
+        // their head sums are infinite anyway.
         let mut words = vec![[0i16; 16]; blocks * pairs];
-        let mut e2 = vec![0.0f64; blocks * LANES];
-        for b in 0..blocks {
+        let mut err = 0.0f64;
+        for p in 0..n {
+            let (b, l) = (p / LANES, p % LANES);
+            let mut e2 = 0.0f64;
             for j in 0..tail_dims {
-                for (l, &x) in lanes(b * tail_dims + j).iter().enumerate() {
-                    // Padding lanes (past `n`) stay 0: their exact distance is never asked
-                    // for, and their head sums are infinite anyway.
-                    if b * LANES + l >= n {
-                        continue;
-                    }
-                    let c = quantise(f64::from(x), inv, range);
-                    words[b * pairs + j / 2][2 * l + j % 2] = c as i16;
-                    e2[b * LANES + l] += (scale * f64::from(c) - f64::from(x)).powi(2);
-                }
+                let v = f64::from(x(p, j));
+                let c = quantise(v, inv, range);
+                words[b * pairs + j / 2][2 * l + j % 2] = c as i16;
+                e2 += (scale * f64::from(c) - v).powi(2);
             }
+            err = err.max(e2.sqrt());
         }
-        let err = e2.iter().fold(0.0f64, |m, &e| m.max(e.sqrt()));
         Self {
             tail: words.into_iter().map(wide::i16x16::from).collect(),
             pairs,
