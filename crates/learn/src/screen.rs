@@ -232,10 +232,16 @@ impl Screen {
         let blocks = n.div_ceil(LANES);
         // Padding lanes sit at f32::MAX: their distance is +inf (or huge), and their index
         // is past `n`, which the search ignores.
-        let mut head = vec![[f32::MAX; LANES]; blocks * head_dims];
+        // Filled in place as arrays of lanes (`f32x8` is plain data of the same layout): no
+        // second buffer per part.
+        let splat = f32x8::splat(f32::MAX);
+        let mut head_v = vec![splat; blocks * head_dims];
         let f32_tail = if integer_tail { 0 } else { blocks * tail_dims };
-        let mut tail = vec![[f32::MAX; LANES]; f32_tail];
-        let mut tail_norm = vec![[f32::MAX; LANES]; blocks];
+        let mut tail_v = vec![splat; f32_tail];
+        let mut tail_norm_v = vec![splat; blocks];
+        let head: &mut [[f32; LANES]] = bytemuck::cast_slice_mut(&mut head_v);
+        let tail: &mut [[f32; LANES]] = bytemuck::cast_slice_mut(&mut tail_v);
+        let tail_norm: &mut [[f32; LANES]] = bytemuck::cast_slice_mut(&mut tail_norm_v);
         let (mut max_norm, mut max_tail_norm) = (0.0f64, 0.0f64);
         for (p, row) in data.chunks_exact(dims).enumerate() {
             let (b, l) = (p / LANES, p % LANES);
@@ -259,13 +265,12 @@ impl Screen {
                 tail_dims,
             ))
         });
-        let vecs = |v: Vec<[f32; LANES]>| v.into_iter().map(f32x8::from).collect();
         Some(Self {
             dims,
             head_dims,
-            head: vecs(head),
-            tail: vecs(tail),
-            tail_norm: vecs(tail_norm),
+            head: head_v,
+            tail: tail_v,
+            tail_norm: tail_norm_v,
             int16,
             n,
             max_norm,
@@ -706,7 +711,8 @@ impl Int16Tail {
         let inv = 1.0 / scale;
         // Padding lanes (past `n`) stay 0: their exact distance is never asked for, and
         // their head sums are infinite anyway.
-        let mut words = vec![[0i16; 16]; blocks * pairs];
+        let mut tail = vec![wide::i16x16::ZERO; blocks * pairs];
+        let words: &mut [[i16; 16]] = bytemuck::cast_slice_mut(&mut tail);
         let mut err = 0.0f64;
         for p in 0..n {
             let (b, l) = (p / LANES, p % LANES);
@@ -720,7 +726,7 @@ impl Int16Tail {
             err = err.max(e2.sqrt());
         }
         Self {
-            tail: words.into_iter().map(wide::i16x16::from).collect(),
+            tail,
             pairs,
             scale,
             inv,
