@@ -179,6 +179,22 @@ pub fn chain_engine(
     Engine::new(relaxed(ecfg), ctl, wrap(gr), wrap(fe)).expect("engine set-up")
 }
 
+/// An engine with a [`MockModel`] of `channels` channels and a `window`-sample window as both
+/// models, under the controller settings `ctl`. Disabled, as every engine starts.
+///
+/// # Panics
+/// When the controller settings are invalid (test set-up).
+pub fn mock_engine(
+    ctl: wristemg_control::ControllerConfig,
+    ecfg: EngineConfig,
+    channels: usize,
+    window: usize,
+) -> Engine {
+    let ctl = wristemg_control::Controller::new(ctl).expect("controller settings");
+    let mock = || Some(Box::new(MockModel::new(channels, window)) as Box<dyn SampleModel>);
+    Engine::new(ecfg, ctl, mock(), mock()).expect("two mock models of one shape")
+}
+
 /// `cfg` with the compute deadline and the hang grace at 2 s: for tests of everything but
 /// the deadline, which must not fail because a loaded test machine preempted the engine
 /// thread for longer than the real-time default (20 ms).

@@ -8,20 +8,18 @@ mod counting;
 
 use counting::allocs;
 use std::sync::atomic::AtomicBool;
-use wristemg_control::{Controller, ControllerConfig};
+use wristemg_control::ControllerConfig;
 use wristemg_stream::source::ReplaySource;
-use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
+use wristemg_stream::testing::{CollectSink, mock_engine, synthetic};
 use wristemg_stream::{Engine, EngineConfig, RunOptions, run_threads};
 
 fn engine(channels: usize) -> Engine {
-    let ctl = Controller::new(ControllerConfig::default()).unwrap();
-    let mut e = Engine::new(
+    let mut e = mock_engine(
+        ControllerConfig::default(),
         wristemg_stream::testing::relaxed(EngineConfig::default()),
-        ctl,
-        Some(Box::new(MockModel::new(channels, 40))),
-        Some(Box::new(MockModel::new(channels, 40))),
-    )
-    .unwrap();
+        channels,
+        40,
+    );
     e.enable().unwrap();
     e
 }

@@ -9,20 +9,13 @@ use wristemg_control::{Controller, ControllerConfig, FaultReason, State};
 use wristemg_stream::frame::{MAX_FRAME_LEN, SampleEncoding, encode_end, encode_frame};
 use wristemg_stream::safety::ManualClock;
 use wristemg_stream::source::{FnSource, ReaderSource, ReplaySource, StreamFormat, UdpSource};
-use wristemg_stream::testing::{CollectSink, MockModel, relaxed, synthetic};
+use wristemg_stream::testing::{CollectSink, MockModel, mock_engine, relaxed, synthetic};
 use wristemg_stream::{
     Engine, EngineConfig, Event, OutputRecord, RunOptions, Sample, StopReason, run_threads,
 };
 
 fn engine_with(cfg: ControllerConfig, ecfg: EngineConfig) -> Engine {
-    let ctl = Controller::new(cfg).unwrap();
-    Engine::new(
-        relaxed(ecfg),
-        ctl,
-        Some(Box::new(MockModel::new(3, 20))),
-        Some(Box::new(MockModel::new(3, 20))),
-    )
-    .unwrap()
+    mock_engine(cfg, relaxed(ecfg), 3, 20)
 }
 
 fn engine() -> Engine {

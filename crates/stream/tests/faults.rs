@@ -11,7 +11,7 @@ use wristemg_control::{Controller, ControllerConfig, FaultReason, State};
 use wristemg_stream::safety::{ManualClock, SafetyConfig, TimeLimits};
 use wristemg_stream::sink::RecordSink;
 use wristemg_stream::source::{FnSource, ReplaySource};
-use wristemg_stream::testing::{CollectSink, MockModel, synthetic};
+use wristemg_stream::testing::{CollectSink, MockModel, mock_engine, synthetic};
 use wristemg_stream::{
     Engine, EngineConfig, Event, ModelOutput, OutputRecord, RunOptions, Sample, SampleModel,
     StopReason, StreamError, run_threads,
@@ -514,7 +514,6 @@ fn paced(n: usize) -> FnSource {
 #[test]
 fn a_failing_or_blocking_sink_ends_the_run_with_zero_torque() {
     for block in [false, true] {
-        let ctl = Controller::new(ControllerConfig::default()).unwrap();
         let ecfg = EngineConfig {
             safety: SafetyConfig {
                 sink_timeout: Duration::from_millis(200),
@@ -522,13 +521,7 @@ fn a_failing_or_blocking_sink_ends_the_run_with_zero_torque() {
             },
             ..EngineConfig::default()
         };
-        let mut e = Engine::new(
-            ecfg,
-            ctl,
-            Some(Box::new(MockModel::new(3, 20))),
-            Some(Box::new(MockModel::new(3, 20))),
-        )
-        .unwrap();
+        let mut e = mock_engine(ControllerConfig::default(), ecfg, 3, 20);
         e.enable().unwrap();
         let watch = CollectSink::default();
         let recs = watch.records.clone();
@@ -571,17 +564,15 @@ fn bursts_and_long_runs_stay_healthy_and_allocation_free_of_faults() {
     let mut sync = build(EngineConfig::default(), clock);
     sync.enable().unwrap();
     let expect: Vec<OutputRecord> = v.iter().map(|s| sync.process_sample(s)).collect();
-    let ctl = Controller::new(ControllerConfig::default()).unwrap();
-    let mut e = Engine::new(
+    let mut e = mock_engine(
+        ControllerConfig::default(),
         wristemg_stream::testing::relaxed(EngineConfig {
             lossless: true,
             ..EngineConfig::default()
         }),
-        ctl,
-        Some(Box::new(MockModel::new(3, 20))),
-        Some(Box::new(MockModel::new(3, 20))),
-    )
-    .unwrap();
+        3,
+        20,
+    );
     e.enable().unwrap();
     let sink = CollectSink {
         delay: Some(Duration::from_micros(20)),

@@ -12,11 +12,11 @@ use std::io::BufWriter;
 use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use wristemg_control::{Controller, ControllerConfig};
+use wristemg_control::ControllerConfig;
 use wristemg_stream::sink::JsonLinesSink;
 use wristemg_stream::source::FnSource;
-use wristemg_stream::testing::{MockModel, synthetic};
-use wristemg_stream::{Engine, EngineConfig, RunOptions, run_threads};
+use wristemg_stream::testing::{mock_engine, synthetic};
+use wristemg_stream::{EngineConfig, RunOptions, run_threads};
 
 #[global_allocator]
 static ALLOC: wristemg_core::alloc::ReportingAlloc =
@@ -30,14 +30,7 @@ const FAIL_AT: usize = 1500;
 
 /// The child: a run with two buffered JSON-lines file sinks whose source fails to allocate.
 fn child(dir: &std::path::Path) -> ! {
-    let ctl = Controller::new(ControllerConfig::default()).unwrap();
-    let engine = Engine::new(
-        EngineConfig::default(),
-        ctl,
-        Some(Box::new(MockModel::new(3, 20))),
-        Some(Box::new(MockModel::new(3, 20))),
-    )
-    .unwrap();
+    let engine = mock_engine(ControllerConfig::default(), EngineConfig::default(), 3, 20);
     let samples = synthetic(4000, 3, 200.0, 100);
     let mut i = 0;
     let source = FnSource::new(
