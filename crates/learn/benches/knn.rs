@@ -91,12 +91,7 @@ fn bench_searches(c: &mut Criterion) {
     for (n, d) in [(3000usize, 14usize), (28_000, 35)] {
         let (x, y) = clusters(&mut r, n, d, 6, 1.0);
         let (q, _) = clusters(&mut r, 1500, d, 6, 1.2);
-        for kernel in [
-            ScreenKernel::Portable,
-            ScreenKernel::PortableI16,
-            ScreenKernel::Avx2Fma,
-            ScreenKernel::Avx2FmaI16,
-        ] {
+        for kernel in ScreenKernel::ALL {
             let mut knn = Knn::fit(&x, &y, params(KnnAlgorithm::Screen)).unwrap();
             if !knn.set_screen_kernel(kernel) {
                 continue;

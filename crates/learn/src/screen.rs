@@ -165,6 +165,14 @@ pub enum ScreenKernel {
 }
 
 impl ScreenKernel {
+    /// Every kernel, whether or not this CPU runs it ([`ScreenKernel::is_available`]).
+    pub const ALL: [ScreenKernel; 4] = [
+        ScreenKernel::Portable,
+        ScreenKernel::PortableI16,
+        ScreenKernel::Avx2Fma,
+        ScreenKernel::Avx2FmaI16,
+    ];
+
     /// The fastest kernel this CPU runs.
     pub fn best_available() -> Self {
         #[cfg(target_arch = "x86_64")]
@@ -658,8 +666,9 @@ fn pair_sums_portable(block: &[wide::i16x16], q: &[wide::i16x16]) -> wide::i32x8
 }
 
 /// The screen's tail coordinates as 16-bit integers on one scale, for
-/// [`ScreenKernel::Avx2FmaI16`] and [`ScreenKernel::PortableI16`]: half the bytes of the `f32` tail (what the 8-channel search
-/// waits on), and a sum of two squared differences per instruction.
+/// [`ScreenKernel::Avx2FmaI16`] and [`ScreenKernel::PortableI16`]: half the bytes of the
+/// `f32` tail (what the 8-channel search waits on), and a sum of two squared differences
+/// per instruction.
 ///
 /// Block `b`, pair `p` of tail dimensions (`2p`, `2p + 1`; a last odd dimension pairs with
 /// zeros) is one vector of sixteen values at `b * pairs + p`: point `l`'s two at lanes `2l`

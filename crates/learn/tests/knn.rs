@@ -39,12 +39,7 @@ fn screen_kernels(x: &Matrix, y: &[u8], k: usize) -> Vec<Knn> {
     };
     let default = Knn::fit(x, y, p).unwrap();
     let mut all = vec![default.clone()];
-    for kernel in [
-        ScreenKernel::Portable,
-        ScreenKernel::PortableI16,
-        ScreenKernel::Avx2Fma,
-        ScreenKernel::Avx2FmaI16,
-    ] {
+    for kernel in ScreenKernel::ALL {
         let mut knn = default.clone();
         if Some(kernel) != default.screen_kernel() && knn.set_screen_kernel(kernel) {
             all.push(knn);
