@@ -346,12 +346,19 @@ impl RegressionTree {
     }
 }
 
-/// One presorted entry: the feature value, the target and the sample index, kept together
-/// so that the split scan reads memory sequentially.
+/// One presorted entry: the target, the rank of the feature value and the sample index, kept
+/// together so that the split scan reads memory sequentially.
+///
+/// The value itself is not carried: the scan only asks whether two neighbours in a sorted
+/// list are equal, which their dense ranks answer (equal values under `==` share a rank, so
+/// -0.0 and 0.0 do), and the partition knows each side by position. The value is looked up
+/// by rank only when a candidate becomes the best split. 16 bytes instead of 24 (a value, a
+/// target and an index padded): a third less memory moved by the partition and the scan,
+/// which are the tree fit (docs/PERFORMANCE.md, tenth round).
 #[derive(Clone, Copy)]
 struct Entry {
-    x: f64,
     y: f64,
+    rank: u32,
     idx: u32,
 }
 
@@ -368,6 +375,10 @@ struct Builder {
     /// `sorted[b][j * n .. (j + 1) * n]`: within each node's range (in the buffer the node
     /// lives in), the node's samples ordered by feature `j` (ties by sample index).
     sorted: [Vec<Entry>; 2],
+    /// `values[j * n + r]`: the first value, in the list's order, of rank `r` of feature `j`
+    /// (the ranks of a feature are `0..` its distinct values; the rest of its `n` slots are
+    /// unused).
+    values: Vec<f64>,
     goes_left: Vec<bool>,
     /// `recip[m] = 1 / m` for `m` in `1..=n` (`recip[0]` unused), for the split scan's
     /// bound.
@@ -382,10 +393,16 @@ fn total_order_key(x: f64) -> u64 {
     if b >> 63 == 1 { !b } else { b | 1 << 63 }
 }
 
+/// The value of a [`total_order_key`].
+fn from_total_order_key(k: u64) -> f64 {
+    f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
+}
+
 impl Builder {
     fn new(x: &Matrix, y: &[f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
         let mut sorted = Vec::with_capacity(n * d);
+        let mut values = vec![0.0; n * d];
         // Each column ordered by (value in `total_cmp`'s order, sample index): a stable
         // radix sort of the keys, which start in index order, gives exactly that order
         // (`fit` checks `n < u32::MAX`). It replaced an unstable sort of packed
@@ -395,14 +412,28 @@ impl Builder {
             keys.clear();
             keys.extend((0..n).map(|i| (total_order_key(x.data[i * d + j]), i as u32)));
             radsort::sort_by_key(&mut keys, |k| k.0);
-            sorted.extend(keys.iter().map(|&(_, i)| {
-                let i = i as usize;
-                Entry {
-                    x: x.data[i * d + j],
-                    y: y[i],
-                    idx: i as u32,
+            // Dense ranks: a new rank wherever the sorted value changes under `==` (which
+            // is where the scan may place a threshold). Ranks stay below `n < u32::MAX`.
+            let vals = &mut values[j * n..(j + 1) * n];
+            let mut rank = 0u32;
+            let mut prev = f64::NAN;
+            // The value from its key, read in order, not from the matrix at a random row
+            // (that load's latency was most of this loop).
+            for (k, &(key, i)) in keys.iter().enumerate() {
+                let v = from_total_order_key(key);
+                if k > 0 && v != prev {
+                    rank += 1;
                 }
-            }));
+                if k == 0 || v != prev {
+                    vals[rank as usize] = v;
+                }
+                prev = v;
+                sorted.push(Entry {
+                    y: y[i as usize],
+                    rank,
+                    idx: i,
+                });
+            }
         }
         let other = sorted.clone();
         Self {
@@ -410,6 +441,7 @@ impl Builder {
             d,
             params,
             sorted: [sorted, other],
+            values,
             goes_left: vec![false; n],
             recip: (0..=n).map(|m| 1.0 / m as f64).collect(),
             nodes: Vec::new(),
@@ -505,7 +537,7 @@ impl Builder {
         let mut best: Option<Split> = None;
         for j in 0..self.d {
             let list = &self.sorted[b][j * self.n + start..j * self.n + end];
-            if list[0].x == list[n_node - 1].x {
+            if list[0].rank == list[n_node - 1].rank {
                 continue; // constant in this node: no threshold
             }
             let mut sl = 0.0;
@@ -516,8 +548,8 @@ impl Builder {
             for pos in leaf - 1..n_node - leaf {
                 let e = list[pos];
                 sl += e.y - mean;
-                let (a, b) = (e.x, list[pos + 1].x);
-                if b <= a {
+                let (ra, rb) = (e.rank, list[pos + 1].rank);
+                if rb == ra {
                     continue;
                 }
                 let nl = pos + 1;
@@ -540,6 +572,14 @@ impl Builder {
                 }
                 let proxy = sl2 / nl as f64 + sr2 / nr as f64;
                 if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
+                    // The two values around the threshold. Within a rank the values are
+                    // equal under `==`, so bit for bit the same except where -0.0 and 0.0
+                    // share a rank; there the first stands for the last, which gives the
+                    // same `t`: `a` is a zero and `b > 0`, so `t` is `b / 2` rounded
+                    // (+0.0 if that underflows, whatever the zero's sign) and below `b`, and
+                    // `t = a` is never taken.
+                    let vals = &self.values[j * self.n..];
+                    let (a, b) = (vals[ra as usize], vals[rb as usize]);
                     let mut t = a / 2.0 + b / 2.0;
                     if t >= b || !t.is_finite() {
                         t = a;
@@ -563,10 +603,13 @@ impl Builder {
         let f = split.feature;
         let [b0, b1] = &mut self.sorted;
         let (src, dst) = if b == 0 { (b0, b1) } else { (b1, b0) };
-        for e in &src[f * n + start..f * n + end] {
-            self.goes_left[e.idx as usize] = e.x <= split.threshold;
-        }
+        // In the split feature's sorted list the first `n_left` entries go left: the
+        // threshold lies in `[a, b)`, between the values at positions `n_left - 1` and
+        // `n_left` (see `best_split`), so `x <= threshold` holds exactly for them.
         let n_left = split.n_left;
+        for (k, e) in src[f * n + start..f * n + end].iter().enumerate() {
+            self.goes_left[e.idx as usize] = k < n_left;
+        }
         for j in 0..lists {
             let from = &src[j * n + start..j * n + end];
             let to = &mut dst[j * n + start..j * n + end];
@@ -583,5 +626,43 @@ impl Builder {
             }
             debug_assert_eq!(l, n_left);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{from_total_order_key, total_order_key};
+
+    #[test]
+    fn a_value_comes_back_from_its_key_bit_for_bit_and_keys_sort_as_total_cmp() {
+        let vals = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -1.5,
+            -f64::MIN_POSITIVE,
+            -5e-324,
+            -0.0,
+            0.0,
+            5e-324,
+            f64::MIN_POSITIVE,
+            1.0,
+            2.5e10,
+            f64::MAX,
+            f64::INFINITY,
+        ];
+        for w in vals.windows(2) {
+            assert!(total_order_key(w[0]) < total_order_key(w[1]), "{w:?}");
+        }
+        for &v in &vals {
+            assert_eq!(
+                from_total_order_key(total_order_key(v)).to_bits(),
+                v.to_bits()
+            );
+        }
+        let nan = f64::from_bits(0x7ff8_0000_0000_0001);
+        assert_eq!(
+            from_total_order_key(total_order_key(nan)).to_bits(),
+            nan.to_bits()
+        );
     }
 }
