@@ -393,6 +393,32 @@ fn total_order_key(x: f64) -> u64 {
     if b >> 63 == 1 { !b } else { b | 1 << 63 }
 }
 
+/// Sorts `(key, index)` pairs, given in index order, by key and then index.
+///
+/// A stable radix sort on the key's upper 32 bits (4 byte passes where the whole key took 8,
+/// `radsort` skipping none of them on PCA scores), then each run of equal upper halves
+/// sorted stably by the whole key: the same order as a stable sort by the whole key.
+/// Runs are short on continuous features (the upper half holds the sign, the exponent and
+/// 20 bits of the mantissa); a feature with many equal values gives runs whose whole keys
+/// are equal, which the check below passes over without sorting.
+fn sort_keys(keys: &mut [(u64, u32)]) {
+    radsort::sort_by_key(keys, |k| (k.0 >> 32) as u32);
+    let mut start = 0;
+    while start < keys.len() {
+        let hi = keys[start].0 >> 32;
+        let mut end = start + 1;
+        let mut sorted = true;
+        while end < keys.len() && keys[end].0 >> 32 == hi {
+            sorted &= keys[end - 1].0 <= keys[end].0;
+            end += 1;
+        }
+        if !sorted {
+            keys[start..end].sort_by_key(|k| k.0);
+        }
+        start = end;
+    }
+}
+
 /// The value of a [`total_order_key`].
 fn from_total_order_key(k: u64) -> f64 {
     f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
@@ -406,12 +432,13 @@ impl Builder {
         // Each column ordered by (value in `total_cmp`'s order, sample index): a stable
         // radix sort of the keys, which start in index order, gives exactly that order
         // (`fit` checks `n < u32::MAX`). It replaced an unstable sort of packed
-        // `key << 32 | index` values (the same order): criterion `tree_fit` (below).
+        // `key << 32 | index` values (the same order): criterion `tree_fit` (below). The
+        // sort itself is in two steps ([`sort_keys`]).
         let mut keys: Vec<(u64, u32)> = Vec::with_capacity(n);
         for j in 0..d {
             keys.clear();
             keys.extend((0..n).map(|i| (total_order_key(x.data[i * d + j]), i as u32)));
-            radsort::sort_by_key(&mut keys, |k| k.0);
+            sort_keys(&mut keys);
             // Dense ranks: a new rank wherever the sorted value changes under `==` (which
             // is where the scan may place a threshold). Ranks stay below `n < u32::MAX`.
             let vals = &mut values[j * n..(j + 1) * n];

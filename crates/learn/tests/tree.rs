@@ -284,17 +284,25 @@ fn direct_cart(x: &Matrix, y: &[f64], p: TreeParams) -> serde_json::Value {
 
 #[test]
 fn fitted_tree_equals_a_direct_cart_node_for_node() {
-    // Continuous features, features with many ties (rounded), and negative zeros beside
-    // positive ones, under several leaf sizes and depths.
+    // Continuous features, features with many ties (rounded), negative zeros beside
+    // positive ones, and values that differ only in their last mantissa bits (the presort
+    // orders them in a second step), under several leaf sizes and depths.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Values {
+        Continuous,
+        Rounded,
+        LastBits,
+    }
     let mut r = rng(29);
-    for (n, d, round, p) in [
-        (400usize, 3usize, false, leaf(10)),
-        (300, 4, true, leaf(5)),
-        (257, 2, true, leaf(1)),
+    for (n, d, mode, p) in [
+        (400usize, 3usize, Values::Continuous, leaf(10)),
+        (300, 4, Values::Rounded, leaf(5)),
+        (257, 2, Values::Rounded, leaf(1)),
+        (350, 3, Values::LastBits, leaf(4)),
         (
             500,
             5,
-            false,
+            Values::Continuous,
             TreeParams {
                 min_samples_leaf: 3,
                 min_samples_split: 20,
@@ -305,11 +313,17 @@ fn fitted_tree_equals_a_direct_cart_node_for_node() {
         let data: Vec<f64> = (0..n * d)
             .map(|k| {
                 let v = normal(&mut r);
-                if round {
+                match mode {
                     // Few distinct values, and -0.0 from rounding small negatives.
-                    (v * 2.0).round() / 2.0 * if k % 3 == 0 { -1.0 } else { 1.0 }
-                } else {
-                    v
+                    Values::Rounded => {
+                        (v * 2.0).round() / 2.0 * if k % 3 == 0 { -1.0 } else { 1.0 }
+                    }
+                    // +-(1 + m 2^-40), m in 0..48: equal upper 32 bits, some values equal.
+                    Values::LastBits => {
+                        let m = ((v.abs() * 20.0) as u64 % 48) as f64;
+                        (1.0 + m * 2f64.powi(-40)).copysign(v)
+                    }
+                    Values::Continuous => v,
                 }
             })
             .collect();
@@ -326,7 +340,7 @@ fn fitted_tree_equals_a_direct_cart_node_for_node() {
         assert_eq!(
             got.to_string(),
             want.to_string(),
-            "n {n} d {d} round {round} params {p:?}"
+            "n {n} d {d} values {mode:?} params {p:?}"
         );
     }
 }
