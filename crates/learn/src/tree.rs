@@ -346,18 +346,18 @@ impl RegressionTree {
     }
 }
 
-/// One presorted entry: the target, the rank of the feature value and the sample index, kept
-/// together so that the split scan reads memory sequentially.
+/// One presorted entry: the rank of the feature value and the sample index.
 ///
 /// The value itself is not carried: the scan only asks whether two neighbours in a sorted
 /// list are equal, which their dense ranks answer (equal values under `==` share a rank, so
 /// -0.0 and 0.0 do), and the partition knows each side by position. The value is looked up
-/// by rank only when a candidate becomes the best split. 16 bytes instead of 24 (a value, a
-/// target and an index padded): a third less memory moved by the partition and the scan,
-/// which are the tree fit (docs/PERFORMANCE.md, tenth round).
+/// by rank only when a candidate becomes the best split. Nor is the target: the scan reads
+/// it from the targets by index, a load whose address is known well ahead of the sum that
+/// waits on it. 8 bytes instead of 24 (a value, a target and an index padded): the fit's
+/// two buffers of `n` entries per feature were most of a force study's peak memory
+/// (docs/PERFORMANCE.md, tenth round).
 #[derive(Clone, Copy)]
 struct Entry {
-    y: f64,
     rank: u32,
     idx: u32,
 }
@@ -368,8 +368,10 @@ struct Entry {
 /// every feature's list); splitting it partitions them stably into the same range of the
 /// other buffer, where its children find them. So no list is copied back after a split,
 /// and every node's lists hold exactly what a single buffer partitioned in place would.
-struct Builder {
+struct Builder<'a> {
     n: usize,
+    /// The targets, by sample index.
+    y: &'a [f64],
     d: usize,
     params: TreeParams,
     /// `sorted[b][j * n .. (j + 1) * n]`: within each node's range (in the buffer the node
@@ -424,8 +426,8 @@ fn from_total_order_key(k: u64) -> f64 {
     f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
 }
 
-impl Builder {
-    fn new(x: &Matrix, y: &[f64], params: TreeParams) -> Self {
+impl<'a> Builder<'a> {
+    fn new(x: &Matrix, y: &'a [f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
         let mut sorted = Vec::with_capacity(n * d);
         let mut values = vec![0.0; n * d];
@@ -455,17 +457,14 @@ impl Builder {
                     vals[rank as usize] = v;
                 }
                 prev = v;
-                sorted.push(Entry {
-                    y: y[i as usize],
-                    rank,
-                    idx: i,
-                });
+                sorted.push(Entry { rank, idx: i });
             }
         }
         let other = sorted.clone();
         Self {
             n,
             d,
+            y,
             params,
             sorted: [sorted, other],
             values,
@@ -518,7 +517,9 @@ impl Builder {
     /// The targets of a node living in buffer `b` (in feature 0's order; `fit` guarantees a
     /// feature exists).
     fn targets(&self, b: usize, start: usize, end: usize) -> impl Iterator<Item = f64> + '_ {
-        self.sorted[b][start..end].iter().map(|e| e.y)
+        self.sorted[b][start..end]
+            .iter()
+            .map(|e| self.y[e.idx as usize])
     }
 
     fn leaf_node(&self, b: usize, start: usize, end: usize) -> TreeNode {
@@ -561,6 +562,7 @@ impl Builder {
         // Centred node total (near zero, but not exactly, after rounding).
         let total: f64 = self.targets(b, start, end).map(|v| v - mean).sum();
         let leaf = p.min_samples_leaf;
+        let y = self.y;
         let mut best: Option<Split> = None;
         for j in 0..self.d {
             let list = &self.sorted[b][j * self.n + start..j * self.n + end];
@@ -570,11 +572,11 @@ impl Builder {
             let mut sl = 0.0;
             // Samples before position `leaf - 1` can never end a valid left child.
             for e in &list[..leaf - 1] {
-                sl += e.y - mean;
+                sl += y[e.idx as usize] - mean;
             }
             for pos in leaf - 1..n_node - leaf {
                 let e = list[pos];
-                sl += e.y - mean;
+                sl += y[e.idx as usize] - mean;
                 let (ra, rb) = (e.rank, list[pos + 1].rank);
                 if rb == ra {
                     continue;
