@@ -2,6 +2,7 @@
 
 use crate::{LearnError, Matrix};
 use serde::{Deserialize, Serialize};
+use wide::f64x4;
 
 /// Regression-tree hyperparameters (scikit-learn's names and meanings).
 ///
@@ -385,6 +386,8 @@ struct Builder<'a> {
     /// `recip[m] = 1 / m` for `m` in `1..=n` (`recip[0]` unused), for the split scan's
     /// bound.
     recip: Vec<f64>,
+    /// The split scan's running sums of one list (`n` slots, reused).
+    prefix: Vec<f64>,
     nodes: Vec<TreeNode>,
 }
 
@@ -470,6 +473,7 @@ impl<'a> Builder<'a> {
             values,
             goes_left: vec![false; n],
             recip: (0..=n).map(|m| 1.0 / m as f64).collect(),
+            prefix: vec![0.0; n],
             nodes: Vec::new(),
         }
     }
@@ -543,7 +547,7 @@ impl<'a> Builder<'a> {
             || n_node < 2 * p.min_samples_leaf)
     }
 
-    fn best_split(&self, b: usize, start: usize, end: usize, depth: usize) -> Option<Split> {
+    fn best_split(&mut self, b: usize, start: usize, end: usize, depth: usize) -> Option<Split> {
         let n_node = end - start;
         let p = &self.params;
         if !self.splittable(n_node, depth) {
@@ -564,65 +568,123 @@ impl<'a> Builder<'a> {
         let leaf = p.min_samples_leaf;
         let y = self.y;
         let mut best: Option<Split> = None;
+        // Candidate positions `leaf - 1 .. n_node - leaf` (both children keep `leaf`).
+        let cands = n_node + 1 - 2 * leaf;
+        // The buffer is taken out of `self` for the scan (and put back below), so that the
+        // candidate test can borrow `self` while it is written.
+        let mut buf = std::mem::take(&mut self.prefix);
+        let prefix = &mut buf[..cands];
+        let recip = &self.recip;
         for j in 0..self.d {
             let list = &self.sorted[b][j * self.n + start..j * self.n + end];
             if list[0].rank == list[n_node - 1].rank {
                 continue; // constant in this node: no threshold
             }
+            // First pass: the running sum of the centred targets at every candidate, added
+            // one by one in the list's order (the sums the scan has always used). This chain
+            // of additions is the scan's floor; the checks of the second pass no longer sit
+            // inside it.
             let mut sl = 0.0;
             // Samples before position `leaf - 1` can never end a valid left child.
             for e in &list[..leaf - 1] {
                 sl += y[e.idx as usize] - mean;
             }
-            for pos in leaf - 1..n_node - leaf {
-                let e = list[pos];
+            for (p, e) in prefix.iter_mut().zip(&list[leaf - 1..n_node - leaf]) {
                 sl += y[e.idx as usize] - mean;
-                let (ra, rb) = (e.rank, list[pos + 1].rank);
-                if rb == ra {
-                    continue;
-                }
-                let nl = pos + 1;
-                let nr = n_node - nl;
-                let sr = total - sl;
-                let (sl2, sr2) = (sl * sl, sr * sr);
-                // A candidate that cannot beat the best so far is dropped without the two
-                // divisions: with the stored reciprocals the sum is within a few units in the
-                // last place of the divided one (both terms are non-negative), far inside
-                // the relative margin of 1e-12; the absolute 1e-300 covers results too small
-                // for a relative bound (subnormal). So `approx * (1 + 1e-12) + 1e-300 < best`
-                // proves `proxy < best`, and every candidate that could win (or tie) is
-                // computed exactly as documented. A NaN anywhere fails the test and goes the
-                // exact way.
+                *p = sl;
+            }
+            // Second pass: four candidates at a time are dropped when none can beat the
+            // best so far (the test of `cand` below, with the same operations in each
+            // lane). The best only grows during the scan, so a group compared with an
+            // earlier best keeps every candidate the one-by-one test keeps; `cand` then
+            // tests each of them again against the current best, in order. So the same
+            // candidates are computed exactly, in the same order, as by one loop.
+            let mut k = 0;
+            while k + 4 <= cands {
                 if let Some(bs) = &best {
-                    let approx = sl2 * self.recip[nl] + sr2 * self.recip[nr];
-                    if approx * (1.0 + 1e-12) + 1e-300 < bs.proxy {
+                    let slv = f64x4::from(<[f64; 4]>::try_from(&prefix[k..k + 4]).unwrap());
+                    let srv = f64x4::splat(total) - slv;
+                    let rl = &recip[leaf + k..leaf + k + 4];
+                    let rr = &recip[n_node - leaf - k - 3..=n_node - leaf - k];
+                    let rlv = f64x4::from([rl[0], rl[1], rl[2], rl[3]]);
+                    let rrv = f64x4::from([rr[3], rr[2], rr[1], rr[0]]);
+                    let approx = (slv * slv) * rlv + (srv * srv) * rrv;
+                    let bound = approx * f64x4::splat(1.0 + 1e-12) + f64x4::splat(1e-300);
+                    if bound.simd_lt(f64x4::splat(bs.proxy)).all() {
+                        k += 4;
                         continue;
                     }
                 }
-                let proxy = sl2 / nl as f64 + sr2 / nr as f64;
-                if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
-                    // The two values around the threshold. Within a rank the values are
-                    // equal under `==`, so bit for bit the same except where -0.0 and 0.0
-                    // share a rank; there the first stands for the last, which gives the
-                    // same `t`: `a` is a zero and `b > 0`, so `t` is `b / 2` rounded
-                    // (+0.0 if that underflows, whatever the zero's sign) and below `b`, and
-                    // `t = a` is never taken.
-                    let vals = &self.values[j * self.n..];
-                    let (a, b) = (vals[ra as usize], vals[rb as usize]);
-                    let mut t = a / 2.0 + b / 2.0;
-                    if t >= b || !t.is_finite() {
-                        t = a;
-                    }
-                    best = Some(Split {
-                        feature: j,
-                        threshold: t,
-                        n_left: nl,
-                        proxy,
-                    });
+                for (kk, &sl) in prefix[k..k + 4].iter().enumerate() {
+                    self.cand(&mut best, j, list, k + kk, sl, total, n_node);
                 }
+                k += 4;
+            }
+            for (kk, &sl) in prefix[k..].iter().enumerate() {
+                self.cand(&mut best, j, list, k + kk, sl, total, n_node);
             }
         }
+        self.prefix = buf;
         best
+    }
+
+    /// Tests the candidate at position `leaf - 1 + k` of feature `j`'s `list` (running sum
+    /// `sl`) against `best`, and makes it the best when its proxy is higher.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn cand(
+        &self,
+        best: &mut Option<Split>,
+        j: usize,
+        list: &[Entry],
+        k: usize,
+        sl: f64,
+        total: f64,
+        n_node: usize,
+    ) {
+        let leaf = self.params.min_samples_leaf;
+        let pos = leaf - 1 + k;
+        let (ra, rb) = (list[pos].rank, list[pos + 1].rank);
+        if rb == ra {
+            return;
+        }
+        let nl = pos + 1;
+        let nr = n_node - nl;
+        let sr = total - sl;
+        let (sl2, sr2) = (sl * sl, sr * sr);
+        // A candidate that cannot beat the best so far is dropped without the two
+        // divisions: with the stored reciprocals the sum is within a few units in the last
+        // place of the divided one (both terms are non-negative), far inside the relative
+        // margin of 1e-12; the absolute 1e-300 covers results too small for a relative
+        // bound (subnormal). So `approx * (1 + 1e-12) + 1e-300 < best` proves
+        // `proxy < best`, and every candidate that could win (or tie) is computed exactly
+        // as documented. A NaN anywhere fails the test and goes the exact way.
+        if let Some(bs) = best {
+            let approx = sl2 * self.recip[nl] + sr2 * self.recip[nr];
+            if approx * (1.0 + 1e-12) + 1e-300 < bs.proxy {
+                return;
+            }
+        }
+        let proxy = sl2 / nl as f64 + sr2 / nr as f64;
+        if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
+            // The two values around the threshold. Within a rank the values are equal under
+            // `==`, so bit for bit the same except where -0.0 and 0.0 share a rank; there
+            // the first stands for the last, which gives the same `t`: `a` is a zero and
+            // `b > 0`, so `t` is `b / 2` rounded (+0.0 if that underflows, whatever the
+            // zero's sign) and below `b`, and `t = a` is never taken.
+            let vals = &self.values[j * self.n..];
+            let (a, b) = (vals[ra as usize], vals[rb as usize]);
+            let mut t = a / 2.0 + b / 2.0;
+            if t >= b || !t.is_finite() {
+                t = a;
+            }
+            *best = Some(Split {
+                feature: j,
+                threshold: t,
+                n_left: nl,
+                proxy,
+            });
+        }
     }
 
     /// Stable partition of the first `lists` features' lists in `start..end` of buffer `b`
