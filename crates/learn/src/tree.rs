@@ -351,12 +351,12 @@ impl RegressionTree {
 ///
 /// The value itself is not carried: the scan only asks whether two neighbours in a sorted
 /// list are equal, which their dense ranks answer (equal values under `==` share a rank, so
-/// -0.0 and 0.0 do), and the partition knows each side by position. The value is looked up
-/// by rank only when a candidate becomes the best split. Nor is the target: the scan reads
-/// it from the targets by index, a load whose address is known well ahead of the sum that
-/// waits on it. 8 bytes instead of 24 (a value, a target and an index padded): the fit's
-/// two buffers of `n` entries per feature were most of a force study's peak memory
-/// (docs/PERFORMANCE.md, tenth round).
+/// -0.0 and 0.0 do), and the partition knows each side by position. The value is read from
+/// the matrix, by the entry's index, only when a candidate becomes the best split. Nor is
+/// the target: the scan reads it from the targets by index, a load whose address is known
+/// well ahead of the sum that waits on it. 8 bytes instead of 24 (a value, a target and an
+/// index padded): the fit's two buffers of `n` entries per feature were most of a force
+/// study's peak memory (docs/PERFORMANCE.md, tenth round).
 #[derive(Clone, Copy)]
 struct Entry {
     rank: u32,
@@ -378,10 +378,8 @@ struct Builder<'a> {
     /// `sorted[b][j * n .. (j + 1) * n]`: within each node's range (in the buffer the node
     /// lives in), the node's samples ordered by feature `j` (ties by sample index).
     sorted: [Vec<Entry>; 2],
-    /// `values[j * n + r]`: the first value, in the list's order, of rank `r` of feature `j`
-    /// (the ranks of a feature are `0..` its distinct values; the rest of its `n` slots are
-    /// unused).
-    values: Vec<f64>,
+    /// The features, for the two values around a new best split.
+    x: &'a Matrix,
     goes_left: Vec<bool>,
     /// `recip[m] = 1 / m` for `m` in `1..=n` (`recip[0]` unused), for the split scan's
     /// bound.
@@ -430,10 +428,9 @@ fn from_total_order_key(k: u64) -> f64 {
 }
 
 impl<'a> Builder<'a> {
-    fn new(x: &Matrix, y: &'a [f64], params: TreeParams) -> Self {
+    fn new(x: &'a Matrix, y: &'a [f64], params: TreeParams) -> Self {
         let (n, d) = (x.rows, x.cols);
         let mut sorted = Vec::with_capacity(n * d);
-        let mut values = vec![0.0; n * d];
         // Each column ordered by (value in `total_cmp`'s order, sample index): a stable
         // radix sort of the keys, which start in index order, gives exactly that order
         // (`fit` checks `n < u32::MAX`). It replaced an unstable sort of packed
@@ -446,7 +443,6 @@ impl<'a> Builder<'a> {
             sort_keys(&mut keys);
             // Dense ranks: a new rank wherever the sorted value changes under `==` (which
             // is where the scan may place a threshold). Ranks stay below `n < u32::MAX`.
-            let vals = &mut values[j * n..(j + 1) * n];
             let mut rank = 0u32;
             let mut prev = f64::NAN;
             // The value from its key, read in order, not from the matrix at a random row
@@ -455,9 +451,6 @@ impl<'a> Builder<'a> {
                 let v = from_total_order_key(key);
                 if k > 0 && v != prev {
                     rank += 1;
-                }
-                if k == 0 || v != prev {
-                    vals[rank as usize] = v;
                 }
                 prev = v;
                 sorted.push(Entry { rank, idx: i });
@@ -470,7 +463,7 @@ impl<'a> Builder<'a> {
             y,
             params,
             sorted: [sorted, other],
-            values,
+            x,
             goes_left: vec![false; n],
             recip: (0..=n).map(|m| 1.0 / m as f64).collect(),
             prefix: vec![0.0; n],
@@ -667,13 +660,10 @@ impl<'a> Builder<'a> {
         }
         let proxy = sl2 / nl as f64 + sr2 / nr as f64;
         if best.as_ref().is_none_or(|bs| proxy > bs.proxy) {
-            // The two values around the threshold. Within a rank the values are equal under
-            // `==`, so bit for bit the same except where -0.0 and 0.0 share a rank; there
-            // the first stands for the last, which gives the same `t`: `a` is a zero and
-            // `b > 0`, so `t` is `b / 2` rounded (+0.0 if that underflows, whatever the
-            // zero's sign) and below `b`, and `t = a` is never taken.
-            let vals = &self.values[j * self.n..];
-            let (a, b) = (vals[ra as usize], vals[rb as usize]);
+            // The two values around the threshold, from the matrix (a rare read: only a new
+            // best needs them).
+            let value = |e: Entry| self.x.data[e.idx as usize * self.d + j];
+            let (a, b) = (value(list[pos]), value(list[pos + 1]));
             let mut t = a / 2.0 + b / 2.0;
             if t >= b || !t.is_finite() {
                 t = a;
