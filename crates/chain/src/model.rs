@@ -314,12 +314,11 @@ impl Fitted {
             Standardiser::fit(&x).map_err(|e| ChainError::learn("standardiser", e))?;
         standardiser.transform(&mut x);
         let pca = Pca::fit(&x, cfg.model.pca_variance).map_err(|e| ChainError::learn("pca", e))?;
+        // Projected in the standardised features' own buffer: they are not needed past the
+        // projection, and holding both was a fit's peak (docs/PERFORMANCE.md).
         let p = pca
-            .try_transform(&x, || "the PCA projection of the training set".into())
+            .transform_owned(x, || "the PCA projection of the training set".into())
             .map_err(|e| ChainError::learn("pca", e))?;
-        // The standardised features are not needed past the projection: freed before the
-        // head is built (they count against a study's peak memory, docs/PERFORMANCE.md).
-        drop(x);
         let head = match target {
             Target::Classes(y) if cfg.model.classifier == Classifier::Lda => {
                 let (lda, st) = Lda::fit_with_stats(

@@ -47,6 +47,55 @@ pub fn fallible<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
+/// Gives back the unused end of `v`'s buffer (past its length), as `Vec::shrink_to_fit`
+/// does, but fallibly: `false`, with `v` unchanged, when the allocator refuses (where
+/// `shrink_to_fit` would end the process). The request runs inside [`fallible`].
+///
+/// Why by hand: the standard library has no fallible shrink, and a buffer cut down in place
+/// (a projection written over its own input) must not keep its old size for the rest of
+/// its life. An address-space limit would hardly refuse a smaller block, but a test
+/// allocator that refuses by size does ([`RefusingAlloc`]), and the program's rule is an
+/// error naming the buffer, never an abort.
+///
+/// ```
+/// let mut v: Vec<f64> = Vec::with_capacity(100);
+/// v.extend([1.0, 2.0, 3.0]);
+/// assert!(wristemg_core::alloc::try_shrink(&mut v));
+/// assert_eq!((v.len(), v.capacity(), &v[..]), (3, 3, &[1.0, 2.0, 3.0][..]));
+/// ```
+pub fn try_shrink<T>(v: &mut Vec<T>) -> bool {
+    let (len, cap) = (v.len(), v.capacity());
+    if len == cap || std::mem::size_of::<T>() == 0 {
+        return true;
+    }
+    if len == 0 {
+        *v = Vec::new();
+        return true;
+    }
+    let (Ok(old), Ok(new)) = (Layout::array::<T>(cap), Layout::array::<T>(len)) else {
+        return false;
+    };
+    let mut held = std::mem::ManuallyDrop::new(std::mem::take(v));
+    let ptr = held.as_mut_ptr().cast::<u8>();
+    // SAFETY: `ptr` is the buffer of a `Vec<T>` of capacity `cap`, allocated by the global
+    // allocator with `Layout::array::<T>(cap)` (`old`; the layout `Vec` documents for its
+    // buffer), and `held` no longer owns it past this call unless it is handed back below.
+    // `new.size()` is non-zero (`len > 0`, `T` not zero-sized) and, rounded up to the
+    // alignment, within `isize::MAX` (`Layout::array` checked it).
+    let p = fallible(|| unsafe { std::alloc::realloc(ptr, old, new.size()) });
+    if p.is_null() {
+        // The old block is untouched on failure: `held` still owns it.
+        *v = std::mem::ManuallyDrop::into_inner(held);
+        return false;
+    }
+    // SAFETY: `p` is a block of the global allocator of `len * size_of::<T>()` bytes with
+    // `T`'s alignment (`realloc` keeps the layout's alignment), holding the first `len`
+    // initialised values moved from the old block; the old block is no longer valid, and
+    // `held` (which pointed to it) is never used or dropped again.
+    *v = unsafe { Vec::from_raw_parts(p.cast::<T>(), len, len) };
+    true
+}
+
 /// What [`ReportingAlloc`] runs before it ends the process: the program's last words.
 ///
 /// The hook gets the report line under way and may append to it (it must not allocate: the

@@ -365,6 +365,81 @@ impl Pca {
         Ok(out)
     }
 
+    /// [`Pca::transform`] in the input's own buffer: each row's scores are written over the
+    /// front of the buffer, which is then cut to the scores. The same numbers as
+    /// [`Pca::transform`] (each row through [`Pca::transform_row_into`]), without holding the
+    /// input and its projection at once: the projection of a training set was the largest
+    /// allocation of a fit while the standardised features were still held (a study's and a
+    /// training's peak memory, docs/PERFORMANCE.md).
+    ///
+    /// The rows go in chunks: a chunk's scores are computed (in parallel with the `parallel`
+    /// feature) into a scratch of the chunk's size, then copied to their place. A row's
+    /// scores land at `r * n_components()`, never past where the rows not yet read start
+    /// (`n_components() <= dims()`), so no input is overwritten before it is read.
+    ///
+    /// Errors: a column count that is not [`Pca::dims`]; [`LearnError::OutOfMemory`] naming
+    /// `what` (called only then) and the projection's size when the chunk's scratch cannot
+    /// be allocated or the buffer cannot be cut down (an allocator refusing the smaller
+    /// block), instead of aborting the process.
+    ///
+    /// ```
+    /// # use wristemg_learn::{Matrix, Pca};
+    /// let x = Matrix::from_rows(&[[0.0, 0.5], [1.0, 1.0], [2.0, 2.5]]).unwrap();
+    /// let p = Pca::fit(&x, 0.9).unwrap();
+    /// assert_eq!(p.transform_owned(x.clone(), || "x".into()).unwrap(), p.transform(&x));
+    /// ```
+    pub fn transform_owned(
+        &self,
+        mut x: Matrix,
+        what: impl FnOnce() -> String,
+    ) -> Result<Matrix, LearnError> {
+        if x.cols != self.dims() {
+            return Err(LearnError::Shape {
+                what: "pca input columns",
+                expected: self.dims(),
+                got: x.cols,
+            });
+        }
+        let (k, d) = (self.n_components(), x.cols);
+        let oom = |what: String| LearnError::OutOfMemory {
+            what: format!("{what} ({} x {k})", x.rows),
+            bytes: x.rows as u128 * k as u128 * std::mem::size_of::<f64>() as u128,
+        };
+        const CHUNK: usize = 4096;
+        let mut scratch = Vec::new();
+        let m = CHUNK.min(x.rows) * k;
+        if wristemg_core::alloc::fallible(|| scratch.try_reserve_exact(m)).is_err() {
+            return Err(oom(what()));
+        }
+        scratch.resize(m, 0.0);
+        for c0 in (0..x.rows).step_by(CHUNK) {
+            let c1 = (c0 + CHUNK).min(x.rows);
+            let out = &mut scratch[..(c1 - c0) * k];
+            let rows = &x.data[c0 * d..c1 * d];
+            #[cfg(feature = "parallel")]
+            {
+                use rayon::prelude::*;
+                out.par_chunks_exact_mut(k.max(1))
+                    .zip(rows.par_chunks_exact(d.max(1)))
+                    .with_min_len(1024)
+                    .for_each(|(o, r)| self.transform_row_into(r, o));
+            }
+            #[cfg(not(feature = "parallel"))]
+            for (o, r) in out
+                .chunks_exact_mut(k.max(1))
+                .zip(rows.chunks_exact(d.max(1)))
+            {
+                self.transform_row_into(r, o);
+            }
+            x.data[c0 * k..c1 * k].copy_from_slice(out);
+        }
+        x.data.truncate(x.rows * k);
+        if !wristemg_core::alloc::try_shrink(&mut x.data) {
+            return Err(oom(what()));
+        }
+        Matrix::new(x.rows, k, x.data)
+    }
+
     /// Projects every row of `x` into the rows of `out` (`x.rows x n_components()`).
     fn project_rows(&self, x: &Matrix, out: &mut Matrix) {
         let k = self.n_components();

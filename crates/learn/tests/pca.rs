@@ -221,3 +221,40 @@ fn standardiser_population_std_and_constant_column() {
     let back: Standardiser = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
     assert_eq!(back, s);
 }
+
+#[test]
+fn a_projection_in_the_inputs_own_buffer_equals_the_copying_one_bit_for_bit() {
+    // More rows than one chunk of the in-place projection (4096), a partial last chunk,
+    // correlated columns so that several components are kept; and a single-row input.
+    let mut r = rng(41);
+    for (n, d) in [(9000usize, 37usize), (4096, 12), (5, 3)] {
+        let data: Vec<f64> = (0..n)
+            .flat_map(|_| {
+                let z: Vec<f64> = (0..3).map(|_| normal(&mut r)).collect();
+                (0..d)
+                    .map(|j| z[j % 3] * (1.0 + j as f64) + 0.1 * normal(&mut r))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let x = Matrix::new(n, d, data).unwrap();
+        let p = Pca::fit(&x, 0.99).unwrap();
+        // Fewer scores than columns where there are more columns than factors.
+        assert!(p.n_components() >= 2, "n {n} d {d}");
+        assert!(d == 3 || p.n_components() < d, "n {n} d {d}");
+        let want = p.transform(&x);
+        let got = p.transform_owned(x.clone(), || "x".into()).unwrap();
+        assert_eq!((got.rows, got.cols), (n, p.n_components()));
+        let bits = |m: &Matrix| m.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want), "n {n} d {d}");
+        let one = Matrix::new(1, d, x.data[..d].to_vec()).unwrap();
+        assert_eq!(
+            bits(&p.transform_owned(one.clone(), || "one".into()).unwrap()),
+            bits(&p.transform(&one))
+        );
+    }
+    let p = Pca::fit(&Matrix::from_rows(&[[0.0, 1.0], [1.0, 0.0]]).unwrap(), 1.0).unwrap();
+    assert!(
+        p.transform_owned(Matrix::zeros(2, 3), || "wide".into())
+            .is_err()
+    );
+}

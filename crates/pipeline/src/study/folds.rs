@@ -132,9 +132,8 @@ fn fit_predict(
     fitted.standardiser.transform(&mut x);
     let p = fitted
         .pca
-        .try_transform(&x, || "the PCA projection of a fold's test part".into())
+        .transform_owned(x, || "the PCA projection of a fold's test part".into())
         .map_err(|e| PipelineError::learn("pca", e))?;
-    drop(x);
     let mut out = FoldPred {
         test: fold.test.clone(),
         class: Vec::new(),
