@@ -118,7 +118,7 @@ pub use mrmr::{
     MIQ_REDUNDANCY_FLOOR, MrmrCriterion, MrmrParams, MrmrRanking, MrmrTarget, equal_frequency_bins,
     mrmr, mutual_information,
 };
-pub use pca::Pca;
+pub use pca::{Pca, SHRINK_IN_PLACE};
 pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};
 pub use screen::ScreenKernel;
 pub use standardise::Standardiser;

@@ -366,7 +366,9 @@ impl Pca {
     }
 
     /// [`Pca::transform`] in the input's own buffer: each row's scores are written over the
-    /// front of the buffer, which is then cut to the scores. The same numbers as
+    /// front of the buffer, which is then cut to the scores in place when that frees at
+    /// least [`SHRINK_IN_PLACE`] bytes (else the scores are copied to a buffer of their own
+    /// and the input's freed, as [`Pca::transform`] would). The same numbers as
     /// [`Pca::transform`] (each row through [`Pca::transform_row_into`]), without holding the
     /// input and its projection at once: the projection of a training set was the largest
     /// allocation of a fit while the standardised features were still held (a study's and a
@@ -400,10 +402,10 @@ impl Pca {
                 got: x.cols,
             });
         }
-        let (k, d) = (self.n_components(), x.cols);
+        let (k, d, rows) = (self.n_components(), x.cols, x.rows);
         let oom = |what: String| LearnError::OutOfMemory {
-            what: format!("{what} ({} x {k})", x.rows),
-            bytes: x.rows as u128 * k as u128 * std::mem::size_of::<f64>() as u128,
+            what: format!("{what} ({rows} x {k})"),
+            bytes: rows as u128 * k as u128 * std::mem::size_of::<f64>() as u128,
         };
         const CHUNK: usize = 4096;
         let mut scratch = Vec::new();
@@ -434,12 +436,37 @@ impl Pca {
             x.data[c0 * k..c1 * k].copy_from_slice(out);
         }
         x.data.truncate(x.rows * k);
-        if !wristemg_core::alloc::try_shrink(&mut x.data) {
+        let freed = (x.data.capacity() - x.data.len()) * std::mem::size_of::<f64>();
+        if freed >= SHRINK_IN_PLACE {
+            if !wristemg_core::alloc::try_shrink(&mut x.data) {
+                return Err(oom(what()));
+            }
+            return Matrix::new(x.rows, k, x.data);
+        }
+        // A smaller cut goes to a buffer of its own, as a copying projection's would.
+        let mut data = Vec::new();
+        if wristemg_core::alloc::fallible(|| data.try_reserve_exact(x.data.len())).is_err() {
             return Err(oom(what()));
         }
-        Matrix::new(x.rows, k, x.data)
+        data.extend_from_slice(&x.data);
+        drop(x);
+        Matrix::new(rows, k, data)
     }
+}
 
+/// Bytes that [`Pca::transform_owned`] must free for it to cut its buffer down in place;
+/// below that the scores are copied to a buffer of their own (and the input's freed), as
+/// [`Pca::transform`] would allocate them.
+///
+/// Why a threshold: giving the end of a block back lets the allocator return pages to the
+/// system, and the next fit faults them in again. A study fits small matrices over and over:
+/// cut in place, the pilot's `shuffled5` study on one thread took 18 359 -> 127 424 page
+/// faults and 3.6 -> 4.0 s (its user time unchanged). Training a deployable model fits once,
+/// on matrices of tens to hundreds of MB, where holding the input and its projection at once
+/// was the peak.
+pub const SHRINK_IN_PLACE: usize = 32 << 20;
+
+impl Pca {
     /// Projects every row of `x` into the rows of `out` (`x.rows x n_components()`).
     fn project_rows(&self, x: &Matrix, out: &mut Matrix) {
         let k = self.n_components();

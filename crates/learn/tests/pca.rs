@@ -257,4 +257,24 @@ fn a_projection_in_the_inputs_own_buffer_equals_the_copying_one_bit_for_bit() {
         p.transform_owned(Matrix::zeros(2, 3), || "wide".into())
             .is_err()
     );
+    // Large enough to be cut down in place (more than `SHRINK_IN_PLACE` freed): 130 000 rows
+    // of 37 columns projected on the components of a fit on their first 2000.
+    let (n, d) = (130_000usize, 37usize);
+    let data: Vec<f64> = (0..n * d)
+        .map(|i| ((i % d) as f64 + 1.0) * (((i / d) as f64) * 0.37).sin() + 1e-3 * (i % 7) as f64)
+        .collect();
+    let x = Matrix::new(n, d, data).unwrap();
+    let head = Matrix::new(2000, d, x.data[..2000 * d].to_vec()).unwrap();
+    let p = Pca::fit(&head, 0.9).unwrap();
+    let k = p.n_components();
+    assert!(n * (d - k) * 8 >= wristemg_learn::SHRINK_IN_PLACE, "k {k}");
+    let want = p.transform(&x);
+    let got = p.transform_owned(x, || "big".into()).unwrap();
+    let bits = |m: &Matrix| m.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&got), bits(&want));
+    assert_eq!(
+        got.data.capacity(),
+        n * k,
+        "the buffer is cut to the scores"
+    );
 }
