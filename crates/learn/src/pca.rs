@@ -353,13 +353,7 @@ impl Pca {
         x: &Matrix,
         what: impl FnOnce() -> String,
     ) -> Result<Matrix, LearnError> {
-        if x.cols != self.dims() {
-            return Err(LearnError::Shape {
-                what: "pca input columns",
-                expected: self.dims(),
-                got: x.cols,
-            });
-        }
+        self.check_columns(x)?;
         let mut out = Matrix::try_zeros(x.rows, self.n_components(), what)?;
         self.project_rows(x, &mut out);
         Ok(out)
@@ -395,13 +389,7 @@ impl Pca {
         mut x: Matrix,
         what: impl FnOnce() -> String,
     ) -> Result<Matrix, LearnError> {
-        if x.cols != self.dims() {
-            return Err(LearnError::Shape {
-                what: "pca input columns",
-                expected: self.dims(),
-                got: x.cols,
-            });
-        }
+        self.check_columns(&x)?;
         let (k, d, rows) = (self.n_components(), x.cols, x.rows);
         let oom = |what: String| LearnError::OutOfMemory {
             what: format!("{what} ({rows} x {k})"),
@@ -467,6 +455,18 @@ impl Pca {
 pub const SHRINK_IN_PLACE: usize = 32 << 20;
 
 impl Pca {
+    /// A batch input's column count against [`Pca::dims`].
+    fn check_columns(&self, x: &Matrix) -> Result<(), LearnError> {
+        if x.cols != self.dims() {
+            return Err(LearnError::Shape {
+                what: "pca input columns",
+                expected: self.dims(),
+                got: x.cols,
+            });
+        }
+        Ok(())
+    }
+
     /// Projects every row of `x` into the rows of `out` (`x.rows x n_components()`).
     fn project_rows(&self, x: &Matrix, out: &mut Matrix) {
         let k = self.n_components();
