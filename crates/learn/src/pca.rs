@@ -423,6 +423,8 @@ impl Pca {
             }
             x.data[c0 * k..c1 * k].copy_from_slice(out);
         }
+        // Freed before the copy below, which would otherwise hold it too (a study's peak).
+        drop(scratch);
         x.data.truncate(x.rows * k);
         let freed = (x.data.capacity() - x.data.len()) * std::mem::size_of::<f64>();
         if freed >= SHRINK_IN_PLACE {
