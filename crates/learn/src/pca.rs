@@ -334,29 +334,8 @@ impl Pca {
     pub fn transform(&self, x: &Matrix) -> Matrix {
         assert_eq!(x.cols, self.dims(), "pca: column count differs from fit");
         let mut out = Matrix::zeros(x.rows, self.n_components());
-        self.project_rows(x, &mut out);
+        self.project_rows(&x.data, x.cols, &mut out.data);
         out
-    }
-
-    /// [`Pca::transform`] with the output allocated fallibly: when it cannot be allocated,
-    /// [`LearnError::OutOfMemory`] naming `what` (called only then) and the size, instead of
-    /// aborting the process. The same numbers as [`Pca::transform`].
-    ///
-    /// ```
-    /// # use wristemg_learn::{Matrix, Pca};
-    /// let x = Matrix::from_rows(&[[0.0, 0.0], [1.0, 1.0]]).unwrap();
-    /// let p = Pca::fit(&x, 0.9).unwrap();
-    /// assert_eq!(p.try_transform(&x, || "x".into()).unwrap(), p.transform(&x));
-    /// ```
-    pub fn try_transform(
-        &self,
-        x: &Matrix,
-        what: impl FnOnce() -> String,
-    ) -> Result<Matrix, LearnError> {
-        self.check_columns(x)?;
-        let mut out = Matrix::try_zeros(x.rows, self.n_components(), what)?;
-        self.project_rows(x, &mut out);
-        Ok(out)
     }
 
     /// [`Pca::transform`] in the input's own buffer: each row's scores are written over the
@@ -389,7 +368,13 @@ impl Pca {
         mut x: Matrix,
         what: impl FnOnce() -> String,
     ) -> Result<Matrix, LearnError> {
-        self.check_columns(&x)?;
+        if x.cols != self.dims() {
+            return Err(LearnError::Shape {
+                what: "pca input columns",
+                expected: self.dims(),
+                got: x.cols,
+            });
+        }
         let (k, d, rows) = (self.n_components(), x.cols, x.rows);
         let oom = |what: String| LearnError::OutOfMemory {
             what: format!("{what} ({rows} x {k})"),
@@ -405,22 +390,7 @@ impl Pca {
         for c0 in (0..x.rows).step_by(CHUNK) {
             let c1 = (c0 + CHUNK).min(x.rows);
             let out = &mut scratch[..(c1 - c0) * k];
-            let rows = &x.data[c0 * d..c1 * d];
-            #[cfg(feature = "parallel")]
-            {
-                use rayon::prelude::*;
-                out.par_chunks_exact_mut(k.max(1))
-                    .zip(rows.par_chunks_exact(d.max(1)))
-                    .with_min_len(1024)
-                    .for_each(|(o, r)| self.transform_row_into(r, o));
-            }
-            #[cfg(not(feature = "parallel"))]
-            for (o, r) in out
-                .chunks_exact_mut(k.max(1))
-                .zip(rows.chunks_exact(d.max(1)))
-            {
-                self.transform_row_into(r, o);
-            }
+            self.project_rows(&x.data[c0 * d..c1 * d], d, out);
             x.data[c0 * k..c1 * k].copy_from_slice(out);
         }
         // Freed before the copy below, which would otherwise hold it too (a study's peak).
@@ -442,6 +412,30 @@ impl Pca {
         drop(x);
         Matrix::new(rows, k, data)
     }
+
+    /// Projects the rows of `x` (row-major, `cols` wide) into the rows of `out` (`n_components()`
+    /// wide).
+    fn project_rows(&self, x: &[f64], cols: usize, out: &mut [f64]) {
+        let k = self.n_components();
+        // Row by row with `transform_row_into` (the per-sample chain's own projection), so
+        // a batch row equals the streamed one bit for bit; with the `parallel` feature the
+        // rows are shared out over rayon's threads (same numbers whatever the thread count).
+        #[cfg(feature = "parallel")]
+        {
+            use rayon::prelude::*;
+            out.par_chunks_exact_mut(k.max(1))
+                .zip(x.par_chunks_exact(cols.max(1)))
+                .with_min_len(1024)
+                .for_each(|(o, r)| self.transform_row_into(r, o));
+        }
+        #[cfg(not(feature = "parallel"))]
+        for (r, o) in x
+            .chunks_exact(cols.max(1))
+            .zip(out.chunks_exact_mut(k.max(1)))
+        {
+            self.transform_row_into(r, o);
+        }
+    }
 }
 
 /// Bytes that [`Pca::transform_owned`] must free for it to cut its buffer down in place;
@@ -455,41 +449,6 @@ impl Pca {
 /// on matrices of tens to hundreds of MB, where holding the input and its projection at once
 /// was the peak.
 pub const SHRINK_IN_PLACE: usize = 32 << 20;
-
-impl Pca {
-    /// A batch input's column count against [`Pca::dims`].
-    fn check_columns(&self, x: &Matrix) -> Result<(), LearnError> {
-        if x.cols != self.dims() {
-            return Err(LearnError::Shape {
-                what: "pca input columns",
-                expected: self.dims(),
-                got: x.cols,
-            });
-        }
-        Ok(())
-    }
-
-    /// Projects every row of `x` into the rows of `out` (`x.rows x n_components()`).
-    fn project_rows(&self, x: &Matrix, out: &mut Matrix) {
-        let k = self.n_components();
-        // Row by row with `transform_row_into` (the per-sample chain's own projection), so
-        // a batch row equals the streamed one bit for bit; with the `parallel` feature the
-        // rows are shared out over rayon's threads (same numbers whatever the thread count).
-        #[cfg(feature = "parallel")]
-        {
-            use rayon::prelude::*;
-            out.data
-                .par_chunks_exact_mut(k.max(1))
-                .zip(x.data.par_chunks_exact(x.cols.max(1)))
-                .with_min_len(1024)
-                .for_each(|(o, r)| self.transform_row_into(r, o));
-        }
-        #[cfg(not(feature = "parallel"))]
-        for (r, o) in x.iter_rows().zip(out.data.chunks_exact_mut(k.max(1))) {
-            self.transform_row_into(r, o);
-        }
-    }
-}
 
 /// The scores `o0..o0 + N` of [`Pca::transform_row_into`] into `out[..N]`: for each, the sum
 /// over the dimensions, in order from 0.0, of `(x_d - mean_d) * comps[d * k + o]`.
