@@ -10,8 +10,8 @@
 //!   coordinate and a jump to another training row every 200 queries, as consecutive EMG
 //!   windows give), with one scratch carried through the stream (the warm start);
 //! - `knn_screen_kernel/<kernel>/n<points>_d<dims>`: one query of the screen with each block
-//!   loop this CPU runs (`Portable` and `PortableI16`, and `Avx2Fma` and `Avx2FmaI16` on
-//!   x86-64 CPUs with AVX2 and FMA);
+//!   loop this CPU runs (`Portable`, `PortableI16` and `PortableDot16`, and `Avx2Fma`,
+//!   `Avx2FmaI16` and `Avx2Dot16` on x86-64 CPUs with AVX2 and FMA);
 //! - `knn_fit/<algorithm>/n<points>_d<dims>`: building the index;
 //! - `fold/d<dims>`: standardise, PCA (95 % variance), fit and predict the whole test set on
 //!   one thread; `fold_batch/d<dims>`: the same prediction by `predict_batch` (rayon).

@@ -120,7 +120,7 @@ pub use mrmr::{
 };
 pub use pca::{Pca, SHRINK_IN_PLACE};
 pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};
-pub use screen::ScreenKernel;
+pub use screen::{DOT_MAX_DIMS, ScreenKernel};
 pub use standardise::Standardiser;
 pub use tree::{RegressionTree, TreeParams};
 

@@ -19,8 +19,8 @@
 //! (`Screen::blocks_avx2_fma_checked`). Hand-written intrinsics rather than a
 //! multiversioning crate: the loop is short, and the kernel must be a separate, testable
 //! choice (every kernel runs against the exhaustive search in the tests). The defaults
-//! ([`ScreenKernel::Avx2FmaI16`] on x86-64 with AVX2 and FMA, [`ScreenKernel::PortableI16`]
-//! elsewhere, the Raspberry Pi 4 among them) keep the coordinates past the head as 16-bit
+//! above [`DOT_MAX_DIMS`] dimensions ([`ScreenKernel::Avx2FmaI16`] on x86-64 with AVX2 and
+//! FMA, [`ScreenKernel::PortableI16`] elsewhere, the Raspberry Pi 4 among them) keep the coordinates past the head as 16-bit
 //! integers on one scale and sum their squared differences exactly (`vpmaddwd`, two
 //! dimensions per instruction; NEON's widening multiply-accumulate on aarch64): half the
 //! bytes of the `f32` copy, which the 8-channel search is waiting on once the training set
@@ -30,6 +30,14 @@
 //! the threshold is skipped. Every point that passes the screen gets its exact `f64`
 //! distance (the same [`crate::neighbours::dist2`] as every other path) and is offered to the k best.
 //! On the same data this took 7-10 us (14 dimensions) and 13-16 us (34), exact on every query.
+//!
+//! In up to [`DOT_MAX_DIMS`] dimensions the default on x86-64 is another loop
+//! ([`ScreenKernel::Avx2Dot16`]): every coordinate as a 16-bit integer on one scale, and
+//! each block's eight squared distances whole, from integer dot products, against an
+//! integer threshold ([`Int16Whole`]). No head bound: with few dimensions the whole sum
+//! costs little more than the head's, and the branch on it goes the same way for nearly
+//! every block (about 2.6 % of the blocks passed on P1's 3-channel model, where a fifth
+//! passed the head bound), so it is hardly ever mispredicted.
 //!
 //! # Why the result is exact
 //! The screen only decides which points get an exact distance. The threshold `T` is the
@@ -50,6 +58,8 @@
 //!   |q_tail| |` by the same kind of bound before squaring, and adding it to the head sum
 //!   rounds once (twice without a fused multiply-add), which the widening below covers.
 //!
+//! - the dot-product kernels (`Avx2Dot16`, `PortableDot16`) round nothing in the lanes:
+//!   their bound is [`Int16Whole`]'s;
 //! - with the integer-tail kernels (`Avx2FmaI16`, `PortableI16`), the tail's differences
 //!   are those of a 16-bit integer copy `c = round(x / s)` of the `f32` tail against the
 //!   query's `round(q / s)` (one scale `s` for every tail dimension; [`Int16Tail`]). The
@@ -90,6 +100,20 @@ pub(crate) const LANES: usize = 8;
 /// (the spread is run-to-run variation on a shared virtual machine).
 pub(crate) const HEAD_DIMS: usize = 4;
 
+/// Most dimensions for which [`ScreenKernel::best_available`] picks the dot-product kernel.
+///
+/// Measured with `wristemg bench latency` (release, this 2-core AMD EPYC machine, 512 kB L2
+/// per core), alternating builds, p50 per computed sample, `Avx2FmaI16` against
+/// `Avx2Dot16`: the embedded simulated subject's GR model (28 256 points) with 3 channels
+/// (15 dimensions) 27.0-28.2 against 21.4-21.8 µs, 4 channels (18) 28.6-28.9 against
+/// 24.1-26.7, 5 channels (23) 30.1-31.3 against 30.0-30.2, 6 channels (26) 32.0-32.3
+/// against 32.8-35.5, 8 channels (35) 42.4-46.2 against 47.8-51.7; the README's 3-channel
+/// chain (P1, 3144 points, 14 dimensions) 5.30-5.75 against 5.00-5.20 µs per sample and its
+/// 8-channel one (34 dimensions) 9.6-11.3 against 10.4-11.0. Past about 20 dimensions the
+/// dot products read every coordinate of every point where the head bound lets the
+/// other kernel skip most of the tail.
+pub const DOT_MAX_DIMS: usize = 20;
+
 /// Largest coordinate magnitude the screen accepts: squares of differences of up to twice
 /// this stay far inside `f32` range even when summed over thousands of dimensions.
 pub(crate) const F32_SAFE: f64 = 1e15;
@@ -111,6 +135,9 @@ pub(crate) struct Screen {
     /// The tail as 16-bit integers, set exactly when the kernel has an integer tail
     /// (`tail` is then empty: [`Screen::build_for`]).
     int16: Option<Box<Int16Tail>>,
+    /// Every coordinate as 16-bit integers, set exactly when the kernel is a dot-product one
+    /// (`head`, `tail`, `tail_norm` and `int16` are then empty).
+    whole: Option<Box<Int16Whole>>,
     /// Points in the data set (the last block is padded with far-away points).
     n: usize,
     /// Largest training-row norm, and largest tail norm.
@@ -123,10 +150,12 @@ pub(crate) struct Screen {
 /// Which block loop a single-precision screen runs. All find the same neighbours (the
 /// exhaustive search's); they differ in speed only.
 ///
-/// [`crate::Knn`] picks [`ScreenKernel::Avx2FmaI16`] when the CPU running it has AVX2 and FMA
-/// (checked at run time, so one x86-64 binary serves every x86-64 CPU), else
-/// [`ScreenKernel::PortableI16`]; [`crate::Knn::set_screen_kernel`] overrides the choice (tests
-/// run every kernel on one machine that way).
+/// [`crate::Knn`] picks [`ScreenKernel::Avx2Dot16`] (up to [`DOT_MAX_DIMS`] dimensions) or
+/// [`ScreenKernel::Avx2FmaI16`] (above) when the CPU running it has AVX2 and FMA (checked at
+/// run time, so one x86-64 binary serves every x86-64 CPU), else
+/// [`ScreenKernel::PortableI16`] ([`ScreenKernel::best_available`]);
+/// [`crate::Knn::set_screen_kernel`] overrides the choice (tests run every kernel on one
+/// machine that way).
 ///
 /// Measured for [`ScreenKernel::Avx2FmaI16`] against [`ScreenKernel::Avx2Fma`] on this
 /// 2-core machine (AMD EPYC, 512 kB L2 per core), µs per query: criterion
@@ -162,23 +191,44 @@ pub enum ScreenKernel {
     /// instructions per coordinate. The threshold carries the quantisation error, so the
     /// neighbours are the same.
     Avx2FmaI16,
+    /// Every coordinate as a 16-bit integer on one scale, no head and no `f32` copy: each
+    /// block's eight distances to the query come whole from integer dot products
+    /// (`|c|^2 - 2 c . c_q`, exact in 32-bit lanes) and are compared with an integer
+    /// threshold, so a block costs one multiply-add and one addition per two dimensions and
+    /// one well-predicted branch (the module docs give the bound). In the build's own
+    /// instructions (`pmaddwd` on x86-64's SSE2, two multiplies and a pairwise add per eight
+    /// lanes on aarch64).
+    PortableDot16,
+    /// [`ScreenKernel::PortableDot16`] in 256-bit AVX2 registers (`vpmaddwd`, x86-64 only).
+    Avx2Dot16,
 }
 
 impl ScreenKernel {
     /// Every kernel, whether or not this CPU runs it ([`ScreenKernel::is_available`]).
-    pub const ALL: [ScreenKernel; 4] = [
+    pub const ALL: [ScreenKernel; 6] = [
         ScreenKernel::Portable,
         ScreenKernel::PortableI16,
         ScreenKernel::Avx2Fma,
         ScreenKernel::Avx2FmaI16,
+        ScreenKernel::PortableDot16,
+        ScreenKernel::Avx2Dot16,
     ];
 
-    /// The fastest kernel this CPU runs.
-    pub fn best_available() -> Self {
+    /// The fastest kernel this CPU runs for a training set of `dims` dimensions: on x86-64
+    /// with AVX2 and FMA, [`ScreenKernel::Avx2Dot16`] up to [`DOT_MAX_DIMS`] dimensions and
+    /// [`ScreenKernel::Avx2FmaI16`] above; elsewhere [`ScreenKernel::PortableI16`] (the
+    /// portable dot-product kernel is not measured on a Raspberry Pi, so it is not chosen
+    /// there).
+    pub fn best_available(dims: usize) -> Self {
         #[cfg(target_arch = "x86_64")]
         if avx2_fma_available() {
-            return ScreenKernel::Avx2FmaI16;
+            return if dims <= DOT_MAX_DIMS {
+                ScreenKernel::Avx2Dot16
+            } else {
+                ScreenKernel::Avx2FmaI16
+            };
         }
+        let _ = dims;
         ScreenKernel::PortableI16
     }
 
@@ -187,14 +237,23 @@ impl ScreenKernel {
         matches!(self, ScreenKernel::PortableI16 | ScreenKernel::Avx2FmaI16)
     }
 
+    /// True when the kernel keeps every coordinate as 16-bit integers ([`Int16Whole`]).
+    fn whole_int16(self) -> bool {
+        matches!(self, ScreenKernel::PortableDot16 | ScreenKernel::Avx2Dot16)
+    }
+
     /// True when this CPU can run the kernel.
     pub fn is_available(self) -> bool {
         match self {
-            ScreenKernel::Portable | ScreenKernel::PortableI16 => true,
+            ScreenKernel::Portable | ScreenKernel::PortableI16 | ScreenKernel::PortableDot16 => {
+                true
+            }
             #[cfg(target_arch = "x86_64")]
-            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => avx2_fma_available(),
+            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 | ScreenKernel::Avx2Dot16 => {
+                avx2_fma_available()
+            }
             #[cfg(not(target_arch = "x86_64"))]
-            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 => false,
+            ScreenKernel::Avx2Fma | ScreenKernel::Avx2FmaI16 | ScreenKernel::Avx2Dot16 => false,
         }
     }
 }
@@ -212,7 +271,7 @@ impl Screen {
     /// Builds the screen for the fastest kernel this CPU runs, or `None` when a coordinate
     /// exceeds [`F32_SAFE`].
     pub(crate) fn build(data: &[f64], dims: usize) -> Option<Self> {
-        Self::build_for(data, dims, ScreenKernel::best_available())
+        Self::build_for(data, dims, ScreenKernel::best_available(dims))
     }
 
     /// [`Screen::build`] for `kernel` (the portable one when this CPU cannot run it).
@@ -235,6 +294,21 @@ impl Screen {
         };
         let integer_tail = kernel.integer_tail();
         let n = data.len() / dims;
+        if kernel.whole_int16() {
+            return Some(Self {
+                dims,
+                head_dims: 0,
+                head: Vec::new(),
+                tail: Vec::new(),
+                tail_norm: Vec::new(),
+                int16: None,
+                whole: Some(Box::new(Int16Whole::build(data, dims))),
+                n,
+                max_norm: 0.0,
+                max_tail_norm: 0.0,
+                kernel,
+            });
+        }
         let head_dims = HEAD_DIMS.min(dims);
         let tail_dims = dims - head_dims;
         let blocks = n.div_ceil(LANES);
@@ -268,7 +342,7 @@ impl Screen {
         }
         let int16 = integer_tail.then(|| {
             Box::new(Int16Tail::build(
-                |p, j| data[p * dims + head_dims + j] as f32,
+                |p, j| f64::from(data[p * dims + head_dims + j] as f32),
                 n,
                 tail_dims,
             ))
@@ -280,6 +354,7 @@ impl Screen {
             tail: tail_v,
             tail_norm: tail_norm_v,
             int16,
+            whole: None,
             n,
             max_norm,
             max_tail_norm,
@@ -294,7 +369,8 @@ impl Screen {
 
     pub(crate) fn scratch(&self) -> ScreenScratch {
         ScreenScratch {
-            q: vec![f32x8::ZERO; self.dims],
+            // The dot-product kernels read only the integer query.
+            q: vec![f32x8::ZERO; if self.whole.is_some() { 0 } else { self.dims }],
             qi: vec![wide::i16x16::ZERO; (self.dims - self.head_dims).div_ceil(2)],
         }
     }
@@ -307,6 +383,10 @@ impl Screen {
                 .int16
                 .as_ref()
                 .map_or(0, |t| t.tail.len() * std::mem::size_of::<wide::i16x16>())
+            + self.whole.as_ref().map_or(0, |w| {
+                w.copy.tail.len() * std::mem::size_of::<wide::i16x16>()
+                    + w.norms.len() * std::mem::size_of::<wide::i32x8>()
+            })
     }
 
     /// Offers every training point that can be among the k nearest of `q` to `best` (the
@@ -321,10 +401,27 @@ impl Screen {
         best: &mut [(f64, u32)],
         mut exact: impl FnMut(usize) -> f64,
     ) -> bool {
-        if q.len() != self.dims || s.q.len() != self.dims || best.is_empty() {
+        if q.len() != self.dims || best.is_empty() || !q.iter().all(|v| screenable(*v)) {
             return false;
         }
-        if !q.iter().all(|v| screenable(*v)) {
+        if let Some(w) = self.whole.as_deref() {
+            if s.qi.len() != w.copy.pairs || !s.q.is_empty() {
+                return false;
+            }
+            let (e_q, nq) = w.copy.quantise_query(q, &mut s.qi, -2);
+            let t = DotThreshold {
+                e: w.copy.err + e_q,
+                inv: w.copy.inv,
+                nq: nq as f64,
+            };
+            match self.kernel {
+                #[cfg(target_arch = "x86_64")]
+                ScreenKernel::Avx2Dot16 => self.dot_avx2_checked(w, &s.qi, &t, best, &mut exact),
+                _ => self.dot_portable(w, &s.qi, &t, best, &mut exact),
+            }
+            return true;
+        }
+        if s.q.len() != self.dims {
             return false;
         }
         let (d, m) = (self.dims, self.head_dims);
@@ -340,7 +437,7 @@ impl Screen {
         if int16.is_some_and(|t| s.qi.len() != t.pairs) {
             return false;
         }
-        let int16_err = int16.map_or(0.0, |t| t.err + t.quantise_query(&q[m..], &mut s.qi));
+        let int16_err = int16.map_or(0.0, |t| t.err + t.quantise_query(&q[m..], &mut s.qi, 1).0);
         let bound = Bound {
             e: 3.0 * U * (self.max_norm + q_norm) + 1e-30 + int16_err,
             widen: 1.0 + 4.0 * (d as f64 + 8.0) * U,
@@ -403,23 +500,22 @@ impl Screen {
                 };
             }
             let mask = acc.simd_le(t).to_bitmask();
-            if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
-                t = f32x8::splat(l);
+            if let Some(l) = self.offer_lanes(b, mask, best, exact) {
+                t = f32x8::splat(a.bound.threshold(l));
             }
         }
     }
 
     /// Offers the points of block `b` whose lanes are set in `mask` to `best`; returns the
-    /// new threshold when the k-th best distance changed.
+    /// new k-th best distance when it changed.
     #[inline(always)]
     fn offer_lanes(
         &self,
         b: usize,
         mut mask: u32,
-        a: &BlockArgs<'_>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
-    ) -> Option<f32> {
+    ) -> Option<f64> {
         let k = best.len();
         let mut changed = None;
         while mask != 0 {
@@ -432,7 +528,7 @@ impl Screen {
             let before = best[k - 1];
             offer(best, exact(i), i as u32);
             if best[k - 1] != before {
-                changed = Some(a.bound.threshold(best[k - 1].0));
+                changed = Some(best[k - 1].0);
             }
         }
         changed
@@ -523,8 +619,100 @@ impl Screen {
                 };
             }
             let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(acc, t)) as u32;
-            if let Some(l) = self.offer_lanes(b, mask, a, best, exact) {
-                t = _mm256_set1_ps(l);
+            if let Some(l) = self.offer_lanes(b, mask, best, exact) {
+                t = _mm256_set1_ps(a.bound.threshold(l));
+            }
+        }
+    }
+}
+
+impl Screen {
+    /// The dot-product block loop in portable vectors ([`ScreenKernel::PortableDot16`]):
+    /// per block, the exact integer sums of [`Int16Whole`] against the threshold.
+    fn dot_portable(
+        &self,
+        w: &Int16Whole,
+        qi: &[wide::i16x16],
+        t: &DotThreshold,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        let k = best.len();
+        let p = w.copy.pairs;
+        let mut tau = wide::i32x8::splat(t.of(best[k - 1].0));
+        for (b, (x, &norm)) in w.copy.tail.chunks_exact(p).zip(&w.norms).enumerate() {
+            let mut acc = norm;
+            for (x, y) in x.iter().zip(qi) {
+                acc += x.dot(*y);
+            }
+            let over = acc.simd_gt(tau).to_bitmask();
+            if over == 0xFF {
+                continue;
+            }
+            if let Some(l) = self.offer_lanes(b, !over & 0xFF, best, exact) {
+                tau = wide::i32x8::splat(t.of(l));
+            }
+        }
+    }
+
+    /// [`Screen::dot_avx2`], entered only when the CPU has AVX2 (checked here, as for
+    /// [`Screen::blocks_avx2_fma_checked`]).
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    fn dot_avx2_checked(
+        &self,
+        w: &Int16Whole,
+        qi: &[wide::i16x16],
+        t: &DotThreshold,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        if avx2_fma_available() {
+            // SAFETY: `dot_avx2` needs AVX2, which `avx2_fma_available` has just confirmed;
+            // every memory access in it is a bounds-checked slice access.
+            unsafe { self.dot_avx2(w, qi, t, best, exact) }
+        } else {
+            self.dot_portable(w, qi, t, best, exact)
+        }
+    }
+
+    /// [`Screen::dot_portable`] in 256-bit registers: per block and pair of dimensions one
+    /// `vpmaddwd` and one `vpaddd`, two accumulators (integer sums: the order does not
+    /// matter).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn dot_avx2(
+        &self,
+        w: &Int16Whole,
+        qi: &[wide::i16x16],
+        t: &DotThreshold,
+        best: &mut [(f64, u32)],
+        exact: &mut impl FnMut(usize) -> f64,
+    ) {
+        use core::arch::x86_64::*;
+        let k = best.len();
+        let p = w.copy.pairs;
+        let coords: &[__m256i] = bytemuck::cast_slice(&w.copy.tail);
+        let norms: &[__m256i] = bytemuck::cast_slice(&w.norms);
+        let qi: &[__m256i] = bytemuck::cast_slice(qi);
+        let mut tau = _mm256_set1_epi32(t.of(best[k - 1].0));
+        for (b, (x, &norm)) in coords.chunks_exact(p).zip(norms).enumerate() {
+            let (mut a, mut c) = (norm, _mm256_setzero_si256());
+            let mut twos = x.chunks_exact(2).zip(qi.chunks_exact(2));
+            for (x2, q2) in &mut twos {
+                a = _mm256_add_epi32(a, _mm256_madd_epi16(x2[0], q2[0]));
+                c = _mm256_add_epi32(c, _mm256_madd_epi16(x2[1], q2[1]));
+            }
+            if p % 2 == 1 {
+                a = _mm256_add_epi32(a, _mm256_madd_epi16(x[p - 1], qi[p - 1]));
+            }
+            let over = _mm256_cmpgt_epi32(_mm256_add_epi32(a, c), tau);
+            let over = _mm256_movemask_ps(_mm256_castsi256_ps(over)) as u32;
+            if over == 0xFF {
+                continue;
+            }
+            if let Some(l) = self.offer_lanes(b, !over & 0xFF, best, exact) {
+                tau = _mm256_set1_epi32(t.of(l));
             }
         }
     }
@@ -692,14 +880,15 @@ struct Int16Tail {
 
 impl Int16Tail {
     /// The copy of a tail of `n` points, `tail_dims` wide, whose coordinate `j` of point `p`
-    /// is `x(p, j)` (the coordinate rounded to `f32`). Counted from the `f32` values, so its
-    /// error is counted from there: `E` already covers rounding to `f32`.
+    /// is `x(p, j)`. Its error is counted from those values: the tails pass the coordinates
+    /// rounded to `f32` (`E` already covers rounding to `f32`), [`Int16Whole`] the exact
+    /// ones.
     ///
     /// The range `R` keeps every sum exact in `i32`: a difference is at most `2R` (which
     /// `i16` holds for `R <= 16383`), so a point's sum is at most `2 pairs (2R)^2`, below
     /// `2^31` for `R <= sqrt((2^31 - 1) / (8 pairs))` (4095 for the 16 pairs of an
     /// 8-channel model's 31 tail dimensions).
-    fn build(x: impl Fn(usize, usize) -> f32, n: usize, tail_dims: usize) -> Self {
+    fn build(x: impl Fn(usize, usize) -> f64, n: usize, tail_dims: usize) -> Self {
         let pairs = tail_dims.div_ceil(2);
         let blocks = n.div_ceil(LANES);
         let limit = ((i32::MAX as f64) / (8.0 * pairs.max(1) as f64))
@@ -709,7 +898,7 @@ impl Int16Tail {
         let mut max = 0.0f64;
         for p in 0..n {
             for j in 0..tail_dims {
-                max = max.max(f64::from(x(p, j)).abs());
+                max = max.max(x(p, j).abs());
             }
         }
         let scale = if max > 0.0 {
@@ -727,7 +916,7 @@ impl Int16Tail {
             let (b, l) = (p / LANES, p % LANES);
             let mut e2 = 0.0f64;
             for j in 0..tail_dims {
-                let v = f64::from(x(p, j));
+                let v = x(p, j);
                 let c = quantise(v, inv, range);
                 words[b * pairs + j / 2][2 * l + j % 2] = c as i16;
                 e2 += (scale * f64::from(c) - v).powi(2);
@@ -747,17 +936,21 @@ impl Int16Tail {
         }
     }
 
-    /// Writes the query's tail `q` on the copy's scale into `out` (one vector per pair, the
-    /// pair repeated for the eight points), and returns the norm of its quantisation error,
-    /// clamping included, widened like [`Int16Tail::err`].
-    fn quantise_query(&self, q: &[f64], out: &mut [wide::i16x16]) -> f64 {
+    /// Writes the query's tail `q` on the copy's scale, times `factor` (1, or -2 for the
+    /// dot-product kernels), into `out` (one vector per pair, the pair repeated for the eight
+    /// points), and returns the norm of its quantisation error, clamping included, widened
+    /// like [`Int16Tail::err`], and the exact sum of the squared integers (before `factor`).
+    /// `factor` times an integer within the range fits `i16` (the range is at most 16383).
+    fn quantise_query(&self, q: &[f64], out: &mut [wide::i16x16], factor: i32) -> (f64, i64) {
         let mut e2 = 0.0f64;
+        let mut sq = 0i64;
         for (p, o) in out.iter_mut().enumerate() {
             let mut pair = [0i16; 2];
             for (i, c) in pair.iter_mut().enumerate() {
                 if let Some(&v) = q.get(2 * p + i) {
                     let k = quantise(v, self.inv, self.range);
-                    *c = k as i16;
+                    *c = (factor * k) as i16;
+                    sq += i64::from(k) * i64::from(k);
                     e2 += (self.scale * f64::from(k) - v).powi(2);
                 }
             }
@@ -767,7 +960,75 @@ impl Int16Tail {
             }
             *o = wide::i16x16::from(lanes);
         }
-        e2.sqrt() * (1.0 + 1e-6) + 1e-300
+        (e2.sqrt() * (1.0 + 1e-6) + 1e-300, sq)
+    }
+}
+
+/// Every coordinate of the training set as a 16-bit integer on one scale, for the
+/// dot-product kernels ([`ScreenKernel::Avx2Dot16`], [`ScreenKernel::PortableDot16`]).
+///
+/// The copy is an [`Int16Tail`] of all `dims` coordinates (quantised from the exact `f64`
+/// values, so its error `e_x` is measured against them), and `norms` holds each point's
+/// exact `|c|^2`. For a query quantised the same way (`c_q`, its error `e_q`), the block
+/// loop sums `I = |c|^2 + sum_j c_j (-2 c_q,j)` exactly in 32-bit lanes: every partial sum
+/// is at most `|c|^2 + 2 |c| |c_q| <= 3 dims R^2` in magnitude, inside `i32` because the
+/// range `R` keeps `8 pairs R^2 < 2^31` ([`Int16Tail::build`]), and each `vpmaddwd` pair
+/// of products is at most `4 R^2`. `I + |c_q|^2` is the squared distance of the two
+/// integer vectors, so a point at true distance `sqrt(D) <= sqrt(L)` has
+/// `s sqrt(I + |c_q|^2) <= sqrt(L) + e_x + e_q` (triangle inequality), that is
+/// `I <= ((sqrt(L) + e_x + e_q) / s)^2 - |c_q|^2`; since `I` is an integer, the
+/// threshold is the floor of that bound ([`DotThreshold::of`]), and nothing is rounded
+/// in the lanes at all. Padding lanes have `c = 0` and `|c|^2 = i32::MAX`, so their sum is
+/// `i32::MAX`, past every threshold below it (and their index is past `n`).
+#[derive(Debug, Clone)]
+struct Int16Whole {
+    copy: Int16Tail,
+    /// Per block, the eight points' `|c|^2`.
+    norms: Vec<wide::i32x8>,
+}
+
+impl Int16Whole {
+    fn build(data: &[f64], dims: usize) -> Self {
+        let n = data.len() / dims;
+        let copy = Int16Tail::build(|p, j| data[p * dims + j], n, dims);
+        let mut norms = vec![wide::i32x8::splat(i32::MAX); n.div_ceil(LANES)];
+        let lanes: &mut [[i32; LANES]] = bytemuck::cast_slice_mut(&mut norms);
+        let words: &[[i16; 16]] = bytemuck::cast_slice(&copy.tail);
+        for p in 0..n {
+            let (b, l) = (p / LANES, p % LANES);
+            let sq: i64 = (0..copy.pairs)
+                .flat_map(|q| words[b * copy.pairs + q][2 * l..2 * l + 2].iter())
+                .map(|&c| i64::from(c) * i64::from(c))
+                .sum();
+            // At most `2 pairs R^2`, a quarter of `i32::MAX` (the range's bound).
+            lanes[b][l] = sq as i32;
+        }
+        Self { copy, norms }
+    }
+}
+
+/// The dot-product kernels' integer threshold for a k-th exact distance `l`
+/// ([`Int16Whole`]): `floor(((sqrt(l) + e) / s)^2) - |c_q|^2`, computed in `f64` with room
+/// (a relative 1e-9 on `l` and on the square, and one more unit), clamped to `i32`.
+struct DotThreshold {
+    /// `e_x + e_q`.
+    e: f64,
+    /// `1 / s`.
+    inv: f64,
+    /// `|c_q|^2` (exact: at most `dims R^2`, far inside `f64`'s integers).
+    nq: f64,
+}
+
+impl DotThreshold {
+    #[inline(always)]
+    fn of(&self, l: f64) -> i32 {
+        if !l.is_finite() {
+            return i32::MAX;
+        }
+        let r = (f64::sqrt(l * (1.0 + 1e-9)) + self.e) * self.inv;
+        let t = (r * r * (1.0 + 1e-9)).floor() - self.nq + 1.0;
+        // `as` saturates, and the clamp keeps the meaning: at `i32::MAX` every lane passes.
+        t.clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
     }
 }
 
@@ -868,6 +1129,10 @@ mod tests {
         assert!(s.search(&[2.0, 3.0], &mut sc, &mut best, |i| [8.0, 0.0][i]));
         assert_eq!(best, [(0.0, 1)]);
         // 2 points, one block of 8 lanes, 2 head + 0 tail dimensions.
+        let s = Screen::build_for(&[0.0, 1.0, 2.0, 3.0], 2, ScreenKernel::Portable).unwrap();
         assert_eq!(s.bytes(), 2 * 32 + 32);
+        // The dot-product copy: one pair of 16-bit coordinates and one norm per lane.
+        let s = Screen::build_for(&[0.0, 1.0, 2.0, 3.0], 2, ScreenKernel::PortableDot16).unwrap();
+        assert_eq!(s.bytes(), 32 + 32);
     }
 }

@@ -5,7 +5,7 @@
 mod common;
 use common::*;
 use proptest::prelude::*;
-use wristemg_learn::{Knn, KnnAlgorithm, KnnParams, Matrix, ScreenKernel};
+use wristemg_learn::{DOT_MAX_DIMS, Knn, KnnAlgorithm, KnnParams, Matrix, ScreenKernel};
 
 fn check_same(knn: &Knn, queries: &Matrix) {
     let mut s = knn.scratch();
@@ -370,11 +370,12 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
             }
         }
     }
-    // Both portable kernels ran everywhere, and on a CPU with AVX2 and FMA both AVX2 ones.
+    // The three portable kernels ran everywhere, and on a CPU with AVX2 and FMA the three
+    // AVX2 ones.
     let expected = if ScreenKernel::Avx2Fma.is_available() {
-        4
+        6
     } else {
-        2
+        3
     };
     assert_eq!(kernels_seen.len(), expected, "{kernels_seen:?}");
 }
@@ -382,9 +383,17 @@ fn each_screen_kernel_equals_the_exhaustive_search_at_the_edges() {
 #[test]
 fn the_default_screen_kernel_is_the_fastest_this_cpu_runs() {
     let mut r = rng(5);
+    for d in [DOT_MAX_DIMS, DOT_MAX_DIMS + 1] {
+        let (x, y) = clusters(&mut r, 100, d, 3, 1.0);
+        let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+        assert_eq!(knn.screen_kernel(), Some(ScreenKernel::best_available(d)));
+    }
+    if ScreenKernel::Avx2Fma.is_available() {
+        assert_eq!(ScreenKernel::best_available(14), ScreenKernel::Avx2Dot16);
+        assert_eq!(ScreenKernel::best_available(35), ScreenKernel::Avx2FmaI16);
+    }
     let (x, y) = clusters(&mut r, 100, 12, 3, 1.0);
     let mut knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
-    assert_eq!(knn.screen_kernel(), Some(ScreenKernel::best_available()));
     assert!(knn.set_screen_kernel(ScreenKernel::Portable));
     assert_eq!(knn.screen_kernel(), Some(ScreenKernel::Portable));
     // A kernel this CPU lacks is refused and the choice stays.
@@ -401,7 +410,8 @@ fn the_default_screen_kernel_is_the_fastest_this_cpu_runs() {
 
 /// The 16-bit integer tail where its quantisation step is far larger than the neighbour
 /// distances: coordinates near 1000 (one step is 1000 / 4095, about 0.24, for 31 tail
-/// dimensions) that differ by hundredths. The threshold must carry the quantisation error,
+/// dimensions) that differ by hundredths; the same for the dot-product kernels, whose copy
+/// holds every coordinate on that one scale. The threshold must carry the quantisation error,
 /// or the screen drops true neighbours. Queries past the copy's range (clamped) and a single
 /// far outlier in the training set (which coarsens the scale) stay exact too.
 #[test]
@@ -437,7 +447,12 @@ fn the_integer_tail_stays_exact_when_its_step_dwarfs_the_distances() {
     }
     let mut wide = x.clone();
     wide.data[d - 1] = 1e6;
-    for kernel in [ScreenKernel::PortableI16, ScreenKernel::Avx2FmaI16] {
+    for kernel in [
+        ScreenKernel::PortableI16,
+        ScreenKernel::Avx2FmaI16,
+        ScreenKernel::PortableDot16,
+        ScreenKernel::Avx2Dot16,
+    ] {
         let knn = fit(&x, kernel);
         check_same(&knn, &q);
         check_same(&knn, &x);
