@@ -415,25 +415,32 @@ fn channel_features_body(
                     o += spec.ar_order;
                     continue;
                 }
-                ChannelFeature::Zc => out[o] = zero_crossings(x, spec.threshold),
-                ChannelFeature::Ssc => out[o] = slope_sign_changes(x, spec.threshold),
-                ChannelFeature::Wamp => {
-                    out[o] = x
-                        .windows(2)
-                        .filter(|w| (w[1] - w[0]).abs() >= spec.threshold)
-                        .count() as f64
-                }
-                ChannelFeature::Lscale => out[o] = l_scale(x),
-                ChannelFeature::Mfl => {
-                    let ss: f64 = x.windows(2).map(|w| (w[1] - w[0]) * (w[1] - w[0])).sum();
-                    // A flat window has no length: its log is clamped at 1e-12 (not -inf).
-                    out[o] = ss.sqrt().max(1e-12).log10()
-                }
-                ChannelFeature::Msr => out[o] = x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n,
                 ChannelFeature::Mean => out[o] = m,
+                _ => out[o] = counted_alone(*f, x, spec.threshold),
             }
             o += 1;
         }
+    }
+}
+
+/// The features counted one window at a time (ZC, SSC, WAMP, L-scale, MFL, MSR) of window
+/// `x`; 0 for the others, which [`channel_features`] sums in lanes.
+fn counted_alone(f: ChannelFeature, x: &[f64], threshold: f64) -> f64 {
+    match f {
+        ChannelFeature::Zc => zero_crossings(x, threshold),
+        ChannelFeature::Ssc => slope_sign_changes(x, threshold),
+        ChannelFeature::Wamp => x
+            .windows(2)
+            .filter(|w| (w[1] - w[0]).abs() >= threshold)
+            .count() as f64,
+        ChannelFeature::Lscale => l_scale(x),
+        ChannelFeature::Mfl => {
+            let ss: f64 = x.windows(2).map(|w| (w[1] - w[0]) * (w[1] - w[0])).sum();
+            // A flat window has no length: its log is clamped at 1e-12 (not -inf).
+            ss.sqrt().max(1e-12).log10()
+        }
+        ChannelFeature::Msr => x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / x.len() as f64,
+        _ => 0.0,
     }
 }
 
@@ -706,8 +713,7 @@ mod tests {
     /// `features_in_lanes_equal_one_window_at_a_time_bit_for_bit`).
     mod one_window {
         use super::super::{
-            ChannelFeature, FeatureSpec, MAX_AR_ORDER, Variance, l_scale, slope_sign_changes,
-            sum_sq_dev, zero_crossings,
+            ChannelFeature, FeatureSpec, MAX_AR_ORDER, Variance, counted_alone, sum_sq_dev,
         };
 
         pub(super) fn channel_features(spec: &FeatureSpec, x: &[f64], out: &mut [f64]) {
@@ -748,24 +754,9 @@ mod tests {
                         o += spec.ar_order;
                         continue;
                     }
-                    ChannelFeature::Zc => out[o] = zero_crossings(x, spec.threshold),
-                    ChannelFeature::Ssc => out[o] = slope_sign_changes(x, spec.threshold),
-                    ChannelFeature::Wamp => {
-                        out[o] = x
-                            .windows(2)
-                            .filter(|w| (w[1] - w[0]).abs() >= spec.threshold)
-                            .count() as f64
-                    }
-                    ChannelFeature::Lscale => out[o] = l_scale(x),
-                    ChannelFeature::Mfl => {
-                        let ss: f64 = x.windows(2).map(|w| (w[1] - w[0]) * (w[1] - w[0])).sum();
-                        // A flat window has no length: its log is clamped at 1e-12 (not -inf).
-                        out[o] = ss.sqrt().max(1e-12).log10()
-                    }
-                    ChannelFeature::Msr => {
-                        out[o] = x.iter().map(|v| v.abs().sqrt()).sum::<f64>() / n
-                    }
                     ChannelFeature::Mean => out[o] = m,
+                    // Counted one window at a time in the extractor too.
+                    _ => out[o] = counted_alone(*f, x, spec.threshold),
                 }
                 o += 1;
             }
@@ -866,24 +857,10 @@ mod tests {
             state ^= state << 17;
             state
         };
-        let all: Vec<ChannelFeature> = [
-            ChannelFeature::Mav,
-            ChannelFeature::Rms,
-            ChannelFeature::Var,
-            ChannelFeature::Std,
-            ChannelFeature::Max,
-            ChannelFeature::Min,
-            ChannelFeature::Wl,
-            ChannelFeature::Ar,
-            ChannelFeature::Zc,
-            ChannelFeature::Ssc,
-            ChannelFeature::Wamp,
-            ChannelFeature::Lscale,
-            ChannelFeature::Mfl,
-            ChannelFeature::Msr,
-            ChannelFeature::Mean,
-        ]
-        .to_vec();
+        // Every feature: the paper's, the raw-signal ones and the mean.
+        let mut all: Vec<ChannelFeature> = ChannelFeature::ALL.to_vec();
+        all.extend(ChannelFeature::RAW_TD);
+        all.push(ChannelFeature::Mean);
         let mut checked = 0;
         // Cases whose AR estimate stopped early (the last coefficient zero, an earlier one
         // not): the subnormal windows make some.
