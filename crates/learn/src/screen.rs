@@ -369,9 +369,19 @@ impl Screen {
 
     pub(crate) fn scratch(&self) -> ScreenScratch {
         ScreenScratch {
-            // The dot-product kernels read only the integer query.
+            // The dot-product kernels read only the integer query, the `f32` ones only the
+            // `f32` query.
             q: vec![f32x8::ZERO; if self.whole.is_some() { 0 } else { self.dims }],
-            qi: vec![wide::i16x16::ZERO; (self.dims - self.head_dims).div_ceil(2)],
+            qi: vec![wide::i16x16::ZERO; self.integer_pairs()],
+        }
+    }
+
+    /// Pairs of dimensions in the integer copy the kernel reads (0 for the `f32` kernels).
+    fn integer_pairs(&self) -> usize {
+        match (&self.int16, &self.whole) {
+            (Some(t), _) => t.pairs,
+            (_, Some(w)) => w.copy.pairs,
+            _ => 0,
         }
     }
 
