@@ -767,7 +767,9 @@ mod tests {
             debug_assert!(p <= MAX_AR_ORDER && p < x.len());
             let n = x.len();
             let mut r = [0.0; MAX_AR_ORDER + 1];
-            lag_sums(x, m, p, &mut r);
+            // One pass per lag: the same sums, bit for bit, as the extractor's side-by-side
+            // lags (`side_by_side_lag_sums_equal_one_pass_per_lag_bit_for_bit`).
+            r[1..=p].copy_from_slice(&super::lag_by_lag(x, m, p));
             r[0] = ssd;
             for rk in r.iter_mut().take(p + 1) {
                 *rk /= n as f64;
@@ -799,55 +801,13 @@ mod tests {
             }
             out.copy_from_slice(&a[1..=p]);
         }
-
-        fn lag_sums(x: &[f64], m: f64, p: usize, r: &mut [f64; MAX_AR_ORDER + 1]) {
-            match p {
-                1 => lag_sums_fixed::<1>(x, m, r),
-                2 => lag_sums_fixed::<2>(x, m, r),
-                3 => lag_sums_fixed::<3>(x, m, r),
-                4 => lag_sums_fixed::<4>(x, m, r),
-                5 => lag_sums_fixed::<5>(x, m, r),
-                6 => lag_sums_fixed::<6>(x, m, r),
-                _ => {
-                    for (k, rk) in r.iter_mut().enumerate().take(p + 1).skip(1) {
-                        *rk = x[..x.len() - k]
-                            .iter()
-                            .zip(&x[k..])
-                            .map(|(a, b)| (a - m) * (b - m))
-                            .sum();
-                    }
-                }
-            }
-        }
-
-        fn lag_sums_fixed<const P: usize>(x: &[f64], m: f64, r: &mut [f64; MAX_AR_ORDER + 1]) {
-            let n = x.len();
-            let mut acc = [-0.0f64; P];
-            // Every lag has a partner for `i < n - P`; past that, lag `k + 1` only while
-            // `i + k + 1 < n`.
-            let full = n.saturating_sub(P);
-            for i in 0..full {
-                let a = x[i] - m;
-                let ahead = &x[i + 1..i + 1 + P];
-                for (s, b) in acc.iter_mut().zip(ahead) {
-                    *s += a * (b - m);
-                }
-            }
-            for i in full..n {
-                let a = x[i] - m;
-                for (s, b) in acc.iter_mut().zip(&x[i + 1..]) {
-                    *s += a * (b - m);
-                }
-            }
-            r[1..=P].copy_from_slice(&acc);
-        }
     }
 
     /// Every per-channel feature of four windows side by side (the AVX2 copy on a CPU with
     /// AVX2, the baseline one too) against each window alone, bit for bit: random windows
-    /// with exact zeros of both signs, repeated values, infinities and NaNs, constant windows,
-    /// alternating ones and subnormal ones (where the recursion stops early), AR orders 1 to 9, window lengths 2 to 45, 1 to 4 lanes
-    /// (any NaN for a NaN).
+    /// with exact zeros of both signs, repeated values, infinities and NaNs, constant
+    /// windows, alternating ones and subnormal ones (where the recursion stops early), AR
+    /// orders 1 to 9, window lengths 2 to 45, 1 to 4 lanes (any NaN for a NaN).
     #[test]
     fn features_in_lanes_equal_one_window_at_a_time_bit_for_bit() {
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
