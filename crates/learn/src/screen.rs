@@ -419,15 +419,19 @@ impl Screen {
                 return false;
             }
             let (e_q, nq) = w.copy.quantise_query(q, &mut s.qi, -2);
-            let t = DotThreshold {
-                e: w.copy.err + e_q,
-                inv: w.copy.inv,
-                nq: nq as f64,
+            let a = DotArgs {
+                w,
+                qi: &s.qi,
+                t: DotThreshold {
+                    e: w.copy.err + e_q,
+                    inv: w.copy.inv,
+                    nq: nq as f64,
+                },
             };
             match self.kernel {
                 #[cfg(target_arch = "x86_64")]
-                ScreenKernel::Avx2Dot16 => self.dot_avx2_checked(w, &s.qi, &t, best, &mut exact),
-                _ => self.dot_portable(w, &s.qi, &t, best, &mut exact),
+                ScreenKernel::Avx2Dot16 => self.dot_avx2_checked(&a, best, &mut exact),
+                _ => self.dot_portable(&a, best, &mut exact),
             }
             return true;
         }
@@ -641,18 +645,17 @@ impl Screen {
     /// per block, the exact integer sums of [`Int16Whole`] against the threshold.
     fn dot_portable(
         &self,
-        w: &Int16Whole,
-        qi: &[wide::i16x16],
-        t: &DotThreshold,
+        a: &DotArgs<'_>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
+        let (w, t) = (a.w, &a.t);
         let k = best.len();
         let p = w.copy.pairs;
         let mut tau = wide::i32x8::splat(t.of(best[k - 1].0));
         for (b, (x, &norm)) in w.copy.tail.chunks_exact(p).zip(&w.norms).enumerate() {
             let mut acc = norm;
-            for (x, y) in x.iter().zip(qi) {
+            for (x, y) in x.iter().zip(a.qi) {
                 acc += x.dot(*y);
             }
             let over = acc.simd_gt(tau).to_bitmask();
@@ -671,18 +674,16 @@ impl Screen {
     #[allow(unsafe_code)]
     fn dot_avx2_checked(
         &self,
-        w: &Int16Whole,
-        qi: &[wide::i16x16],
-        t: &DotThreshold,
+        a: &DotArgs<'_>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
         if avx2_fma_available() {
             // SAFETY: `dot_avx2` needs AVX2, which `avx2_fma_available` has just confirmed;
             // every memory access in it is a bounds-checked slice access.
-            unsafe { self.dot_avx2(w, qi, t, best, exact) }
+            unsafe { self.dot_avx2(a, best, exact) }
         } else {
-            self.dot_portable(w, qi, t, best, exact)
+            self.dot_portable(a, best, exact)
         }
     }
 
@@ -693,30 +694,29 @@ impl Screen {
     #[target_feature(enable = "avx2")]
     fn dot_avx2(
         &self,
-        w: &Int16Whole,
-        qi: &[wide::i16x16],
-        t: &DotThreshold,
+        a: &DotArgs<'_>,
         best: &mut [(f64, u32)],
         exact: &mut impl FnMut(usize) -> f64,
     ) {
         use core::arch::x86_64::*;
+        let (w, t) = (a.w, &a.t);
         let k = best.len();
         let p = w.copy.pairs;
         let coords: &[__m256i] = bytemuck::cast_slice(&w.copy.tail);
         let norms: &[__m256i] = bytemuck::cast_slice(&w.norms);
-        let qi: &[__m256i] = bytemuck::cast_slice(qi);
+        let qi: &[__m256i] = bytemuck::cast_slice(a.qi);
         let mut tau = _mm256_set1_epi32(t.of(best[k - 1].0));
         for (b, (x, &norm)) in coords.chunks_exact(p).zip(norms).enumerate() {
-            let (mut a, mut c) = (norm, _mm256_setzero_si256());
+            let (mut s, mut c) = (norm, _mm256_setzero_si256());
             let mut twos = x.chunks_exact(2).zip(qi.chunks_exact(2));
             for (x2, q2) in &mut twos {
-                a = _mm256_add_epi32(a, _mm256_madd_epi16(x2[0], q2[0]));
+                s = _mm256_add_epi32(s, _mm256_madd_epi16(x2[0], q2[0]));
                 c = _mm256_add_epi32(c, _mm256_madd_epi16(x2[1], q2[1]));
             }
             if p % 2 == 1 {
-                a = _mm256_add_epi32(a, _mm256_madd_epi16(x[p - 1], qi[p - 1]));
+                s = _mm256_add_epi32(s, _mm256_madd_epi16(x[p - 1], qi[p - 1]));
             }
-            let over = _mm256_cmpgt_epi32(_mm256_add_epi32(a, c), tau);
+            let over = _mm256_cmpgt_epi32(_mm256_add_epi32(s, c), tau);
             let over = _mm256_movemask_ps(_mm256_castsi256_ps(over)) as u32;
             if over == 0xFF {
                 continue;
@@ -1015,6 +1015,14 @@ impl Int16Whole {
         }
         Self { copy, norms }
     }
+}
+
+/// What the dot-product block loops take from [`Screen::search`].
+struct DotArgs<'a> {
+    w: &'a Int16Whole,
+    /// The query on the copy's scale times -2, each pair repeated for the eight points.
+    qi: &'a [wide::i16x16],
+    t: DotThreshold,
 }
 
 /// The dot-product kernels' integer threshold for a k-th exact distance `l`
