@@ -688,8 +688,11 @@ impl Screen {
     }
 
     /// [`Screen::dot_portable`] in 256-bit registers: per block and pair of dimensions one
-    /// `vpmaddwd` and one `vpaddd`, two accumulators (integer sums: the order does not
-    /// matter).
+    /// `vpmaddwd` and one `vpaddd`, into one accumulator (an integer addition takes one
+    /// cycle, so one chain does not hold the loop up). Measured on the real chains: the
+    /// README's 3-channel one p50 4.45-4.60 µs against 4.60-5.10 with two accumulators
+    /// (four alternating pairs), the embedded 4-channel one 22.4-25.5 against 25.6-27.3 µs;
+    /// criterion's random queries (no warm start) favoured two.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn dot_avx2(
@@ -707,16 +710,11 @@ impl Screen {
         let qi: &[__m256i] = bytemuck::cast_slice(a.qi);
         let mut tau = _mm256_set1_epi32(t.of(best[k - 1].0));
         for (b, (x, &norm)) in coords.chunks_exact(p).zip(norms).enumerate() {
-            let (mut s, mut c) = (norm, _mm256_setzero_si256());
-            let mut twos = x.chunks_exact(2).zip(qi.chunks_exact(2));
-            for (x2, q2) in &mut twos {
-                s = _mm256_add_epi32(s, _mm256_madd_epi16(x2[0], q2[0]));
-                c = _mm256_add_epi32(c, _mm256_madd_epi16(x2[1], q2[1]));
+            let mut s = norm;
+            for (x, q) in x.iter().zip(qi) {
+                s = _mm256_add_epi32(s, _mm256_madd_epi16(*x, *q));
             }
-            if p % 2 == 1 {
-                s = _mm256_add_epi32(s, _mm256_madd_epi16(x[p - 1], qi[p - 1]));
-            }
-            let over = _mm256_cmpgt_epi32(_mm256_add_epi32(s, c), tau);
+            let over = _mm256_cmpgt_epi32(s, tau);
             let over = _mm256_movemask_ps(_mm256_castsi256_ps(over)) as u32;
             if over == 0xFF {
                 continue;
