@@ -49,7 +49,7 @@ use std::path::{Path, PathBuf};
 use wristemg_core::EmgUnit;
 use wristemg_learn::{
     Knn, KnnParams, Lda, LdaParams, LdaStats, Matrix, Pca, RegressionTree, Ridge, RidgeParams,
-    Standardiser, TrainForm, TreeParams,
+    RowBlocks, Standardised, Standardiser, TrainForm, TreeParams,
 };
 
 /// The model file's format tag.
@@ -309,7 +309,6 @@ impl Fitted {
         mut x: Matrix,
         target: Target<'_>,
     ) -> Result<(Self, Option<LdaStats>), ChainError> {
-        let mut stats = None;
         let standardiser =
             Standardiser::fit(&x).map_err(|e| ChainError::learn("standardiser", e))?;
         standardiser.transform(&mut x);
@@ -319,6 +318,62 @@ impl Fitted {
         let p = pca
             .transform_owned(x, || "the PCA projection of the training set".into())
             .map_err(|e| ChainError::learn("pca", e))?;
+        let (head, stats) = Self::fit_head(cfg, p, target)?;
+        Ok((
+            Self {
+                channels,
+                scales,
+                offsets: Vec::new(),
+                standardiser,
+                pca,
+                head,
+                adaptation: None,
+            },
+            stats,
+        ))
+    }
+
+    /// [`Fitted::fit`] on training rows read a block at a time ([`RowBlocks`]; a study
+    /// reads its folds' rows from its feature cache this way, without a training matrix):
+    /// the same steps with the same numbers, the rows standardised on the way into the PCA
+    /// ([`Standardised`]) instead of in place.
+    pub fn fit_blocks(
+        cfg: &ChainConfig,
+        channels: Vec<usize>,
+        scales: Vec<f64>,
+        src: &mut dyn RowBlocks,
+        target: Target<'_>,
+    ) -> Result<Self, ChainError> {
+        let standardiser =
+            Standardiser::fit_blocks(src).map_err(|e| ChainError::learn("standardiser", e))?;
+        let mut z =
+            Standardised::new(src, &standardiser).map_err(|e| ChainError::learn("pca", e))?;
+        let pca = Pca::fit_blocks(&mut z, cfg.model.pca_variance)
+            .map_err(|e| ChainError::learn("pca", e))?;
+        let p = pca
+            .transform_blocks(&mut z, || "the PCA projection of the training set".into())
+            .map_err(|e| ChainError::learn("pca", e))?;
+        drop(z);
+        let (head, _) = Self::fit_head(cfg, p, target)?;
+        Ok(Self {
+            channels,
+            scales,
+            offsets: Vec::new(),
+            standardiser,
+            pca,
+            head,
+            adaptation: None,
+        })
+    }
+
+    /// The classifier or regressor on the PCA scores `p`, and for an LDA head the
+    /// statistics it was fitted from.
+    fn fit_head(
+        cfg: &ChainConfig,
+        p: Matrix,
+        target: Target<'_>,
+    ) -> Result<(ModelHead, Option<LdaStats>), ChainError> {
+        let mut stats = None;
         let head = match target {
             Target::Classes(y) if cfg.model.classifier == Classifier::Lda => {
                 let (lda, st) = Lda::fit_with_stats(
@@ -373,18 +428,7 @@ impl Fitted {
                 ModelHead::Fe { tree }
             }
         };
-        Ok((
-            Self {
-                channels,
-                scales,
-                offsets: Vec::new(),
-                standardiser,
-                pca,
-                head,
-                adaptation: None,
-            },
-            stats,
-        ))
+        Ok((head, stats))
     }
 
     /// Checks the fitted steps against each other and the settings (module docs, "What

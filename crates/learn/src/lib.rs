@@ -90,6 +90,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod blocks;
 mod cv;
 mod error;
 mod knn;
@@ -105,6 +106,7 @@ mod screen;
 mod standardise;
 mod tree;
 
+pub use blocks::{RowBlocks, STANDARDISED_BLOCK, Standardised, for_each_block};
 pub use cv::{CvScheme, Fold, InstanceInfo};
 pub use error::LearnError;
 pub use knn::{
@@ -116,7 +118,7 @@ pub use matrix::Matrix;
 pub use metrics::{ConfusionMatrix, MdapeThreshold, accuracy, balanced_accuracy, mdape, r2, rmse};
 pub use mrmr::{
     MIQ_REDUNDANCY_FLOOR, MrmrCriterion, MrmrParams, MrmrRanking, MrmrTarget, equal_frequency_bins,
-    mrmr, mutual_information,
+    mrmr, mrmr_columns, mutual_information,
 };
 pub use pca::{Pca, SHRINK_IN_PLACE};
 pub use ridge::{RIDGE_MAX_DIMS, Ridge, RidgeParams};

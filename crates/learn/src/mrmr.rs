@@ -122,20 +122,35 @@ pub fn equal_frequency_bins(values: &[f64], bins: usize) -> Vec<u32> {
 /// assert!(mutual_information(&a, &[0, 1, 0, 1]).abs() < 1e-12);
 /// ```
 pub fn mutual_information(a: &[u32], b: &[u32]) -> f64 {
+    mutual_information_of(a, b)
+}
+
+/// [`mutual_information`] for codes of any unsigned width (the ranking keeps its channels'
+/// codes in 16 bits: a quarter of its memory on a whole data set's instances).
+fn mutual_information_of<A: Copy + Into<u32>, B: Copy + Into<u32>>(a: &[A], b: &[B]) -> f64 {
     assert_eq!(a.len(), b.len(), "mutual_information: lengths differ");
     let n = a.len();
     if n == 0 {
         return 0.0;
     }
-    let na = a.iter().max().map_or(0, |m| *m as usize + 1);
-    let nb = b.iter().max().map_or(0, |m| *m as usize + 1);
+    let na = a
+        .iter()
+        .map(|&m| m.into())
+        .max()
+        .map_or(0, |m| m as usize + 1);
+    let nb = b
+        .iter()
+        .map(|&m| m.into())
+        .max()
+        .map_or(0, |m| m as usize + 1);
     let mut joint = vec![0u64; na * nb];
     let mut ca = vec![0u64; na];
     let mut cb = vec![0u64; nb];
     for (&x, &y) in a.iter().zip(b) {
-        joint[x as usize * nb + y as usize] += 1;
-        ca[x as usize] += 1;
-        cb[y as usize] += 1;
+        let (x, y) = (x.into() as usize, y.into() as usize);
+        joint[x * nb + y] += 1;
+        ca[x] += 1;
+        cb[y] += 1;
     }
     let nf = n as f64;
     let mut mi = 0.0;
@@ -161,8 +176,8 @@ pub fn mutual_information(a: &[u32], b: &[u32]) -> f64 {
 /// With [`MrmrCriterion::Mid`] a criterion value can be negative; the division by the sum
 /// is kept as is (the sum is the sum of the signed values).
 ///
-/// Errors: no rows, no columns, a target length differing from the rows, fewer than 2
-/// bins, or non-finite values.
+/// Errors: no rows, no columns, a target length differing from the rows, bins outside 2
+/// to 65536, or non-finite values.
 ///
 /// ```
 /// use wristemg_learn::{mrmr, Matrix, MrmrParams, MrmrTarget};
@@ -177,44 +192,117 @@ pub fn mrmr(
     target: MrmrTarget<'_>,
     params: &MrmrParams,
 ) -> Result<MrmrRanking, LearnError> {
-    if params.bins < 2 {
+    mrmr_columns(
+        x.rows,
+        x.cols,
+        &mut |j, out| {
+            for (o, r) in out.iter_mut().zip(x.iter_rows()) {
+                *o = r[j];
+            }
+        },
+        target,
+        params,
+    )
+}
+
+/// [`mrmr`] on `rows x cols` values handed out a column at a time: `column(j, out)` writes
+/// column `j` into `out` (`rows` long). The same ranking as [`mrmr`] on the matrix of those
+/// columns, and the same errors (a non-finite value is named by its first occurrence in row
+/// order), without the matrix: a study ranks a whole data set's channels this way
+/// (docs/PERFORMANCE.md, "Peak memory of a study").
+pub fn mrmr_columns(
+    rows: usize,
+    cols: usize,
+    column: &mut dyn FnMut(usize, &mut [f64]),
+    target: MrmrTarget<'_>,
+    params: &MrmrParams,
+) -> Result<MrmrRanking, LearnError> {
+    // At most 2^16 bins: the codes are kept in 16 bits (and a joint histogram of more
+    // bins than that would take tens of gigabytes).
+    if !(2..=1 << 16).contains(&params.bins) {
         return Err(LearnError::InvalidParam {
             name: "bins",
             value: params.bins.to_string(),
-            expected: "at least 2",
+            expected: "2 to 65536",
         });
     }
-    if x.rows == 0 {
+    if rows == 0 {
         return Err(LearnError::TooFew {
             what: "mrmr",
             needed: 1,
             got: 0,
         });
     }
-    if x.cols == 0 {
+    if cols == 0 {
         return Err(LearnError::Shape {
             what: "mrmr channels",
             expected: 1,
             got: 0,
         });
     }
-    x.check_finite("mrmr channels")?;
+    let (codes, bad) = column_codes(rows, cols, column, params.bins);
+    rank_codes(rows, &codes, bad, target, params)
+}
+
+/// Each column's equal-frequency codes, and the first non-finite value in row order
+/// (row, column), if any.
+fn column_codes(
+    rows: usize,
+    cols: usize,
+    column: &mut dyn FnMut(usize, &mut [f64]),
+    bins: usize,
+) -> (Vec<Vec<u16>>, Option<(usize, usize)>) {
+    let mut col = vec![0.0; rows];
+    let mut bad: Option<(usize, usize)> = None;
+    let codes = (0..cols)
+        .map(|j| {
+            column(j, &mut col);
+            if let Some(r) = col.iter().position(|v| !v.is_finite())
+                && bad.is_none_or(|(br, _)| r < br)
+            {
+                bad = Some((r, j));
+            }
+            // Codes are below `bins`, at most 2^16 (checked by the caller).
+            equal_frequency_bins(&col, bins)
+                .into_iter()
+                .map(|c| c as u16)
+                .collect()
+        })
+        .collect();
+    (codes, bad)
+}
+
+/// The ranking from the channels' codes ([`mrmr_columns`] past its checks of the shape).
+fn rank_codes(
+    rows: usize,
+    codes: &[Vec<u16>],
+    bad: Option<(usize, usize)>,
+    target: MrmrTarget<'_>,
+    params: &MrmrParams,
+) -> Result<MrmrRanking, LearnError> {
+    if let Some((row, col)) = bad {
+        return Err(LearnError::NonFinite {
+            what: "mrmr channels",
+            row,
+            col,
+        });
+    }
     let y: Vec<u32> = match target {
         MrmrTarget::Classes(c) => {
-            if c.len() != x.rows {
+            if c.len() != rows {
                 return Err(LearnError::Shape {
                     what: "mrmr target",
-                    expected: x.rows,
+                    expected: rows,
                     got: c.len(),
                 });
             }
             c.iter().map(|&v| v as u32).collect()
         }
         MrmrTarget::Continuous(v) => {
-            if v.len() != x.rows {
+            if v.len() != rows {
                 return Err(LearnError::Shape {
                     what: "mrmr target",
-                    expected: x.rows,
+                    expected: rows,
                     got: v.len(),
                 });
             }
@@ -228,11 +316,8 @@ pub fn mrmr(
             equal_frequency_bins(v, params.bins)
         }
     };
-    let d = x.cols;
-    let codes: Vec<Vec<u32>> = (0..d)
-        .map(|j| equal_frequency_bins(&x.column(j), params.bins))
-        .collect();
-    let relevance: Vec<f64> = codes.iter().map(|c| mutual_information(c, &y)).collect();
+    let d = codes.len();
+    let relevance: Vec<f64> = codes.iter().map(|c| mutual_information_of(c, &y)).collect();
     let mut picked: Vec<usize> = Vec::with_capacity(d);
     let mut criterion_values = vec![0.0; d];
     // Sum of redundancy with the picked channels, per channel.
@@ -249,7 +334,7 @@ pub fn mrmr(
         let last = *picked.last().expect("at least one pick");
         for j in 0..d {
             if !picked.contains(&j) {
-                red_sum[j] += mutual_information(&codes[j], &codes[last]);
+                red_sum[j] += mutual_information_of(&codes[j], &codes[last]);
             }
         }
         let m = picked.len() as f64;

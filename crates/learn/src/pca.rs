@@ -1,5 +1,6 @@
 //! Principal component analysis by eigen-decomposition of the covariance matrix.
 
+use crate::blocks::{RowBlocks, check_finite_block, for_each_block};
 use crate::{LearnError, Matrix};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
@@ -50,6 +51,13 @@ impl Pca {
     /// assert!(Pca::fit(&Matrix::zeros(1, 2), 0.95).is_err());
     /// ```
     pub fn fit(x: &Matrix, variance: f64) -> Result<Self, LearnError> {
+        Self::fit_blocks(&mut &*x, variance)
+    }
+
+    /// [`Pca::fit`] on rows read a block at a time (twice: the mean, then the scatter),
+    /// equal to it bit for bit: the same sums in the same row order. A study fits its folds
+    /// this way from its feature cache, through [`crate::Standardised`].
+    pub fn fit_blocks(src: &mut dyn RowBlocks, variance: f64) -> Result<Self, LearnError> {
         if !(variance > 0.0 && variance <= 1.0) {
             return Err(LearnError::InvalidParam {
                 name: "variance",
@@ -57,31 +65,41 @@ impl Pca {
                 expected: "a ratio in (0, 1]",
             });
         }
-        if x.rows < 2 {
+        let (rows, d) = (src.rows(), src.cols());
+        if rows < 2 {
             return Err(LearnError::TooFew {
                 what: "pca",
                 needed: 2,
-                got: x.rows,
+                got: rows,
             });
         }
-        if x.cols == 0 {
+        if d == 0 {
             return Err(LearnError::Shape {
                 what: "pca columns",
                 expected: 1,
                 got: 0,
             });
         }
-        x.check_finite("pca input")?;
-        let d = x.cols;
-        let n = x.rows as f64;
+        let n = rows as f64;
         let mut mean = vec![0.0; d];
-        for r in x.iter_rows() {
-            for (m, v) in mean.iter_mut().zip(r) {
-                *m += v;
+        for_each_block(src, |start, b| {
+            check_finite_block(b, d, start, "pca input")?;
+            for r in b.chunks_exact(d) {
+                for (m, v) in mean.iter_mut().zip(r) {
+                    *m += v;
+                }
             }
-        }
+            Ok(())
+        })?;
         mean.iter_mut().for_each(|m| *m /= n);
-        let cov = centred_scatter(d, x.iter_rows().map(|r| (r, &mean[..])), n - 1.0);
+        let mut scatter = Scatter::new(d);
+        for_each_block(src, |_, b| {
+            for r in b.chunks_exact(d) {
+                scatter.push(r, &mean);
+            }
+            Ok(())
+        })?;
+        let cov = scatter.finish(n - 1.0);
         let eig = SymmetricEigen::new(DMatrix::from_row_slice(d, d, &cov));
         let mut order: Vec<usize> = (0..d).collect();
         // Descending eigenvalue; index order on exact ties keeps it deterministic.
@@ -413,6 +431,39 @@ impl Pca {
         Matrix::new(rows, k, data)
     }
 
+    /// The projection of every row of `src` into a matrix of its own (`rows x
+    /// n_components()`), each row through [`Pca::transform_row_into`] as
+    /// [`Pca::transform`] does; `what` names the projection in an out-of-memory error.
+    pub fn transform_blocks(
+        &self,
+        src: &mut dyn RowBlocks,
+        what: impl FnOnce() -> String,
+    ) -> Result<Matrix, LearnError> {
+        let (rows, d, k) = (src.rows(), src.cols(), self.n_components());
+        if d != self.dims() {
+            return Err(LearnError::Shape {
+                what: "pca input columns",
+                expected: self.dims(),
+                got: d,
+            });
+        }
+        let len = rows.saturating_mul(k);
+        let mut out = Vec::new();
+        if wristemg_core::alloc::fallible(|| out.try_reserve_exact(len)).is_err() {
+            return Err(LearnError::OutOfMemory {
+                what: format!("{} ({rows} x {k})", what()),
+                bytes: len as u128 * std::mem::size_of::<f64>() as u128,
+            });
+        }
+        out.resize(len, 0.0);
+        for_each_block(src, |start, b| {
+            let n = b.len() / d;
+            self.project_rows(b, d, &mut out[start * k..(start + n) * k]);
+            Ok(())
+        })?;
+        Matrix::new(rows, k, out)
+    }
+
     /// Projects the rows of `x` (row-major, `cols` wide) into the rows of `out` (`n_components()`
     /// wide).
     fn project_rows(&self, x: &[f64], cols: usize, out: &mut [f64]) {
@@ -493,43 +544,88 @@ pub(crate) fn centred_scatter<'a>(
     rows: impl Iterator<Item = (&'a [f64], &'a [f64])>,
     divisor: f64,
 ) -> Vec<f64> {
-    let mut cov = vec![0.0; d * d];
-    if d == 0 {
-        return cov;
+    let mut s = Scatter::new(d);
+    for (r, m) in rows {
+        s.push(r, m);
     }
-    // Row stride of a block: `d` padded with zeros to whole tiles (8 columns).
-    let dp = d.div_ceil(TILE_J) * TILE_J;
-    let mut block = vec![0.0; SCATTER_BLOCK * dp];
-    let mut rows = rows.peekable();
-    while rows.peek().is_some() {
-        let mut n = 0;
-        for (dst, (r, mean)) in block.chunks_exact_mut(dp).zip(rows.by_ref()) {
-            for ((ci, v), m) in dst.iter_mut().zip(r).zip(mean) {
-                *ci = v - m;
-            }
-            n += 1;
+    s.finish(divisor)
+}
+
+/// [`centred_scatter`] as an accumulator: rows pushed one at a time (from blocks of a
+/// [`RowBlocks`] source, or from a matrix), the triangle updated every [`SCATTER_BLOCK`]
+/// rows. The sums are those of [`centred_scatter`] whatever the pushes' grouping.
+pub(crate) struct Scatter {
+    d: usize,
+    /// Row stride of `block`: `d` padded with zeros to whole tiles (8 columns).
+    dp: usize,
+    cov: Vec<f64>,
+    block: Vec<f64>,
+    /// Rows waiting in `block`.
+    n: usize,
+}
+
+impl Scatter {
+    pub(crate) fn new(d: usize) -> Self {
+        let dp = d.div_ceil(TILE_J) * TILE_J;
+        Self {
+            d,
+            dp,
+            cov: vec![0.0; d * d],
+            block: vec![0.0; if d == 0 { 0 } else { SCATTER_BLOCK * dp }],
+            n: 0,
         }
-        let block = &block[..n * dp];
+    }
+
+    /// Adds `(row - mean)(row - mean)ᵀ` (the first `d` values of each).
+    pub(crate) fn push(&mut self, row: &[f64], mean: &[f64]) {
+        if self.d == 0 {
+            return;
+        }
+        let dst = &mut self.block[self.n * self.dp..(self.n + 1) * self.dp];
+        for ((ci, v), m) in dst.iter_mut().zip(row).zip(mean) {
+            *ci = v - m;
+        }
+        self.n += 1;
+        if self.n == SCATTER_BLOCK {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        let (d, dp) = (self.d, self.dp);
+        let block = &self.block[..self.n * dp];
         #[cfg(feature = "parallel")]
         {
             use rayon::prelude::*;
-            cov.par_chunks_mut(TILE_I * d)
+            self.cov
+                .par_chunks_mut(TILE_I * d)
                 .enumerate()
                 .for_each(|(t, out)| scatter_tile_row(d, dp, block, t * TILE_I, out));
         }
         #[cfg(not(feature = "parallel"))]
-        cov.chunks_mut(TILE_I * d)
+        self.cov
+            .chunks_mut(TILE_I * d)
             .enumerate()
             .for_each(|(t, out)| scatter_tile_row(d, dp, block, t * TILE_I, out));
+        self.n = 0;
     }
-    for i in 0..d {
-        for j in i..d {
-            let v = cov[i * d + j] / divisor;
-            cov[i * d + j] = v;
-            cov[j * d + i] = v;
+
+    /// The symmetric scatter divided by `divisor`, row-major.
+    pub(crate) fn finish(mut self, divisor: f64) -> Vec<f64> {
+        if self.n > 0 {
+            self.flush();
         }
+        let d = self.d;
+        let cov = &mut self.cov;
+        for i in 0..d {
+            for j in i..d {
+                let v = cov[i * d + j] / divisor;
+                cov[i * d + j] = v;
+                cov[j * d + i] = v;
+            }
+        }
+        self.cov
     }
-    cov
 }
 
 /// Rows per block of [`centred_scatter`].

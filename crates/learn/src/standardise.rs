@@ -1,5 +1,6 @@
 //! Per-column standardisation: `(x - mean) / std`.
 
+use crate::blocks::{RowBlocks, check_finite_block, for_each_block};
 use crate::{LearnError, Matrix};
 use serde::{Deserialize, Serialize};
 
@@ -33,30 +34,44 @@ impl Standardiser {
     /// assert!(Standardiser::fit(&Matrix::zeros(0, 2)).is_err());
     /// ```
     pub fn fit(x: &Matrix) -> Result<Self, LearnError> {
-        if x.rows == 0 {
+        Self::fit_blocks(&mut &*x)
+    }
+
+    /// [`Standardiser::fit`] on rows read a block at a time ([`RowBlocks`]: a study reads
+    /// its folds' training rows from its feature cache this way), equal to it bit for bit:
+    /// the same sums in the same row order.
+    pub fn fit_blocks(src: &mut dyn RowBlocks) -> Result<Self, LearnError> {
+        let (rows, cols) = (src.rows(), src.cols());
+        if rows == 0 {
             return Err(LearnError::TooFew {
                 what: "standardiser",
                 needed: 1,
                 got: 0,
             });
         }
-        x.check_finite("standardiser input")?;
-        let n = x.rows as f64;
-        let mut mean = vec![0.0; x.cols];
-        for r in x.iter_rows() {
-            for (m, v) in mean.iter_mut().zip(r) {
-                *m += v;
+        let n = rows as f64;
+        let mut mean = vec![0.0; cols];
+        for_each_block(src, |start, b| {
+            check_finite_block(b, cols, start, "standardiser input")?;
+            for r in b.chunks_exact(cols) {
+                for (m, v) in mean.iter_mut().zip(r) {
+                    *m += v;
+                }
             }
-        }
+            Ok(())
+        })?;
         mean.iter_mut().for_each(|m| *m /= n);
         // Two passes (mean, then squared deviations) for accuracy on large offsets.
-        let mut var = vec![0.0; x.cols];
-        for r in x.iter_rows() {
-            for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
-                let d = v - m;
-                *s += d * d;
+        let mut var = vec![0.0; cols];
+        for_each_block(src, |_, b| {
+            for r in b.chunks_exact(cols) {
+                for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
+                    let d = v - m;
+                    *s += d * d;
+                }
             }
-        }
+            Ok(())
+        })?;
         let scale = var
             .iter()
             .zip(&mean)

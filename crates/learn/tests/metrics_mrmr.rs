@@ -147,3 +147,79 @@ fn mrmr_tiny_example_by_hand() {
     assert!(mrmr(&x, MrmrTarget::Classes(&y[..3]), &p).is_err());
     assert!(mrmr(&x, MrmrTarget::Classes(&y), &MrmrParams { bins: 1, ..p }).is_err());
 }
+
+#[test]
+fn mrmr_on_columns_equals_mrmr_on_the_matrix_and_names_the_first_bad_value_in_row_order() {
+    // Four channels of 500 rows, two of them informative about a three-class target, and a
+    // continuous target.
+    let (n, d) = (500usize, 4usize);
+    let y: Vec<u8> = (0..n).map(|i| (i % 3) as u8).collect();
+    let force: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+    let data: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let c = (i % 3) as f64;
+            let noise = ((i * 7919) % 101) as f64 / 101.0;
+            [
+                c + 0.3 * noise,
+                noise,
+                2.0 * c - noise,
+                force[i] + 0.1 * noise,
+            ]
+        })
+        .collect();
+    let x = Matrix::new(n, d, data).unwrap();
+    let by_columns = |x: &Matrix, target: MrmrTarget<'_>, bins: usize| {
+        mrmr_columns(
+            x.rows,
+            x.cols,
+            &mut |j, out: &mut [f64]| out.copy_from_slice(&x.column(j)),
+            target,
+            &MrmrParams {
+                bins,
+                ..MrmrParams::default()
+            },
+        )
+    };
+    for bins in [2, 8, 32, 1024] {
+        let params = MrmrParams {
+            bins,
+            ..MrmrParams::default()
+        };
+        for (a, b) in [
+            (
+                mrmr(&x, MrmrTarget::Classes(&y), &params).unwrap(),
+                by_columns(&x, MrmrTarget::Classes(&y), bins).unwrap(),
+            ),
+            (
+                mrmr(&x, MrmrTarget::Continuous(&force), &params).unwrap(),
+                by_columns(&x, MrmrTarget::Continuous(&force), bins).unwrap(),
+            ),
+        ] {
+            assert_eq!(a.order, b.order, "bins {bins}");
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "bins {bins}");
+        }
+    }
+    let r = mrmr(&x, MrmrTarget::Classes(&y), &MrmrParams::default()).unwrap();
+    assert!(r.order[0] == 0 || r.order[0] == 2, "{:?}", r.order);
+    // Non-finite values at (row 9, channel 1), (row 3, channel 3) and (row 3, channel 2):
+    // the first in row order is (3, 2), though channel 1 is read first.
+    let mut bad = x.clone();
+    bad.data[9 * d + 1] = f64::NAN;
+    bad.data[3 * d + 3] = f64::INFINITY;
+    bad.data[3 * d + 2] = f64::NAN;
+    let want = bad.check_finite("mrmr channels").unwrap_err().to_string();
+    let got = by_columns(&bad, MrmrTarget::Classes(&y), 32)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(got, want);
+    assert!(got.contains('3') && got.contains('2'), "{got}");
+    // Before the target's length: the matrix form's order of checks.
+    let short = by_columns(&bad, MrmrTarget::Classes(&y[..10]), 32).unwrap_err();
+    assert_eq!(short.to_string(), want);
+    assert!(by_columns(&x, MrmrTarget::Classes(&y[..10]), 32).is_err());
+    assert!(by_columns(&Matrix::zeros(0, 2), MrmrTarget::Classes(&[]), 32).is_err());
+    // Codes are kept in 16 bits: more bins than that are refused, not wrapped.
+    let e = by_columns(&x, MrmrTarget::Classes(&y), 70_000).unwrap_err();
+    assert!(e.to_string().contains("65536"), "{e}");
+    assert!(by_columns(&x, MrmrTarget::Classes(&y), 1).is_err());
+}

@@ -5,7 +5,7 @@
 mod common;
 use common::*;
 use nalgebra::{DMatrix, SymmetricEigen};
-use wristemg_learn::{Matrix, Pca, Standardiser};
+use wristemg_learn::{Matrix, Pca, RowBlocks, Standardised, Standardiser};
 
 /// Axis points (±a, 0, 0), (0, ±b, 0), (0, 0, ±c), rotated by `rot` (rows = new axes).
 fn axis_points(a: f64, b: f64, c: f64, rot: &[[f64; 3]; 3]) -> Matrix {
@@ -276,5 +276,112 @@ fn a_projection_in_the_inputs_own_buffer_equals_the_copying_one_bit_for_bit() {
         got.data.capacity(),
         n * k,
         "the buffer is cut to the scores"
+    );
+}
+
+/// The rows of a matrix handed out `step` at a time, each block copied into the source's
+/// own buffer (as a study's feature cache hands them out).
+struct Chunked<'a> {
+    x: &'a Matrix,
+    step: usize,
+    buf: Vec<f64>,
+}
+
+impl RowBlocks for Chunked<'_> {
+    fn rows(&self) -> usize {
+        self.x.rows
+    }
+
+    fn cols(&self) -> usize {
+        self.x.cols
+    }
+
+    fn block(&mut self, start: usize) -> &[f64] {
+        let n = self.step.min(self.x.rows - start);
+        self.buf.clear();
+        self.buf
+            .extend_from_slice(&self.x.data[start * self.x.cols..(start + n) * self.x.cols]);
+        &self.buf
+    }
+}
+
+fn chunked(x: &Matrix, step: usize) -> Chunked<'_> {
+    Chunked {
+        x,
+        step,
+        buf: Vec::new(),
+    }
+}
+
+#[test]
+fn fits_on_row_blocks_equal_the_matrix_fits_bit_for_bit() {
+    // Blocks of one row, of sizes that straddle the scatter's 512-row blocks and the
+    // standardised source's 256, and of the whole matrix; offsets far from zero so that
+    // the standardiser's two passes matter.
+    let mut r = rng(43);
+    let bits = |m: &Matrix| m.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for (n, d) in [(3000usize, 37usize), (1100, 12), (5, 3), (2, 1)] {
+        let data: Vec<f64> = (0..n)
+            .flat_map(|_| {
+                let z: Vec<f64> = (0..3).map(|_| normal(&mut r)).collect();
+                (0..d)
+                    .map(|j| 1e3 * j as f64 + z[j % 3] * (1.0 + j as f64) + 0.1 * normal(&mut r))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let x = Matrix::new(n, d, data).unwrap();
+        let st = Standardiser::fit(&x).unwrap();
+        let mut z = x.clone();
+        st.transform(&mut z);
+        let p = Pca::fit(&z, 0.95).unwrap();
+        let scores = p.transform(&z);
+        for step in [1, 7, 255, 256, 257, 511, 512, 513, n] {
+            let what = format!("n {n} d {d} step {step}");
+            let mut src = chunked(&x, step);
+            let st_b = Standardiser::fit_blocks(&mut src).unwrap();
+            assert_eq!(format!("{st_b:?}"), format!("{st:?}"), "{what}");
+            let mut zs = Standardised::new(&mut src, &st_b).unwrap();
+            let p_b = Pca::fit_blocks(&mut zs, 0.95).unwrap();
+            assert_eq!(format!("{p_b:?}"), format!("{p:?}"), "{what}");
+            let s_b = p_b.transform_blocks(&mut zs, || "scores".into()).unwrap();
+            assert_eq!((s_b.rows, s_b.cols), (n, p.n_components()), "{what}");
+            assert_eq!(bits(&s_b), bits(&scores), "{what}");
+        }
+    }
+}
+
+#[test]
+fn row_blocks_report_bad_input_as_the_matrix_fits_do() {
+    // A NaN in a later block: the same error, naming the same row and column.
+    let mut x = Matrix::new(
+        1000,
+        4,
+        (0..4000).map(|i| ((i * 37) % 101) as f64).collect(),
+    )
+    .unwrap();
+    x.data[701 * 4 + 2] = f64::NAN;
+    let want = Standardiser::fit(&x).unwrap_err().to_string();
+    assert!(want.contains("701"), "{want}");
+    let got = Standardiser::fit_blocks(&mut chunked(&x, 64)).unwrap_err();
+    assert_eq!(got.to_string(), want);
+    let want = Pca::fit(&x, 0.9).unwrap_err().to_string();
+    let got = Pca::fit_blocks(&mut chunked(&x, 64), 0.9).unwrap_err();
+    assert_eq!(got.to_string(), want);
+    // Too few rows and a standardiser of another width.
+    let one = Matrix::zeros(1, 4);
+    assert!(Pca::fit_blocks(&mut chunked(&one, 1), 0.9).is_err());
+    assert!(Standardiser::fit_blocks(&mut chunked(&Matrix::zeros(0, 4), 1)).is_err());
+    let st3 = Standardiser::fit(&Matrix::zeros(2, 3)).unwrap();
+    assert!(Standardised::new(&mut chunked(&x, 8), &st3).is_err());
+    // A source that hands out nothing before its end is an error, not a loop.
+    let p = Pca::fit(&Matrix::from_rows(&[[0.0, 1.0], [1.0, 0.0]]).unwrap(), 1.0).unwrap();
+    let two = Matrix::zeros(5, 2);
+    let err = p.transform_blocks(&mut chunked(&two, 0), || "x".into());
+    assert!(err.is_err());
+    assert!(Standardiser::fit_blocks(&mut chunked(&two, 0)).is_err());
+    // A projection of the wrong width.
+    assert!(
+        p.transform_blocks(&mut chunked(&x, 8), || "x".into())
+            .is_err()
     );
 }

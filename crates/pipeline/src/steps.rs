@@ -18,7 +18,7 @@ use crate::model::Task;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use wristemg_dsp::Normaliser;
-use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr};
+use wristemg_learn::{Matrix, MrmrParams, MrmrRanking, MrmrTarget, mrmr_columns};
 
 /// One subject's normalisation of the selected channels: the rest levels to subtract
 /// (empty: none), then the division.
@@ -112,41 +112,14 @@ pub(crate) fn lookup<'a>(
     })
 }
 
-/// The normalised envelopes at the given instances (rows) for mRMR; with `rectify` (the
-/// raw-signal pipelines) their absolute values, so that the ranking sees amplitude rather
-/// than the sign of one sample.
-fn mrmr_rows(
-    data: &StudyData,
-    idx: &[usize],
-    scales: &BTreeMap<String, Vec<f64>>,
-    rectify: bool,
-    rest: bool,
-) -> Result<Matrix, PipelineError> {
-    let c = data.channels;
-    let norms = normalisers(scales, Some(&(0..c).collect::<Vec<_>>()), rest)?;
-    let mut m = Vec::new();
-    try_reserve(&mut m, idx.len().saturating_mul(c), || {
-        format!("the mRMR matrix ({} instances x {c} channels)", idx.len())
-    })?;
-    let mut row = vec![0.0; c];
-    for &i in idx {
-        let inst = &data.instances[i];
-        let p = &data.preps[inst.prep];
-        let n = lookup(&norms, &p.subject)?;
-        n.process_frame(p.envelope.row(inst.pos), &mut row);
-        if rectify {
-            row.iter_mut().for_each(|v| *v = v.abs());
-        }
-        m.extend_from_slice(&row);
-    }
-    Ok(Matrix {
-        rows: idx.len(),
-        cols: c,
-        data: m,
-    })
-}
-
-/// Ranks the channels by mRMR on the given instances.
+/// Ranks the channels by mRMR on the given instances: on the normalised envelopes at the
+/// instances, and with `rectify` (the raw-signal pipelines) their absolute values, so that
+/// the ranking sees amplitude rather than the sign of one sample.
+///
+/// The values are handed to the ranking a channel at a time ([`mrmr_columns`]): a matrix
+/// of every instance's channels, with the codes beside it, was a study's peak memory when
+/// it ranked a whole data set (docs/PERFORMANCE.md). Each column is taken from the frames
+/// normalised whole, as the per-sample chain normalises them.
 pub fn rank(
     cfg: &ChainConfig,
     task: Task,
@@ -155,7 +128,28 @@ pub fn rank(
     scales: &BTreeMap<String, Vec<f64>>,
 ) -> Result<MrmrRanking, PipelineError> {
     let rectify = cfg.preprocess.signal == crate::config::Signal::Raw;
-    let x = mrmr_rows(data, idx, scales, rectify, has_rest(cfg))?;
+    let c = data.channels;
+    let norms = normalisers(scales, Some(&(0..c).collect::<Vec<_>>()), has_rest(cfg))?;
+    // Each run of instances of one recording with its subject's normalisation, looked up
+    // once (the column closure cannot fail).
+    let mut runs: Vec<(usize, &SubjectNorm)> = Vec::new();
+    for (r, &i) in idx.iter().enumerate() {
+        let prep = data.instances[i].prep;
+        if r == 0 || data.instances[idx[r - 1]].prep != prep {
+            runs.push((r, lookup(&norms, &data.preps[prep].subject)?));
+        }
+    }
+    let mut frame = vec![0.0; c];
+    let mut column = |j: usize, out: &mut [f64]| {
+        for (k, &(start, n)) in runs.iter().enumerate() {
+            let end = runs.get(k + 1).map_or(idx.len(), |r| r.0);
+            for (o, &i) in out[start..end].iter_mut().zip(&idx[start..end]) {
+                let inst = &data.instances[i];
+                n.process_frame(data.preps[inst.prep].envelope.row(inst.pos), &mut frame);
+                *o = if rectify { frame[j].abs() } else { frame[j] };
+            }
+        }
+    };
     let params = MrmrParams {
         bins: cfg.model.mrmr_bins,
         criterion: cfg.model.mrmr_criterion,
@@ -163,11 +157,17 @@ pub fn rank(
     let r = match task {
         Task::Gr => {
             let y: Vec<u8> = idx.iter().map(|&i| data.instances[i].class).collect();
-            mrmr(&x, MrmrTarget::Classes(&y), &params)
+            mrmr_columns(idx.len(), c, &mut column, MrmrTarget::Classes(&y), &params)
         }
         Task::Fe => {
             let y: Vec<f64> = idx.iter().map(|&i| data.instances[i].force).collect();
-            mrmr(&x, MrmrTarget::Continuous(&y), &params)
+            mrmr_columns(
+                idx.len(),
+                c,
+                &mut column,
+                MrmrTarget::Continuous(&y),
+                &params,
+            )
         }
     };
     r.map_err(|e| PipelineError::learn("mrmr", e))

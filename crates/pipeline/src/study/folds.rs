@@ -3,7 +3,7 @@
 //! channel set (and every subset with `exhaustive`).
 
 use super::StudyOptions;
-use super::cache::FeatureCache;
+use super::cache::{FeatureCache, FoldRows, STREAM_ABOVE};
 use super::results::ChannelSet;
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
@@ -11,7 +11,7 @@ use crate::error::PipelineError;
 use crate::model::{Fitted, ModelHead, Target, Task};
 use crate::steps::rank;
 use std::collections::BTreeMap;
-use wristemg_learn::Fold;
+use wristemg_learn::{Fold, Standardised};
 
 /// Class and value predictions (instance, prediction) of one channel set, pooled over folds.
 #[derive(Debug, Clone, Default)]
@@ -89,6 +89,10 @@ struct FoldPred {
     components: usize,
 }
 
+/// Fits one channel set on a fold's training part and predicts its test part. Training
+/// rows whose matrix would take more than `stream_above` bytes are read from the cache a
+/// block at a time ([`STREAM_ABOVE`] in a study); the predictions are the same either way.
+#[allow(clippy::too_many_arguments)]
 fn fit_predict(
     cfg: &ChainConfig,
     task: Task,
@@ -97,8 +101,28 @@ fn fit_predict(
     fold: &Fold,
     channels: &[usize],
     scales: &BTreeMap<String, Vec<f64>>,
+    stream_above: usize,
 ) -> Result<FoldPred, PipelineError> {
-    let xtr = cache.rows(data, &fold.train, channels, scales)?;
+    let fitted = fit_fold(cfg, task, data, cache, fold, channels, scales, stream_above)?;
+    predict_fold(data, cache, fold, channels, scales, &fitted)
+}
+
+/// The fit of [`fit_predict`].
+#[allow(clippy::too_many_arguments)]
+fn fit_fold(
+    cfg: &ChainConfig,
+    task: Task,
+    data: &StudyData,
+    cache: &FeatureCache,
+    fold: &Fold,
+    channels: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+    stream_above: usize,
+) -> Result<Fitted, PipelineError> {
+    // Large training sets are read from the cache a block at a time (no training matrix).
+    let xtr = cache
+        .fold_rows(data, &fold.train, channels, scales)?
+        .materialised_up_to(stream_above)?;
     let target_c: Vec<u8>;
     let target_v: Vec<f64>;
     let target = match task {
@@ -119,21 +143,37 @@ fn fit_predict(
             Target::Values(&target_v)
         }
     };
-    let fitted = Fitted::fit(
-        cfg,
-        channels.to_vec(),
-        vec![1.0; channels.len()],
-        xtr,
-        target,
-    )?;
-    // The test part's features once the fit is done: the training matrix and its copies are
-    // freed by then, so the fold holds fewer matrices at once (the study's peak memory).
-    let mut x = cache.rows(data, &fold.test, channels, scales)?;
-    fitted.standardiser.transform(&mut x);
+    let (used, ones) = (channels.to_vec(), vec![1.0; channels.len()]);
+    let fitted = match xtr {
+        // Standardised and projected in place.
+        FoldRows::Matrix(m) => Fitted::fit(cfg, used, ones, m, target)?,
+        mut rows => Fitted::fit_blocks(cfg, used, ones, &mut rows, target)?,
+    };
+    Ok(fitted)
+}
+
+/// The prediction of [`fit_predict`]: the test part through `fitted`.
+fn predict_fold(
+    data: &StudyData,
+    cache: &FeatureCache,
+    fold: &Fold,
+    channels: &[usize],
+    scales: &BTreeMap<String, Vec<f64>>,
+    fitted: &Fitted,
+) -> Result<FoldPred, PipelineError> {
+    // The test part's rows once the fit is done, read from the cache as the training rows
+    // were, standardised and projected a block at a time.
+    let mut x = cache
+        .fold_rows(data, &fold.test, channels, scales)?
+        .materialised_up_to(0)?;
+    let mut z = Standardised::new(&mut x, &fitted.standardiser)
+        .map_err(|e| PipelineError::learn("standardiser", e))?;
     let p = fitted
         .pca
-        .transform_owned(x, || "the PCA projection of a fold's test part".into())
+        .transform_blocks(&mut z, || "the PCA projection of a fold's test part".into())
         .map_err(|e| PipelineError::learn("pca", e))?;
+    drop(z);
+    drop(x);
     let mut out = FoldPred {
         test: fold.test.clone(),
         class: Vec::new(),
@@ -269,6 +309,7 @@ pub(crate) fn evaluate_unit(
                     &folds[*f],
                     channels,
                     &per_fold[*f].0,
+                    STREAM_ABOVE,
                 )?;
                 progress.advance(1);
                 Ok(fp)
@@ -361,4 +402,79 @@ fn evaluate_calibrated(
         out.calibration.insert(subject, info);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::SchemeSpec;
+    use crate::study::tests::toy_gr_data;
+
+    /// A fold fitted on training rows read from the cache a block at a time predicts what
+    /// the same fold fitted on their matrix predicts, to the last bit, with the same PCA.
+    #[test]
+    fn a_fold_fitted_from_the_cache_in_blocks_equals_one_fitted_on_its_matrix() {
+        let cfg = ChainConfig::reference();
+        let data = toy_gr_data(&cfg);
+        let cache = FeatureCache::build(&cfg, &data).unwrap();
+        let scheme = SchemeSpec::parse("shuffled5", &cfg, 0, &[], &[]).unwrap();
+        let opts = StudyOptions {
+            task: Task::Gr,
+            scheme,
+            counts: vec![1],
+            fixed: vec![],
+            exhaustive: false,
+        };
+        let unit: Vec<usize> = (0..data.instances.len()).collect();
+        let folds = unit_folds(&opts, &data, &unit).unwrap();
+        let mut scales = BTreeMap::new();
+        for s in data.subjects() {
+            let sc = data.scales(&cfg, &s, &folds[0].train).unwrap().0;
+            scales.insert(s, sc);
+        }
+        let mut checked = 0;
+        for fold in &folds[..2] {
+            // More than one block of rows (256), so block boundaries are crossed.
+            assert!(fold.train.len() > 600, "{} training rows", fold.train.len());
+            for channels in [vec![0], vec![2, 0], vec![1, 2, 0]] {
+                let fit = |above| {
+                    fit_predict(
+                        &cfg,
+                        Task::Gr,
+                        &data,
+                        &cache,
+                        fold,
+                        &channels,
+                        &scales,
+                        above,
+                    )
+                    .unwrap()
+                };
+                let (blocks, matrix) = (fit(0), fit(usize::MAX));
+                assert_eq!(blocks.class, matrix.class, "channels {channels:?}");
+                // The fitted steps too, to the last bit (JSON writes the shortest decimal
+                // that reads back to the same double).
+                let fitted = |above| {
+                    let f = fit_fold(
+                        &cfg,
+                        Task::Gr,
+                        &data,
+                        &cache,
+                        fold,
+                        &channels,
+                        &scales,
+                        above,
+                    )
+                    .unwrap();
+                    serde_json::to_string(&f).unwrap()
+                };
+                assert_eq!(fitted(0), fitted(usize::MAX), "channels {channels:?}");
+                assert_eq!(blocks.components, matrix.components);
+                assert_eq!(blocks.test, matrix.test);
+                assert!(!blocks.class.is_empty());
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 6);
+    }
 }

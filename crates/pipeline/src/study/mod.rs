@@ -320,7 +320,7 @@ mod tests {
     }
 
     /// The toy data set prepared for GR.
-    fn toy_gr_data(cfg: &ChainConfig) -> StudyData {
+    pub(crate) fn toy_gr_data(cfg: &ChainConfig) -> StudyData {
         let gr = Selection {
             task: Some(Task::Gr),
             ..Selection::default()
