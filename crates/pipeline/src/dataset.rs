@@ -386,6 +386,10 @@ impl StudyData {
                 cfg.features.window
             )));
         }
+        // Cut to the instances: their count is not known ahead, and growing by doubling left
+        // up to half the buffer unused for the whole study (0.9 MB of its peak on the pilot
+        // data, docs/PERFORMANCE.md). A refused cut keeps the buffer as it is.
+        let _ = wristemg_core::alloc::try_shrink(&mut instances);
         Ok(Self {
             preps,
             mvc,

@@ -47,10 +47,19 @@ fn study(
     cfg: &ChainConfig,
     data: &StudyData,
 ) -> Result<wristemg_pipeline::StudyResult, PipelineError> {
+    study_on(cfg, data, vec![1, 3])
+}
+
+/// [`study`] on the given channel counts.
+fn study_on(
+    cfg: &ChainConfig,
+    data: &StudyData,
+    counts: Vec<usize>,
+) -> Result<wristemg_pipeline::StudyResult, PipelineError> {
     let opts = StudyOptions {
         task: Task::Gr,
         scheme: SchemeSpec::parse("shuffled5", cfg, 0, &[], &[]).unwrap(),
-        counts: vec![1, 3],
+        counts,
         fixed: vec![],
         exhaustive: false,
     };
@@ -113,12 +122,17 @@ fn a_study_that_cannot_hold_a_folds_training_matrix_names_it() {
     let data = p1_gr();
     let n = data.instances.len();
     // Shuffled folds of one subject: a training part holds about 4/5 of the instances. The
-    // band holds the 3-channel training matrices of every fold and nothing else the study
-    // allocates (the full matrix and the cache are over twice as wide).
-    let w3 = width(&cfg, data, 3);
-    let lo = n * 3 / 4 * w3 * 8;
-    let hi = n * 17 / 20 * w3 * 8;
-    let (r, refused) = refusing(lo, hi, || study(&cfg, data));
+    // band holds the 1-channel training matrices of every fold (small enough to be copied
+    // out of the feature cache, under 1 MiB) and nothing else the study allocates (the full
+    // matrix and the cache are wider, a 1-channel projection narrower).
+    let w1 = width(&cfg, data, 1);
+    let lo = n * 3 / 4 * w1 * 8;
+    let hi = n * 17 / 20 * w1 * 8;
+    assert!(
+        hi < 1 << 20,
+        "{hi} bytes: a fold this large is read from the cache in blocks"
+    );
+    let (r, refused) = refusing(lo, hi, || study_on(&cfg, data, vec![1]));
     assert!(refused >= 1);
     match r {
         Err(PipelineError::OutOfMemory { what, bytes }) => {
@@ -127,6 +141,30 @@ fn a_study_that_cannot_hold_a_folds_training_matrix_names_it() {
         }
         other => panic!("expected a fold's matrix to be refused, got {other:?}"),
     }
+}
+
+#[test]
+fn a_study_reading_a_folds_rows_in_blocks_that_cannot_hold_a_block_names_it() {
+    let _turn = one_at_a_time();
+    let cfg = ChainConfig::reference();
+    let data = p1_gr();
+    let n = data.instances.len();
+    // On all 8 channels a fold's training matrix would be over 1 MiB, so the fold reads its
+    // rows from the cache 256 at a time: the first buffer of exactly that block's size is
+    // the fold's block (the standardised rows' block, the same size, comes after it).
+    let w8 = width(&cfg, data, data.channels);
+    assert!(n * 3 / 4 * w8 * 8 > 1 << 20, "{n} x {w8}");
+    let block = 256 * w8 * 8;
+    let (r, refused) = refusing(block, block + 1, || study_on(&cfg, data, vec![8]));
+    assert!(refused >= 1);
+    match r {
+        Err(PipelineError::OutOfMemory { what, bytes }) => {
+            assert!(what.contains("a block of a fold's rows"), "{what}");
+            assert_eq!(bytes, block as u128);
+        }
+        other => panic!("expected a block of a fold's rows to be refused, got {other:?}"),
+    }
+    assert!(study_on(&cfg, data, vec![8]).is_ok());
 }
 
 #[test]
