@@ -320,17 +320,28 @@ impl Fitted {
             .map_err(|e| ChainError::learn("pca", e))?;
         let (head, stats) = Self::fit_head(cfg, p, target)?;
         Ok((
-            Self {
-                channels,
-                scales,
-                offsets: Vec::new(),
-                standardiser,
-                pca,
-                head,
-                adaptation: None,
-            },
+            Self::from_steps(channels, scales, standardiser, pca, head),
             stats,
         ))
+    }
+
+    /// The fitted steps, without rest levels or an adaptation.
+    fn from_steps(
+        channels: Vec<usize>,
+        scales: Vec<f64>,
+        standardiser: Standardiser,
+        pca: Pca,
+        head: ModelHead,
+    ) -> Self {
+        Self {
+            channels,
+            scales,
+            offsets: Vec::new(),
+            standardiser,
+            pca,
+            head,
+            adaptation: None,
+        }
     }
 
     /// [`Fitted::fit`] on training rows read a block at a time ([`RowBlocks`]; a study
@@ -355,15 +366,7 @@ impl Fitted {
             .map_err(|e| ChainError::learn("pca", e))?;
         drop(z);
         let (head, _) = Self::fit_head(cfg, p, target)?;
-        Ok(Self {
-            channels,
-            scales,
-            offsets: Vec::new(),
-            standardiser,
-            pca,
-            head,
-            adaptation: None,
-        })
+        Ok(Self::from_steps(channels, scales, standardiser, pca, head))
     }
 
     /// The classifier or regressor on the PCA scores `p`, and for an LDA head the

@@ -67,6 +67,28 @@ pub fn for_each_block(
     Ok(())
 }
 
+/// The column means of `src` (sums in row order, then divided by the row count), after
+/// checking every value is finite (the error named `what`): the first pass of both the
+/// standardiser's fit and the PCA's. `src` has at least one row.
+pub(crate) fn column_means(
+    src: &mut dyn RowBlocks,
+    what: &'static str,
+) -> Result<Vec<f64>, LearnError> {
+    let (n, cols) = (src.rows() as f64, src.cols());
+    let mut mean = vec![0.0; cols];
+    for_each_block(src, |start, b| {
+        check_finite_block(b, cols, start, what)?;
+        for r in b.chunks_exact(cols) {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += v;
+            }
+        }
+        Ok(())
+    })?;
+    mean.iter_mut().for_each(|m| *m /= n);
+    Ok(mean)
+}
+
 /// The first non-finite value of a block whose first row is `start`, as the error
 /// [`Matrix::check_finite`] gives for the same value of a whole matrix.
 pub(crate) fn check_finite_block(

@@ -1,6 +1,6 @@
 //! Principal component analysis by eigen-decomposition of the covariance matrix.
 
-use crate::blocks::{RowBlocks, check_finite_block, for_each_block};
+use crate::blocks::{RowBlocks, column_means, for_each_block};
 use crate::{LearnError, Matrix};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
@@ -81,17 +81,7 @@ impl Pca {
             });
         }
         let n = rows as f64;
-        let mut mean = vec![0.0; d];
-        for_each_block(src, |start, b| {
-            check_finite_block(b, d, start, "pca input")?;
-            for r in b.chunks_exact(d) {
-                for (m, v) in mean.iter_mut().zip(r) {
-                    *m += v;
-                }
-            }
-            Ok(())
-        })?;
-        mean.iter_mut().for_each(|m| *m /= n);
+        let mean = column_means(src, "pca input")?;
         let mut scatter = Scatter::new(d);
         for_each_block(src, |_, b| {
             for r in b.chunks_exact(d) {

@@ -1,6 +1,6 @@
 //! Per-column standardisation: `(x - mean) / std`.
 
-use crate::blocks::{RowBlocks, check_finite_block, for_each_block};
+use crate::blocks::{RowBlocks, column_means, for_each_block};
 use crate::{LearnError, Matrix};
 use serde::{Deserialize, Serialize};
 
@@ -50,17 +50,7 @@ impl Standardiser {
             });
         }
         let n = rows as f64;
-        let mut mean = vec![0.0; cols];
-        for_each_block(src, |start, b| {
-            check_finite_block(b, cols, start, "standardiser input")?;
-            for r in b.chunks_exact(cols) {
-                for (m, v) in mean.iter_mut().zip(r) {
-                    *m += v;
-                }
-            }
-            Ok(())
-        })?;
-        mean.iter_mut().for_each(|m| *m /= n);
+        let mean = column_means(src, "standardiser input")?;
         // Two passes (mean, then squared deviations) for accuracy on large offsets.
         let mut var = vec![0.0; cols];
         for_each_block(src, |_, b| {

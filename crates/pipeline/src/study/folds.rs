@@ -89,25 +89,10 @@ struct FoldPred {
     components: usize,
 }
 
-/// Fits one channel set on a fold's training part and predicts its test part. Training
-/// rows whose matrix would take more than `stream_above` bytes are read from the cache a
-/// block at a time ([`STREAM_ABOVE`] in a study); the predictions are the same either way.
-#[allow(clippy::too_many_arguments)]
-fn fit_predict(
-    cfg: &ChainConfig,
-    task: Task,
-    data: &StudyData,
-    cache: &FeatureCache,
-    fold: &Fold,
-    channels: &[usize],
-    scales: &BTreeMap<String, Vec<f64>>,
-    stream_above: usize,
-) -> Result<FoldPred, PipelineError> {
-    let fitted = fit_fold(cfg, task, data, cache, fold, channels, scales, stream_above)?;
-    predict_fold(data, cache, fold, channels, scales, &fitted)
-}
-
-/// The fit of [`fit_predict`].
+/// Fits one channel set on a fold's training part (then [`predict_fold`] predicts its test
+/// part). Training rows whose matrix would take more than `stream_above` bytes are read
+/// from the cache a block at a time ([`STREAM_ABOVE`] in a study); the fit is the same
+/// either way.
 #[allow(clippy::too_many_arguments)]
 fn fit_fold(
     cfg: &ChainConfig,
@@ -152,7 +137,7 @@ fn fit_fold(
     Ok(fitted)
 }
 
-/// The prediction of [`fit_predict`]: the test part through `fitted`.
+/// A fold's test part through the steps [`fit_fold`] fitted.
 fn predict_fold(
     data: &StudyData,
     cache: &FeatureCache,
@@ -301,16 +286,18 @@ pub(crate) fn evaluate_unit(
         let fps: Vec<FoldPred> = chunk
             .par_iter()
             .map(|(f, channels, _)| {
-                let fp = fit_predict(
+                let (fold, scales) = (&folds[*f], &per_fold[*f].0);
+                let fitted = fit_fold(
                     cfg,
                     opts.task,
                     data,
                     cache,
-                    &folds[*f],
+                    fold,
                     channels,
-                    &per_fold[*f].0,
+                    scales,
                     STREAM_ABOVE,
                 )?;
+                let fp = predict_fold(data, cache, fold, channels, scales, &fitted)?;
                 progress.advance(1);
                 Ok(fp)
             })
@@ -438,23 +425,6 @@ mod tests {
             assert!(fold.train.len() > 600, "{} training rows", fold.train.len());
             for channels in [vec![0], vec![2, 0], vec![1, 2, 0]] {
                 let fit = |above| {
-                    fit_predict(
-                        &cfg,
-                        Task::Gr,
-                        &data,
-                        &cache,
-                        fold,
-                        &channels,
-                        &scales,
-                        above,
-                    )
-                    .unwrap()
-                };
-                let (blocks, matrix) = (fit(0), fit(usize::MAX));
-                assert_eq!(blocks.class, matrix.class, "channels {channels:?}");
-                // The fitted steps too, to the last bit (JSON writes the shortest decimal
-                // that reads back to the same double).
-                let fitted = |above| {
                     let f = fit_fold(
                         &cfg,
                         Task::Gr,
@@ -466,9 +436,14 @@ mod tests {
                         above,
                     )
                     .unwrap();
-                    serde_json::to_string(&f).unwrap()
+                    let p = predict_fold(&data, &cache, fold, &channels, &scales, &f).unwrap();
+                    // The fitted steps to the last bit (JSON writes the shortest decimal that
+                    // reads back to the same double), and the predictions.
+                    (serde_json::to_string(&f).unwrap(), p)
                 };
-                assert_eq!(fitted(0), fitted(usize::MAX), "channels {channels:?}");
+                let ((fb, blocks), (fm, matrix)) = (fit(0), fit(usize::MAX));
+                assert_eq!(fb, fm, "channels {channels:?}");
+                assert_eq!(blocks.class, matrix.class, "channels {channels:?}");
                 assert_eq!(blocks.components, matrix.components);
                 assert_eq!(blocks.test, matrix.test);
                 assert!(!blocks.class.is_empty());
