@@ -390,6 +390,37 @@ fn study_gr_on_one_pilot_subject() {
     assert!((0.92..0.95).contains(&a), "accuracy {a}");
 }
 
+/// `--low-memory` reads the 8-channel folds' rows from the feature cache in blocks (their
+/// matrices are over 1 MiB on P1): the same tables and JSON, to the byte.
+#[test]
+fn study_with_low_memory_prints_the_same_study() {
+    let d = tempfile::tempdir().unwrap();
+    let p1 = data_path("wrist-effort-pilot/P1");
+    let run = |extra: &[&str], name: &str| {
+        let json = d.path().join(name);
+        let mut args = vec![
+            "study",
+            s(&p1),
+            "--task",
+            "gr",
+            "--cv",
+            "shuffled5,blocked5",
+            "--channels",
+            "1,8",
+            "--json",
+            s(&json),
+        ];
+        args.extend_from_slice(extra);
+        let out = ok(&args);
+        (out, std::fs::read(&json).unwrap())
+    };
+    let (out, json) = run(&[], "copy.json");
+    let (out_low, json_low) = run(&["--low-memory"], "blocks.json");
+    assert!(out.contains("blocked5"), "{out}");
+    assert_eq!(out_low, out);
+    assert_eq!(json_low, json);
+}
+
 /// The error of a `blocked5` GR study of pilot P1 (8 channels) with these `--channels` and
 /// `--fixed` values.
 fn p1_study_error(channels: &str, fixed: &str) -> String {

@@ -10,8 +10,10 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 use wristemg_core::alloc::RefusingAlloc;
 use wristemg_pipeline::model::{Fitted, Target};
 use wristemg_pipeline::steps::features;
+use wristemg_pipeline::study::STREAM_ABOVE;
 use wristemg_pipeline::{
-    ChainConfig, PipelineError, SchemeSpec, Selection, StudyData, StudyOptions, Task, run_study,
+    ChainConfig, FeatureCache, NoProgress, PipelineError, SchemeSpec, Selection, StudyData,
+    StudyOptions, Task, run_study, run_study_with_cache,
 };
 use wristemg_testkit::data::read_dataset;
 
@@ -155,7 +157,19 @@ fn a_study_reading_a_folds_rows_in_blocks_that_cannot_hold_a_block_names_it() {
     let w8 = width(&cfg, data, data.channels);
     assert!(n * 3 / 4 * w8 * 8 > 1 << 20, "{n} x {w8}");
     let block = 256 * w8 * 8;
-    let (r, refused) = refusing(block, block + 1, || study_on(&cfg, data, vec![8]));
+    // Built outside the refused band, streaming as `study --low-memory` does.
+    let cache = FeatureCache::build(&cfg, data)
+        .unwrap()
+        .streaming_folds_above(STREAM_ABOVE);
+    let opts = StudyOptions {
+        task: Task::Gr,
+        scheme: SchemeSpec::parse("shuffled5", &cfg, 0, &[], &[]).unwrap(),
+        counts: vec![8],
+        fixed: vec![],
+        exhaustive: false,
+    };
+    let run = || run_study_with_cache(&cfg, data, &cache, &opts, &NoProgress);
+    let (r, refused) = refusing(block, block + 1, run);
     assert!(refused >= 1);
     match r {
         Err(PipelineError::OutOfMemory { what, bytes }) => {
@@ -164,7 +178,7 @@ fn a_study_reading_a_folds_rows_in_blocks_that_cannot_hold_a_block_names_it() {
         }
         other => panic!("expected a block of a fold's rows to be refused, got {other:?}"),
     }
-    assert!(study_on(&cfg, data, vec![8]).is_ok());
+    assert!(run().is_ok());
 }
 
 #[test]

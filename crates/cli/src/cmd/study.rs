@@ -61,6 +61,11 @@ pub struct Args {
     /// Also evaluate every channel subset (slow: 2^K - 1 subsets per fold).
     #[arg(long)]
     pub exhaustive: bool,
+    /// Read each fold's training rows from the feature cache a block at a time instead of
+    /// copying them into a matrix (for folds whose matrix would exceed 1 MiB): less peak
+    /// memory, slower (the same results; docs/PERFORMANCE.md, thirteenth round).
+    #[arg(long)]
+    pub low_memory: bool,
     #[command(flatten)]
     pub calibration: super::chain_args::UserCalibrationArgs,
     /// Seed of the shuffled folds.
@@ -196,8 +201,11 @@ pub fn run(args: Args) -> Result<()> {
     let mut results = Vec::new();
     let bar = super::progress::Bar::new(args.quiet);
     // The window features of every instance, computed once for all the schemes.
-    let cache = FeatureCache::build(&cfg, &data)
+    let mut cache = FeatureCache::build(&cfg, &data)
         .with_context(|| format!("computing the features of {}", args.data.display()))?;
+    if args.low_memory {
+        cache = cache.streaming_folds_above(wristemg_pipeline::study::STREAM_ABOVE);
+    }
     for (name, scheme) in schemes {
         let opts = StudyOptions {
             task,

@@ -33,6 +33,9 @@ pub struct FeatureCache {
     exps: Vec<i32>,
     spatial: bool,
     data: Vec<f64>,
+    /// A fold's training rows are read from the cache a block at a time when their matrix
+    /// would take more than this many bytes ([`FeatureCache::streaming_folds_above`]).
+    stream_above: usize,
 }
 
 impl FeatureCache {
@@ -93,7 +96,24 @@ impl FeatureCache {
             exps,
             spatial: spec.spatial,
             data: d,
+            stream_above: usize::MAX,
         })
+    }
+
+    /// This cache with the study's folds reading their training rows from it a block at a
+    /// time whenever their matrix would take more than `bytes` (`study --low-memory`:
+    /// [`STREAM_ABOVE`]); by default they copy them into a matrix. The results are the same
+    /// either way. Streaming keeps a study's peak memory down (the pilot study's under its
+    /// bound on one thread) and costs time: each of a fit's five passes reads the fold's
+    /// rows from the cache again (docs/PERFORMANCE.md, thirteenth round).
+    pub fn streaming_folds_above(mut self, bytes: usize) -> Self {
+        self.stream_above = bytes;
+        self
+    }
+
+    /// The threshold set by [`FeatureCache::streaming_folds_above`].
+    pub(crate) fn stream_above(&self) -> usize {
+        self.stream_above
     }
 
     /// Whether this cache was built by [`FeatureCache::build`] for `cfg` and `data`: the same
@@ -227,10 +247,10 @@ impl FeatureCache {
     }
 }
 
-/// A study fold's training rows are read from the feature cache a block at a time when
-/// their matrix would take more than this, and copied into a matrix otherwise
-/// ([`FoldRows::materialised_up_to`]; measured in docs/PERFORMANCE.md).
-pub(crate) const STREAM_ABOVE: usize = 1 << 20;
+/// With `study --low-memory`, a fold's training rows are read from the feature cache a
+/// block at a time when their matrix would take more than this, and copied into a matrix
+/// otherwise ([`FoldRows::materialised_up_to`]; measured in docs/PERFORMANCE.md).
+pub const STREAM_ABOVE: usize = 1 << 20;
 
 /// Rows per block of [`CachedRows`] (a fold's 8-channel pilot rows: 256 x 92 features is
 /// 188 kB of scratch, against 3.6 MB for the whole matrix).

@@ -3,7 +3,7 @@
 //! channel set (and every subset with `exhaustive`).
 
 use super::StudyOptions;
-use super::cache::{FeatureCache, FoldRows, STREAM_ABOVE};
+use super::cache::{FeatureCache, FoldRows};
 use super::results::ChannelSet;
 use crate::config::ChainConfig;
 use crate::dataset::StudyData;
@@ -91,7 +91,7 @@ struct FoldPred {
 
 /// Fits one channel set on a fold's training part (then [`predict_fold`] predicts its test
 /// part). Training rows whose matrix would take more than `stream_above` bytes are read
-/// from the cache a block at a time ([`STREAM_ABOVE`] in a study); the fit is the same
+/// from the cache a block at a time ([`FeatureCache::streaming_folds_above`]); the fit is the same
 /// either way.
 #[allow(clippy::too_many_arguments)]
 fn fit_fold(
@@ -295,7 +295,7 @@ pub(crate) fn evaluate_unit(
                     fold,
                     channels,
                     scales,
-                    STREAM_ABOVE,
+                    cache.stream_above(),
                 )?;
                 let fp = predict_fold(data, cache, fold, channels, scales, &fitted)?;
                 progress.advance(1);

@@ -20,7 +20,7 @@ pub mod results;
 pub mod scheme;
 pub mod transfer;
 
-pub use cache::FeatureCache;
+pub use cache::{FeatureCache, STREAM_ABOVE};
 pub use calibrated::{AdaptWeight, UserCalibration};
 pub use results::{
     BestSubset, ChannelList, ChannelSet, ChannelSetParseError, Confusion, DataSummary, Metric,
