@@ -249,7 +249,7 @@ impl FeatureCache {
 
 /// With `study --low-memory`, a fold's training rows are read from the feature cache a
 /// block at a time when their matrix would take more than this, and copied into a matrix
-/// otherwise ([`FoldRows::materialised_up_to`]; measured in docs/PERFORMANCE.md).
+/// otherwise ([`FeatureCache::streaming_folds_above`]; measured in docs/PERFORMANCE.md).
 pub const STREAM_ABOVE: usize = 1 << 20;
 
 /// Rows per block of [`CachedRows`] (a fold's 8-channel pilot rows: 256 x 92 features is
