@@ -91,8 +91,8 @@ struct FoldPred {
 
 /// Fits one channel set on a fold's training part (then [`predict_fold`] predicts its test
 /// part). Training rows whose matrix would take more than `stream_above` bytes are read
-/// from the cache a block at a time ([`FeatureCache::streaming_folds_above`]); the fit is the same
-/// either way.
+/// from the cache a block at a time ([`FeatureCache::streaming_folds_above`]); the fit is
+/// the same either way.
 #[allow(clippy::too_many_arguments)]
 fn fit_fold(
     cfg: &ChainConfig,
@@ -104,7 +104,8 @@ fn fit_fold(
     scales: &BTreeMap<String, Vec<f64>>,
     stream_above: usize,
 ) -> Result<Fitted, PipelineError> {
-    // Large training sets are read from the cache a block at a time (no training matrix).
+    // With `study --low-memory`, large training sets are read from the cache a block at a
+    // time (no training matrix); by default every fold copies its rows into a matrix.
     let xtr = cache
         .fold_rows(data, &fold.train, channels, scales)?
         .materialised_up_to(stream_above)?;
