@@ -549,6 +549,12 @@ impl Engine {
                 }
                 Err(_) => {
                     if input.is_abandoned() {
+                        // The source may have pushed its final message between the pop above
+                        // and its exit: read what is queued before calling it a disconnect
+                        // (seen under qemu: a stream that ended was reported as disconnected).
+                        if !input.is_empty() {
+                            continue;
+                        }
                         // The source thread vanished without a final message.
                         let cmd = self.fault(FaultReason::Disconnected);
                         let rec = self.event(Event::Disconnected, cmd);
