@@ -145,15 +145,8 @@ impl<'a> Standardised<'a> {
                 got: st.dims(),
             });
         }
-        let len = STANDARDISED_BLOCK.min(inner.rows()).saturating_mul(cols);
-        let mut scratch = Vec::new();
-        if wristemg_core::alloc::fallible(|| scratch.try_reserve_exact(len)).is_err() {
-            return Err(LearnError::OutOfMemory {
-                what: format!("a block of standardised rows ({STANDARDISED_BLOCK} x {cols})"),
-                bytes: len as u128 * std::mem::size_of::<f64>() as u128,
-            });
-        }
-        scratch.resize(len, 0.0);
+        let rows = STANDARDISED_BLOCK.min(inner.rows());
+        let scratch = Matrix::try_zeros(rows, cols, || "a block of standardised rows".into())?.data;
         Ok(Self { inner, st, scratch })
     }
 }

@@ -437,21 +437,13 @@ impl Pca {
                 got: d,
             });
         }
-        let len = rows.saturating_mul(k);
-        let mut out = Vec::new();
-        if wristemg_core::alloc::fallible(|| out.try_reserve_exact(len)).is_err() {
-            return Err(LearnError::OutOfMemory {
-                what: format!("{} ({rows} x {k})", what()),
-                bytes: len as u128 * std::mem::size_of::<f64>() as u128,
-            });
-        }
-        out.resize(len, 0.0);
+        let mut out = Matrix::try_zeros(rows, k, what)?;
         for_each_block(src, |start, b| {
             let n = b.len() / d;
-            self.project_rows(b, d, &mut out[start * k..(start + n) * k]);
+            self.project_rows(b, d, &mut out.data[start * k..(start + n) * k]);
             Ok(())
         })?;
-        Matrix::new(rows, k, out)
+        Ok(out)
     }
 
     /// Projects the rows of `x` (row-major, `cols` wide) into the rows of `out` (`n_components()`
